@@ -1,0 +1,67 @@
+//! Environments: the acrobot of the paper (scalar and batched) and Gymnasium's Pendulum-v1
+//! for validating the learning algorithms, behind one [`Env`] interface.
+
+pub mod acrobot;
+pub mod lane;
+
+pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
+
+use crate::control::Command;
+use crate::rng::Rng;
+
+/// What a learning algorithm sees of one environment step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Transition {
+    pub reward: f64,
+    /// A true terminal state (the value of the next state is zero).
+    pub terminated: bool,
+    /// The episode hit its time limit: not terminal, the next value is bootstrapped (SPEC §1).
+    pub truncated: bool,
+}
+
+/// A continuous-control environment with a symmetric box action space.
+///
+/// Actions are physical (N m for the acrobot); algorithms that work in `[-1, 1]` multiply by
+/// [`Env::action_limit`].
+pub trait Env: Send {
+    fn obs_dim(&self) -> usize;
+    fn act_dim(&self) -> usize;
+    /// Actions are clipped to `[-action_limit, action_limit]`.
+    fn action_limit(&self) -> f64;
+    /// Starts a fresh episode and writes its first observation.
+    fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]);
+    /// One step with `action` held; writes the next observation.
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Transition;
+}
+
+impl Env for Acrobot {
+    fn obs_dim(&self) -> usize {
+        4
+    }
+    fn act_dim(&self) -> usize {
+        1
+    }
+    fn action_limit(&self) -> f64 {
+        self.config().max_torque
+    }
+    fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
+        let o = Acrobot::reset(self, rng);
+        write_obs(&o, obs);
+    }
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Transition {
+        let r = Acrobot::step(self, Command::Hold(action[0] as f64));
+        write_obs(&r.obs, obs);
+        Transition {
+            reward: r.reward,
+            terminated: false,
+            truncated: r.truncated,
+        }
+    }
+}
+
+/// Copies an `f64` observation into a network's `f32` input.
+pub fn write_obs(o: &[f64], out: &mut [f32]) {
+    for (d, s) in out.iter_mut().zip(o) {
+        *d = *s as f32;
+    }
+}

@@ -1,0 +1,15 @@
+//! # ssac
+//!
+//! Switched Soft Actor-Critic (Gillen, Molnar, Byl) for the acrobot swing-up and balance task.
+//!
+//! - [`env`]: the acrobot of SPEC §1 (scalar and SIMD-batched) and Pendulum-v1.
+//! - [`control`]: the LQR balance controller (linearisation, Riccati solver) and the
+//!   energy-pumping swing-up.
+//! - [`eval`]: the success criterion T(s), rollouts of any [`eval::Policy`], the balance map,
+//!   the final-reward evaluation and trajectories (SPEC §3, §6).
+//! - [`report`]: pictures (PNG and SVG) and tables.
+//! - [`config`]: the one TOML configuration, its defaults (= SPEC) and validation.
+
+pub mod control;
+pub mod env;
+pub mod rng;
