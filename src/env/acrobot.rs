@@ -369,7 +369,10 @@ impl Acrobot {
         StepResult {
             obs: observe(&self.state),
             reward: reward(c, &self.state),
-            torque: torque_sum / self.config.substeps as f64,
+            torque: match command {
+                Command::Hold(tau) => clip(tau, limit),
+                Command::Feedback(_) => torque_sum / self.config.substeps as f64,
+            },
             truncated: self.steps >= self.config.episode_steps,
         }
     }
@@ -519,7 +522,9 @@ impl AcrobotBatch {
                     }
                 }
             }
-            let mean_torque = (torque_sum / f64x4::splat(substeps as f64)).to_array();
+            let mean_torque = mask
+                .select(torque_sum / f64x4::splat(substeps as f64), held)
+                .to_array();
             let comps = s.map(|x| x.to_array());
             for j in 0..lanes {
                 let st = [comps[0][j], comps[1][j], comps[2][j], comps[3][j]];
