@@ -10,6 +10,9 @@
 //! - [`report`]: pictures (PNG and SVG) and tables.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC) and validation.
 
+pub mod config;
 pub mod control;
 pub mod env;
+pub mod eval;
+pub mod io;
 pub mod rng;

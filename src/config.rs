@@ -1,0 +1,154 @@
+//! The one configuration of the project: every parameter of the environment, the controllers,
+//! the evaluation and the learning algorithms, with SPEC's values as defaults.
+//!
+//! A run's configuration is built as: defaults, then a TOML file (`--config FILE`), then
+//! `--set section.key=value` overrides, then validation. Unknown keys and wrong types are
+//! rejected with the key and what was expected; the resolved configuration is written next to
+//! every output.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::env::AcrobotConfig;
+use crate::eval::{Criterion, EvalConfig};
+
+/// Everything a command may need. Each section is documented field by field in its own type.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// The acrobot (SPEC §1).
+    pub env: AcrobotConfig,
+    /// The success criterion T(s) (SPEC §3).
+    pub criterion: Criterion,
+    /// The evaluation protocol (SPEC §6).
+    pub eval: EvalConfig,
+}
+
+impl Config {
+    /// Defaults, then `file` (if any), then the `key=value` overrides, then validation.
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Self> {
+        let mut table = match file {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading config {}", path.display()))?;
+                text.parse::<toml::Table>()
+                    .with_context(|| format!("{}: not valid TOML", path.display()))?
+            }
+            None => toml::Table::new(),
+        };
+        let origin = file.map_or("config".to_string(), |p| p.display().to_string());
+        for o in overrides {
+            apply_override(&mut table, o)?;
+        }
+        // serde_path_to_error names the offending key ("env.max_torque: invalid type ...").
+        let config: Config = serde_path_to_error::deserialize(toml::Value::Table(table))
+            .map_err(|e| anyhow::anyhow!("{origin}: {}: {}", e.path(), e.inner().message()))?;
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        Ok(config)
+    }
+
+    /// Range checks; the message names the key, the value and what was expected.
+    pub fn validate(&self) -> Result<(), String> {
+        self.env.validate()?;
+        self.criterion.validate()?;
+        self.eval.validate()?;
+        Ok(())
+    }
+
+    /// The resolved configuration as TOML (written into every output directory).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self).context("serialising the configuration")
+    }
+
+    /// Writes the resolved configuration to `dir/config.toml`.
+    pub fn write_to(&self, dir: &Path) -> Result<()> {
+        crate::io::write_atomic(&dir.join("config.toml"), self.to_toml()?.as_bytes())
+    }
+}
+
+/// Applies one `section.key=value` override. The value is read as a TOML value (number,
+/// boolean, array, quoted string), or as a bare string if it is not one (`--set
+/// env.integrator=rk4`).
+fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
+    let Some((key, value)) = assignment.split_once('=') else {
+        bail!("--set {assignment}: expected key=value, e.g. --set env.max_torque=20");
+    };
+    let key = key.trim();
+    let value = value.trim();
+    if key.is_empty() {
+        bail!("--set {assignment}: the key is empty");
+    }
+    let parsed = format!("v = {value}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.to_string()));
+    let mut parts = key.split('.').peekable();
+    let mut node = table;
+    while let Some(part) = parts.next() {
+        if parts.peek().is_none() {
+            node.insert(part.to_string(), parsed);
+            return Ok(());
+        }
+        let entry = node
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        node = match entry {
+            toml::Value::Table(t) => t,
+            _ => bail!("--set {assignment}: `{part}` is a value, not a section"),
+        };
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_spec() {
+        let c = Config::load(None, &[]).expect("defaults load");
+        assert_eq!(c, Config::default());
+        assert_eq!(c.env.max_torque, 25.0);
+        assert_eq!(c.criterion.threshold, 0.1);
+    }
+
+    #[test]
+    fn overrides_apply_and_types_are_checked() {
+        let c = Config::load(
+            None,
+            &[
+                "env.max_torque=20".into(),
+                "env.integrator=rk4".into(),
+                "criterion.norm=l1".into(),
+            ],
+        )
+        .expect("valid overrides");
+        assert_eq!(c.env.max_torque, 20.0);
+        assert_eq!(c.env.integrator, crate::env::Integrator::Rk4);
+        let err = Config::load(None, &["env.max_torque=abc".into()]).unwrap_err();
+        assert!(err.to_string().contains("max_torque"), "{err}");
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_ranges_are_rejected() {
+        let err = Config::load(None, &["env.mass=2".into()]).unwrap_err();
+        assert!(err.to_string().contains("mass"), "{err}");
+        let err = Config::load(None, &["env.dt=-0.01".into()]).unwrap_err();
+        assert!(err.to_string().contains("env.dt = -0.01"), "{err}");
+        let err = Config::load(None, &["nonsense".into()]).unwrap_err();
+        assert!(err.to_string().contains("key=value"), "{err}");
+    }
+
+    #[test]
+    fn resolved_config_round_trips() {
+        let c = Config::load(None, &["eval.seed=7".into()]).expect("loads");
+        let text = c.to_toml().expect("serialises");
+        let back: Config = toml::from_str(&text).expect("parses back");
+        assert_eq!(back, c);
+    }
+}
