@@ -3,13 +3,19 @@
 //!
 //! Two environments share one implementation of the dynamics ([`substep`], generic over
 //! [`Lane`]): [`Acrobot`], one environment on `f64`, and [`AcrobotBatch`], many environments
-//! stepped together four to a SIMD register (evaluation, balance maps, gate data).
+//! stepped together in SIMD registers (evaluation, balance maps, gate data).
 
 use std::f64::consts::PI;
 
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
-use wide::f64x4;
+use wide::f64x8;
+
+/// The SIMD register of the batched environment: eight `f64` lanes (AVX-512 where the CPU has
+/// it, otherwise two AVX2 or four SSE2 registers, chosen by `wide` at compile time).
+type Simd = f64x8;
+/// Environments per register.
+const LANES: usize = 8;
 
 use super::lane::Lane;
 use crate::control::Command;
@@ -212,9 +218,9 @@ pub fn derivative<L: Lane>(c: &Coeffs, s: &[L; 4], tau: L) -> [L; 4] {
     let phi1 = L::splat(c.g1) * c1 + phi2;
     let r1 = -h1 - phi1;
     let r2 = tau - h2 - phi2;
-    let det = m11 * m22 - m12 * m12;
-    let th1dd = (m22 * r1 - m12 * r2) / det;
-    let th2dd = (m11 * r2 - m12 * r1) / det;
+    let inv_det = L::splat(1.0) / (m11 * m22 - m12 * m12);
+    let th1dd = (m22 * r1 - m12 * r2) * inv_det;
+    let th2dd = (m11 * r2 - m12 * r1) * inv_det;
     [th1d, th2d, th1dd, th2dd]
 }
 
@@ -378,7 +384,7 @@ impl Acrobot {
     }
 }
 
-/// Many acrobots stepped together, four to a SIMD register (structure-of-arrays layout).
+/// Many acrobots stepped together, [`LANES`] to a SIMD register (structure-of-arrays layout).
 ///
 /// Every environment may get a different [`Command`]: lanes that hold a torque and lanes under
 /// feedback share a register. Results agree with [`Acrobot`] to rounding (the vectorised
@@ -388,8 +394,8 @@ pub struct AcrobotBatch {
     config: AcrobotConfig,
     coeffs: Coeffs,
     n: usize,
-    /// `states[k][i]` holds component `i` of environments `4k..4k+4`.
-    states: Vec<[f64x4; 4]>,
+    /// `states[k][i]` holds component `i` of environments `LANES*k..LANES*(k+1)`.
+    states: Vec<[Simd; 4]>,
     steps: usize,
 }
 
@@ -427,13 +433,16 @@ impl AcrobotBatch {
     /// Starts one episode per given state (the batch takes their number as its size).
     pub fn reset_to(&mut self, states: &[[f64; 4]]) {
         self.n = states.len();
-        let chunks = self.n.div_ceil(4);
+        let chunks = self.n.div_ceil(LANES);
         self.states.clear();
         // Padding lanes hold the goal state and are never reported.
         let pad = GOAL;
         for k in 0..chunks {
-            let lane = |j: usize, i: usize| states.get(4 * k + j).unwrap_or(&pad)[i];
-            let comp = |i| f64x4::new([lane(0, i), lane(1, i), lane(2, i), lane(3, i)]);
+            let comp = |i: usize| {
+                Simd::new(std::array::from_fn(|j| {
+                    states.get(LANES * k + j).unwrap_or(&pad)[i]
+                }))
+            };
             self.states.push([comp(0), comp(1), comp(2), comp(3)]);
         }
         self.steps = 0;
@@ -441,8 +450,8 @@ impl AcrobotBatch {
 
     /// The unwrapped state of environment `j`.
     pub fn state(&self, j: usize) -> [f64; 4] {
-        let chunk = &self.states[j / 4];
-        let lane = j % 4;
+        let chunk = &self.states[j / LANES];
+        let lane = j % LANES;
         [
             chunk[0].to_array()[lane],
             chunk[1].to_array()[lane],
@@ -479,13 +488,13 @@ impl AcrobotBatch {
         let substeps = self.config.substeps;
         let record = std::mem::size_of_val(&on_substep) > 0;
         for (k, s) in self.states.iter_mut().enumerate() {
-            let lanes = (self.n - 4 * k).min(4);
-            let mut held = [0.0; 4];
-            let mut feedback = [false; 4];
-            let mut gain = [[0.0; 4]; 4];
-            let mut goal = [[0.0; 4]; 4];
+            let lanes = (self.n - LANES * k).min(LANES);
+            let mut held = [0.0; LANES];
+            let mut feedback = [false; LANES];
+            let mut gain = [[0.0; LANES]; 4];
+            let mut goal = [[0.0; LANES]; 4];
             for j in 0..lanes {
-                match commands[4 * k + j] {
+                match commands[LANES * k + j] {
                     Command::Hold(tau) => held[j] = clip(tau, limit),
                     Command::Feedback(law) => {
                         feedback[j] = true;
@@ -498,15 +507,15 @@ impl AcrobotBatch {
             }
             let any_feedback = feedback.iter().any(|&f| f);
             let mask =
-                f64x4::new(feedback.map(|f| if f { 1.0 } else { 0.0 })).simd_gt(f64x4::splat(0.5));
-            let held = f64x4::new(held);
-            let gain = gain.map(f64x4::new);
-            let goal = goal.map(f64x4::new);
-            let mut torque_sum = f64x4::splat(0.0);
+                Simd::new(feedback.map(|f| if f { 1.0 } else { 0.0 })).simd_gt(Simd::splat(0.5));
+            let held = Simd::new(held);
+            let gain = gain.map(Simd::new);
+            let goal = goal.map(Simd::new);
+            let mut torque_sum = Simd::splat(0.0);
             for _ in 0..substeps {
                 let tau = if any_feedback {
-                    let fb = feedback_torque(s, &gain, &goal).min(f64x4::splat(limit));
-                    let fb = fb.max(f64x4::splat(-limit));
+                    let fb = feedback_torque(s, &gain, &goal).min(Simd::splat(limit));
+                    let fb = fb.max(Simd::splat(-limit));
                     mask.select(fb, held)
                 } else {
                     held
@@ -518,17 +527,17 @@ impl AcrobotBatch {
                     let comps = s.map(|x| x.to_array());
                     for j in 0..lanes {
                         let st = [comps[0][j], comps[1][j], comps[2][j], comps[3][j]];
-                        on_substep(4 * k + j, &st, taus[j]);
+                        on_substep(LANES * k + j, &st, taus[j]);
                     }
                 }
             }
             let mean_torque = mask
-                .select(torque_sum / f64x4::splat(substeps as f64), held)
+                .select(torque_sum / Simd::splat(substeps as f64), held)
                 .to_array();
             let comps = s.map(|x| x.to_array());
             for j in 0..lanes {
                 let st = [comps[0][j], comps[1][j], comps[2][j], comps[3][j]];
-                out[4 * k + j] = StepResult {
+                out[LANES * k + j] = StepResult {
                     obs: observe(&st),
                     reward: reward(&c, &st),
                     torque: mean_torque[j],
@@ -544,34 +553,34 @@ impl AcrobotBatch {
     }
 }
 
-/// `-K (wrap(s) - goal)` in four lanes.
+/// `-K (wrap(s) - goal)` in all lanes.
 #[inline(always)]
-fn feedback_torque(s: &[f64x4; 4], gain: &[f64x4; 4], goal: &[f64x4; 4]) -> f64x4 {
+fn feedback_torque(s: &[Simd; 4], gain: &[Simd; 4], goal: &[Simd; 4]) -> Simd {
     let obs = [
         wrap_lanes(s[0], 0.0, 2.0 * PI),
         wrap_lanes(s[1], -PI, PI),
         s[2],
         s[3],
     ];
-    let mut u = f64x4::splat(0.0);
+    let mut u = Simd::splat(0.0);
     for i in 0..4 {
         u -= gain[i] * (obs[i] - goal[i]);
     }
     u
 }
 
-/// [`wrap`] in four lanes. With FMA the remainder `y - w * floor(y / w)` is computed with one
+/// [`wrap`] in all lanes. With FMA the remainder `y - w * floor(y / w)` is computed with one
 /// rounding, so it equals the exact floored modulo that [`wrap`] computes.
 #[inline(always)]
-fn wrap_lanes(x: f64x4, lo: f64, hi: f64) -> f64x4 {
-    let w = f64x4::splat(hi - lo);
-    let y = x - f64x4::splat(lo);
-    let k = (y / w).floor();
+fn wrap_lanes(x: Simd, lo: f64, hi: f64) -> Simd {
+    let w = Simd::splat(hi - lo);
+    let y = x - Simd::splat(lo);
+    let k = (y * Simd::splat(1.0 / (hi - lo))).floor();
     let mut r = (-k).mul_add(w, y);
-    // floor(y / w) can be one off when y / w rounds across an integer.
-    r = r.simd_lt(f64x4::splat(0.0)).select(r + w, r);
+    // k can be one off when y / w rounds across an integer.
+    r = r.simd_lt(Simd::splat(0.0)).select(r + w, r);
     r = r.simd_ge(w).select(r - w, r);
-    r + f64x4::splat(lo)
+    r + Simd::splat(lo)
 }
 
 #[cfg(test)]
@@ -603,7 +612,7 @@ mod tests {
         ];
         for &x in &xs {
             for (lo, hi) in [(0.0, 2.0 * PI), (-PI, PI)] {
-                let v = wrap_lanes(f64x4::splat(x), lo, hi).to_array()[0];
+                let v = wrap_lanes(Simd::splat(x), lo, hi).to_array()[0];
                 let s = wrap(x, lo, hi);
                 // Equal, or at the two ends of the period for x a hair below a multiple of it
                 // (the floored modulo of -1e-17 rounds to exactly 2 pi).

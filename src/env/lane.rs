@@ -1,13 +1,13 @@
 //! The number type the acrobot dynamics are written over.
 //!
 //! The dynamics are written once, generic over [`Lane`], and run either on one `f64` (the
-//! scalar environment the learning algorithms step) or on `f64x4` (four environments in the
-//! SIMD lanes of one register, the batched environment that evaluation and gate-data
+//! scalar environment the learning algorithms step) or on `f64x4`/`f64x8` (several environments
+//! in the SIMD lanes of one register, the batched environment that evaluation and gate-data
 //! generation use). The two agree to rounding: they differ only in the `sin_cos` routine
-//! (the platform's libm for `f64`, a vectorised polynomial for `f64x4`).
+//! (the platform's libm for `f64`, a vectorised polynomial for the SIMD types).
 
 use std::ops::{Add, Div, Mul, Neg, Sub};
-use wide::f64x4;
+use wide::{f64x4, f64x8};
 
 /// A scalar or a SIMD vector of `f64`.
 pub trait Lane:
@@ -59,5 +59,24 @@ impl Lane for f64x4 {
     #[inline(always)]
     fn max(self, other: Self) -> Self {
         f64x4::max(self, other)
+    }
+}
+
+impl Lane for f64x8 {
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        f64x8::splat(x)
+    }
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        f64x8::sin_cos(self)
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        f64x8::min(self, other)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        f64x8::max(self, other)
     }
 }
