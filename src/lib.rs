@@ -16,3 +16,4 @@ pub mod env;
 pub mod eval;
 pub mod io;
 pub mod rng;
+pub mod cli;

@@ -3,8 +3,10 @@
 
 pub mod acrobot;
 pub mod lane;
+pub mod pendulum;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
+pub use pendulum::{Pendulum, PendulumConfig};
 
 use crate::control::Command;
 use crate::rng::Rng;

@@ -1,0 +1,29 @@
+//! The built-in controllers the CLI can run.
+
+use anyhow::Result;
+use clap::ValueEnum;
+
+use crate::config::Config;
+use crate::control::Lqr;
+use crate::eval::{FeedbackOnly, Policy, ZeroTorque};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ControllerKind {
+    /// The LQR balance controller alone, evaluated at every substep.
+    Lqr,
+    /// Zero torque (the unactuated acrobot).
+    Zero,
+}
+
+impl ControllerKind {
+    /// Builds the controller from the configuration (the LQR is designed from the model).
+    pub fn build(self, config: &Config) -> Result<Box<dyn Policy>> {
+        Ok(match self {
+            ControllerKind::Lqr => {
+                let lqr = Lqr::design(&config.env, &config.lqr)?;
+                Box::new(FeedbackOnly(lqr.feedback()))
+            }
+            ControllerKind::Zero => Box::new(ZeroTorque),
+        })
+    }
+}

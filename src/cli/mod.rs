@@ -1,0 +1,367 @@
+//! The `ssac` command line: argument definitions and one function per subcommand. `main.rs`
+//! only parses and calls [`run`].
+
+mod controllers;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::control::Lqr;
+use crate::eval::{self, Policy, TorqueSequence};
+use crate::io::{create_dir, read_json, write_json};
+
+pub use controllers::ControllerKind;
+
+/// Switched Soft Actor-Critic for the acrobot swing-up and balance task.
+#[derive(Parser, Debug)]
+#[command(name = "ssac", version, about, propagate_version = true)]
+pub struct Cli {
+    #[command(flatten)]
+    pub global: GlobalArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Options every subcommand takes.
+#[derive(Args, Debug, Clone)]
+pub struct GlobalArgs {
+    /// TOML configuration file (see configs/paper.toml); defaults are SPEC's values.
+    #[arg(long, global = true, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override one configuration value, e.g. --set env.max_torque=20 (repeatable).
+    #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Design the LQR balance controller from the model; print K, P and the closed-loop
+    /// eigenvalues.
+    Lqr {
+        /// Print JSON (keys K, P, closed_loop_eigenvalues, ...).
+        #[arg(long)]
+        json: bool,
+    },
+    /// One rollout from a given initial state.
+    Simulate(SimulateArgs),
+    /// The balance map of a controller: T(s) from a grid of initial angles.
+    BalanceMap {
+        #[arg(long, value_enum)]
+        controller: ControllerKind,
+        /// Output directory (balance_map.json, balance_map.png/svg, config.toml).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The trajectory from hanging straight down: torque and angle plots and a CSV.
+    Trajectory {
+        #[arg(long, value_enum)]
+        controller: ControllerKind,
+        /// Output directory (trajectory.csv, trajectory.png/svg, config.toml).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The whole evaluation of a controller (SPEC §6): final reward over the fixed initial
+    /// states, balance map and trajectory, written to one directory.
+    Eval {
+        #[arg(long, value_enum)]
+        controller: ControllerKind,
+        /// Output directory (eval.json, balance map, trajectory, config.toml).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// Initial state th1,th2,th1dot,th2dot (write negative values as --init=-1.57,0,0,0).
+    #[arg(long, value_name = "TH1,TH2,TH1DOT,TH2DOT", allow_hyphen_values = true)]
+    pub init: String,
+    /// JSON array of torques, one per agent step.
+    #[arg(long, value_name = "FILE.json", conflicts_with = "controller")]
+    pub torques: Option<PathBuf>,
+    /// A built-in controller.
+    #[arg(long, value_enum, required_unless_present = "torques")]
+    pub controller: Option<ControllerKind>,
+    /// Agent steps (default: env.episode_steps; with --torques: the number of torques).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Print the rollout as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> Result<()> {
+    let config = Config::load(cli.global.config.as_deref(), &cli.global.set)?;
+    match cli.command {
+        Command::Lqr { json } => lqr(&config, json),
+        Command::Simulate(args) => simulate(&config, &args),
+        Command::BalanceMap { controller, out } => balance_map(&config, controller, &out),
+        Command::Trajectory { controller, out } => trajectory(&config, controller, &out),
+        Command::Eval { controller, out } => eval_controller(&config, controller, &out),
+    }
+}
+
+/// `ssac lqr` output. Key names are a contract (`K`, `P`, `closed_loop_eigenvalues`).
+#[derive(Serialize)]
+struct LqrReport {
+    #[serde(rename = "K")]
+    k: [f64; 4],
+    #[serde(rename = "P")]
+    p: Vec<Vec<f64>>,
+    /// (re, im) pairs of the continuous closed loop A - BK.
+    closed_loop_eigenvalues: Vec<[f64; 2]>,
+    open_loop_eigenvalues: Vec<[f64; 2]>,
+    #[serde(rename = "A")]
+    a: Vec<Vec<f64>>,
+    #[serde(rename = "B")]
+    b: Vec<f64>,
+    /// Spectral radius of the closed loop over one agent step, K evaluated every substep.
+    spectral_radius_per_substep: f64,
+    /// The same with K's torque held for the whole agent step (unstable for the paper's K).
+    spectral_radius_held: f64,
+}
+
+fn lqr(config: &Config, json: bool) -> Result<()> {
+    let lqr = Lqr::design(&config.env, &config.lqr)?;
+    let report = LqrReport {
+        k: lqr.k,
+        p: rows(&lqr.p),
+        closed_loop_eigenvalues: lqr.closed_loop_eigenvalues.clone(),
+        open_loop_eigenvalues: lqr.open_loop_eigenvalues.clone(),
+        a: rows(&lqr.a),
+        b: lqr.b.iter().copied().collect(),
+        spectral_radius_per_substep: lqr.discrete_spectral_radius(&config.env, true),
+        spectral_radius_held: lqr.discrete_spectral_radius(&config.env, false),
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!("LQR about the goal {:?}, u = -K (obs - goal)", config.lqr.goal);
+    println!("K = [{}]", fmt_row(&report.k));
+    println!("P =");
+    for row in &report.p {
+        println!("  [{}]", fmt_row(row));
+    }
+    println!("closed-loop eigenvalues (continuous):");
+    for [re, im] in &report.closed_loop_eigenvalues {
+        println!("  {re:+.6} {im:+.6}i");
+    }
+    println!(
+        "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
+        report.spectral_radius_per_substep, report.spectral_radius_held
+    );
+    Ok(())
+}
+
+fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+fn fmt_row(row: &[f64]) -> String {
+    row.iter()
+        .map(|x| format!("{x:.8}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn parse_init(text: &str) -> Result<[f64; 4]> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != 4 {
+        bail!(
+            "--init {text}: expected 4 comma-separated numbers th1,th2,th1dot,th2dot, got {}",
+            parts.len()
+        );
+    }
+    let mut s = [0.0; 4];
+    for (i, p) in parts.iter().enumerate() {
+        s[i] = p
+            .parse()
+            .with_context(|| format!("--init {text}: `{p}` is not a number"))?;
+        if !s[i].is_finite() {
+            bail!("--init {text}: `{p}` is not finite");
+        }
+    }
+    Ok(s)
+}
+
+/// `ssac simulate --json` output. Key names are a contract.
+#[derive(Serialize)]
+struct SimulateReport {
+    policy: String,
+    init: [f64; 4],
+    /// Observation after each agent step (wrapped angles).
+    observations: Vec<[f64; 4]>,
+    /// Internal state after each agent step (unwrapped).
+    states: Vec<[f64; 4]>,
+    rewards: Vec<f64>,
+    /// Torque of each agent step (the mean over substeps when the balance controller acts).
+    torques: Vec<f64>,
+    balance_controller: Vec<bool>,
+    #[serde(rename = "return")]
+    episode_return: f64,
+    balanced: bool,
+    criterion: eval::CriterionReport,
+}
+
+fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
+    let init = parse_init(&args.init)?;
+    let (mut policy, default_steps): (Box<dyn Policy>, usize) = match (&args.torques, args.controller)
+    {
+        (Some(path), _) => {
+            let torques: Vec<f64> = read_json(path)
+                .with_context(|| format!("{}: expected a JSON array of numbers", path.display()))?;
+            if let Some(i) = torques.iter().position(|t| !t.is_finite()) {
+                bail!("{}: torque {i} is not finite", path.display());
+            }
+            let n = torques.len();
+            (Box::new(TorqueSequence::new(torques)), n)
+        }
+        (None, Some(kind)) => (kind.build(config)?, config.env.episode_steps),
+        (None, None) => bail!("give --torques FILE.json or --controller"),
+    };
+    let steps = args.steps.unwrap_or(default_steps);
+    if steps == 0 {
+        bail!("--steps 0: expected at least one agent step");
+    }
+    let episodes = eval::run_episodes(policy.as_mut(), &config.env, &[init], steps);
+    let e = &episodes[0];
+    let balanced = config.criterion.is_balanced(&e.observations);
+    let report = SimulateReport {
+        policy: policy.name(),
+        init,
+        observations: e.observations.clone(),
+        states: e.states.clone(),
+        rewards: e.rewards.clone(),
+        torques: e.torques.clone(),
+        balance_controller: e.balance_on.clone(),
+        episode_return: e.episode_return(),
+        balanced,
+        criterion: (&config.criterion).into(),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{:>4} {:>10} {:>10} {:>10} {:>10} {:>9} {:>8} {}",
+        "step", "th1", "th2", "th1dot", "th2dot", "torque", "reward", "controller"
+    );
+    for k in 0..e.rewards.len() {
+        let o = e.observations[k];
+        println!(
+            "{:>4} {:>10.5} {:>10.5} {:>10.5} {:>10.5} {:>9.3} {:>8.4} {}",
+            k + 1,
+            o[0],
+            o[1],
+            o[2],
+            o[3],
+            e.torques[k],
+            e.rewards[k],
+            if e.balance_on[k] { "balance" } else { "swing-up" }
+        );
+    }
+    println!(
+        "return {:.4} over {} steps; balanced: {} ({})",
+        report.episode_return,
+        e.rewards.len(),
+        balanced,
+        config.criterion.describe()
+    );
+    Ok(())
+}
+
+fn prepare_out(config: &Config, out: &Path) -> Result<()> {
+    create_dir(out)?;
+    config.write_to(out)
+}
+
+fn balance_map(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
+    prepare_out(config, out)?;
+    let mut policy = kind.build(config)?;
+    let map = eval::balance_map(policy.as_mut(), &config.env, &config.eval, &config.criterion);
+    eval::write::write_balance_map(out, &map, "balance_map")?;
+    println!(
+        "{}: {:.1}% of the {}x{} balance map balanced ({}); wrote {}",
+        map.policy,
+        100.0 * map.fraction,
+        map.th1.len(),
+        map.th2.len(),
+        map.criterion.description,
+        out.join("balance_map.json").display()
+    );
+    Ok(())
+}
+
+fn trajectory(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
+    prepare_out(config, out)?;
+    let mut policy = kind.build(config)?;
+    let rec = eval::trajectory(policy.as_mut(), &config.env, &config.eval, &config.criterion);
+    eval::write::write_trajectory(out, &rec)?;
+    println!(
+        "{}: return {:.3}, balanced: {}; wrote {}",
+        rec.policy,
+        rec.episode.episode_return(),
+        rec.balanced,
+        out.join("trajectory.png").display()
+    );
+    Ok(())
+}
+
+/// `eval.json` of a controller. Key names are a contract shared with trained agents.
+#[derive(Serialize)]
+struct ControllerEval {
+    policy: String,
+    mean_return: f64,
+    std_return: f64,
+    episodes: usize,
+    eval_seed: u64,
+    /// Fraction of the evaluation episodes that satisfy T(s).
+    eval_balanced_fraction: f64,
+    map_balanced_fraction: f64,
+    criterion: eval::CriterionReport,
+    returns: Vec<f64>,
+}
+
+fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
+    prepare_out(config, out)?;
+    let mut policy = kind.build(config)?;
+    let env = &config.env;
+    let reward = eval::evaluate_reward(policy.as_mut(), env, &config.eval, &config.criterion);
+    let map = eval::balance_map(policy.as_mut(), env, &config.eval, &config.criterion);
+    let rec = eval::trajectory(policy.as_mut(), env, &config.eval, &config.criterion);
+    eval::write::write_balance_map(out, &map, "balance_map")?;
+    eval::write::write_trajectory(out, &rec)?;
+    let report = ControllerEval {
+        policy: policy.name(),
+        mean_return: reward.mean_return,
+        std_return: reward.std_return,
+        episodes: reward.episodes,
+        eval_seed: config.eval.seed,
+        eval_balanced_fraction: reward.balanced_fraction,
+        map_balanced_fraction: map.fraction,
+        criterion: (&config.criterion).into(),
+        returns: reward.returns,
+    };
+    write_json(&out.join("eval.json"), &report)?;
+    println!(
+        "{}: return {:.2} ± {:.2} over {} initial states ({:.1}% balanced); balance map {:.1}% \
+         ({}); wrote {}",
+        report.policy,
+        report.mean_return,
+        report.std_return,
+        report.episodes,
+        100.0 * report.eval_balanced_fraction,
+        100.0 * report.map_balanced_fraction,
+        report.criterion.description,
+        out.display()
+    );
+    Ok(())
+}
