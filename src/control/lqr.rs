@@ -1,0 +1,865 @@
+//! The LQR balance controller of SPEC §2.
+//!
+//! The design reads top to bottom:
+//!
+//! 1. [`linearize`]: `ds/dt ≈ A (s - goal) + B tau` about the goal with `tau = 0`, analytic
+//!    from the equations of motion of SPEC §1 (the goal must be an equilibrium).
+//! 2. [`check_controllable`]: rank of `[B, AB, A^2 B, A^3 B]`.
+//! 3. [`solve_care`]: the stabilising solution `P` of the continuous-time algebraic Riccati
+//!    equation `A'P + PA - P B R^-1 B' P + Q = 0`, for any `n x n` A and `n x m` B.
+//! 4. [`Lqr::design`]: `K = R^-1 B' P`, the control law `u = -K (obs - goal)` as a
+//!    [`LinearFeedback`] that the environment evaluates at every substep (SPEC §1 "Timing").
+//!
+//! Every input (Q, R, the goal, the model parameters) is user-supplied, so every failure is an
+//! [`LqrError`] that names the offending input; nothing here panics on bad input.
+
+use std::f64::consts::PI;
+
+use nalgebra::{DMatrix, Dyn, Matrix4, SMatrix, SVD, Schur, SymmetricEigen, Vector4};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::LinearFeedback;
+use crate::env::acrobot::{AcrobotConfig, GOAL, Integrator, derivative};
+
+/// The LQR design inputs. Defaults are SPEC §2.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LqrConfig {
+    /// State weight Q (symmetric positive semi-definite, rows of a 4 x 4 matrix) over the state
+    /// error `[th1, th2, th1dot, th2dot] - goal`.
+    pub q: [[f64; 4]; 4],
+    /// Torque weight R (> 0).
+    pub r: f64,
+    /// Equilibrium to balance at, in observation coordinates (th1 in [0, 2pi), th2 in
+    /// [-pi, pi), zero velocities); the upright `[pi/2, 0, 0, 0]` by default.
+    pub goal: [f64; 4],
+}
+
+impl Default for LqrConfig {
+    fn default() -> Self {
+        Self {
+            q: [
+                [1000.0, -500.0, 0.0, 0.0],
+                [-500.0, 1000.0, 0.0, 0.0],
+                [0.0, 0.0, 1000.0, -500.0],
+                [0.0, 0.0, -500.0, 1000.0],
+            ],
+            r: 0.5,
+            goal: GOAL,
+        }
+    }
+}
+
+impl LqrConfig {
+    /// Checks Q, R and the goal on their own (whether the goal is an equilibrium depends on the
+    /// model and is checked by [`linearize`]).
+    pub fn validate(&self) -> Result<(), LqrError> {
+        let q = Matrix4::from_fn(|i, j| self.q[i][j]);
+        check_finite("lqr.q", &q)?;
+        check_symmetric_psd("lqr.q", &dyn_matrix(&q))?;
+        if !self.r.is_finite() {
+            return Err(LqrError::NotFinite {
+                entry: "lqr.r".into(),
+                value: self.r,
+            });
+        }
+        if self.r <= 0.0 {
+            return Err(LqrError::NotPositiveDefinite {
+                name: "lqr.r".into(),
+                min_eigenvalue: self.r,
+            });
+        }
+        for (i, &g) in self.goal.iter().enumerate() {
+            if !g.is_finite() {
+                return Err(LqrError::NotFinite {
+                    entry: format!("lqr.goal[{i}]"),
+                    value: g,
+                });
+            }
+        }
+        // The law compares the goal with the wrapped observation (SPEC §1 "Observation"), so a
+        // goal given as, say, th1 = -3pi/2 would look 2pi away from the upright it denotes.
+        let [th1, th2, _, _] = self.goal;
+        if !((0.0..2.0 * PI).contains(&th1) && (-PI..PI).contains(&th2)) {
+            return Err(LqrError::GoalNotWrapped { goal: self.goal });
+        }
+        Ok(())
+    }
+}
+
+/// Why an LQR could not be designed. Each message names the input to change.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum LqrError {
+    #[error("{entry} = {value}, expected a finite number")]
+    NotFinite { entry: String, value: f64 },
+    #[error("dimension mismatch: {0}")]
+    DimensionMismatch(String),
+    #[error("{name} is not symmetric: entry [{row}][{col}] = {upper} but [{col}][{row}] = {lower}")]
+    NotSymmetric {
+        name: String,
+        row: usize,
+        col: usize,
+        upper: f64,
+        lower: f64,
+    },
+    #[error("{name} is not positive semi-definite: smallest eigenvalue {min_eigenvalue}")]
+    NotPositiveSemiDefinite { name: String, min_eigenvalue: f64 },
+    #[error(
+        "{name} is not positive definite: smallest eigenvalue {min_eigenvalue} \
+         (every torque must cost something: R > 0)"
+    )]
+    NotPositiveDefinite { name: String, min_eigenvalue: f64 },
+    #[error("invalid acrobot model: {0}")]
+    InvalidModel(String),
+    #[error(
+        "lqr.goal = {goal:?} is not an equilibrium of the acrobot with tau = 0: \
+         f(goal, 0) = {derivative:?}; the goal needs zero velocities and no net gravity torque, \
+         e.g. the upright [pi/2, 0, 0, 0]"
+    )]
+    NotAnEquilibrium {
+        goal: [f64; 4],
+        derivative: [f64; 4],
+    },
+    #[error(
+        "lqr.goal = {goal:?} is outside the observation range (th1 in [0, 2pi), th2 in \
+         [-pi, pi)); the law u = -K (obs - goal) compares it with wrapped angles, so give the \
+         goal wrapped, e.g. [pi/2, 0, 0, 0]"
+    )]
+    GoalNotWrapped { goal: [f64; 4] },
+    #[error(
+        "the pair (A, B) is not controllable: the controllability matrix [B, AB, ..., A^{}B] \
+         has rank {rank} < {n}, so no gain can move every state (check the model parameters)",
+        n - 1
+    )]
+    Uncontrollable { rank: usize, n: usize },
+    #[error("the Riccati equation has no stabilising solution: {0}")]
+    NoStabilisingSolution(String),
+    #[error(
+        "the Riccati solver did not converge: {what}, relative residual {residual:e} \
+         after {iterations} iterations"
+    )]
+    NotConverged {
+        what: &'static str,
+        iterations: usize,
+        residual: f64,
+    },
+}
+
+// ---------------------------------------------------------------------------------------------
+// The design
+// ---------------------------------------------------------------------------------------------
+
+/// A designed balance controller: the linearisation, the Riccati solution and the gain.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lqr {
+    /// The equilibrium the law regulates to.
+    pub goal: [f64; 4],
+    /// `∂f/∂s` at the goal with tau = 0.
+    pub a: Matrix4<f64>,
+    /// `∂f/∂tau` at the goal.
+    pub b: Vector4<f64>,
+    /// State weight.
+    pub q: Matrix4<f64>,
+    /// Torque weight.
+    pub r: f64,
+    /// Stabilising solution of `A'P + PA - P B R^-1 B' P + Q = 0` (symmetric).
+    pub p: Matrix4<f64>,
+    /// `K = R^-1 B' P`; the law is `u = -K (obs - goal)`.
+    pub k: [f64; 4],
+    /// Eigenvalues of A as `(re, im)`, sorted by real then imaginary part.
+    pub open_loop_eigenvalues: [(f64, f64); 4],
+    /// Eigenvalues of `A - B K` as `(re, im)`, sorted by real then imaginary part.
+    pub closed_loop_eigenvalues: [(f64, f64); 4],
+}
+
+impl Lqr {
+    /// SPEC §2: linearise the model about `cfg.goal`, check controllability, solve the CARE.
+    pub fn design(env: &AcrobotConfig, cfg: &LqrConfig) -> Result<Lqr, LqrError> {
+        env.validate().map_err(LqrError::InvalidModel)?;
+        cfg.validate()?;
+        let Linearization { a, b } = linearize(env, &cfg.goal)?;
+        let q = Matrix4::from_fn(|i, j| cfg.q[i][j]);
+        let (a_d, b_d, q_d) = (dyn_matrix(&a), dyn_matrix(&b), dyn_matrix(&q));
+        let r_d = DMatrix::from_element(1, 1, cfg.r);
+        check_controllable(&a_d, &b_d)?;
+        let p_d = solve_care(&a_d, &b_d, &q_d, &r_d)?;
+        let p = Matrix4::from_column_slice(p_d.as_slice());
+        // K = R^-1 B' P (R is a scalar here).
+        let kv = p * b / cfg.r;
+        let k = [kv[0], kv[1], kv[2], kv[3]];
+        let closed = a - b * kv.transpose();
+        Ok(Lqr {
+            goal: cfg.goal,
+            a,
+            b,
+            q,
+            r: cfg.r,
+            p,
+            k,
+            open_loop_eigenvalues: four(&eigenvalues(&a_d)?),
+            closed_loop_eigenvalues: four(&eigenvalues(&dyn_matrix(&closed))?),
+        })
+    }
+
+    /// The control law `u = -K (obs - goal)` for the environment to evaluate at every substep.
+    pub fn feedback(&self) -> LinearFeedback {
+        LinearFeedback {
+            gain: self.k,
+            goal: self.goal,
+        }
+    }
+
+    /// Spectral radius of the linearised closed loop over one agent step (`env.substeps`
+    /// substeps of `env.dt` with `env.integrator`):
+    ///
+    /// - `per_substep = true`: the torque is recomputed from the state at every substep, as the
+    ///   environment does for [`crate::control::Command::Feedback`] (SPEC §1: about 0.82 per
+    ///   0.2 s for the paper's K, stable);
+    /// - `per_substep = false`: the torque `-K s` is computed at the start of the agent step and
+    ///   held for all substeps, as for [`crate::control::Command::Hold`] (SPEC §1: about 45,
+    ///   unstable).
+    ///
+    /// Below 1 means that small errors shrink from one agent step to the next. Returns NaN when
+    /// `env.dt` is not finite or the eigenvalues cannot be computed.
+    pub fn discrete_spectral_radius(&self, env: &AcrobotConfig, per_substep: bool) -> f64 {
+        let map = substep_map(&self.a, &self.b, env.dt, env.integrator);
+        let phi_ss = map.fixed_view::<4, 4>(0, 0).into_owned();
+        let phi_su = map.fixed_view::<4, 1>(0, 4).into_owned();
+        let k = Vector4::from(self.k).transpose();
+        let step = if per_substep {
+            // s <- (Phi_ss - Phi_su K) s at every substep.
+            (phi_ss - phi_su * k).pow(env.substeps as u32)
+        } else {
+            // [s; u] <- Phi [s; u] with u frozen for all substeps, then u = -K s0.
+            let held = map.pow(env.substeps as u32);
+            held.fixed_view::<4, 4>(0, 0) - held.fixed_view::<4, 1>(0, 4) * k
+        };
+        spectral_radius(&step)
+    }
+}
+
+/// One substep of `ds/dt = A s + B u` with `u` held, as a map of the augmented state `[s; u]`
+/// (`u' = 0`): `I + hZ` for Euler, the degree-4 Taylor polynomial of `exp(hZ)` for RK4 (which is
+/// what classic RK4 computes on a linear system).
+fn substep_map(
+    a: &Matrix4<f64>,
+    b: &Vector4<f64>,
+    dt: f64,
+    integrator: Integrator,
+) -> SMatrix<f64, 5, 5> {
+    let mut z = SMatrix::<f64, 5, 5>::zeros();
+    z.fixed_view_mut::<4, 4>(0, 0).copy_from(a);
+    z.fixed_view_mut::<4, 1>(0, 4).copy_from(b);
+    let hz = z * dt;
+    let id = SMatrix::<f64, 5, 5>::identity();
+    match integrator {
+        Integrator::Euler => id + hz,
+        Integrator::Rk4 => {
+            let hz2 = hz * hz;
+            let hz3 = hz2 * hz;
+            id + hz + hz2 / 2.0 + hz3 / 6.0 + hz3 * hz / 24.0
+        }
+    }
+}
+
+fn spectral_radius(m: &Matrix4<f64>) -> f64 {
+    if !m.iter().all(|x| x.is_finite()) {
+        return f64::NAN;
+    }
+    match Schur::try_new(*m, f64::EPSILON, MAX_EIGEN_ITER) {
+        Some(schur) => schur
+            .complex_eigenvalues()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max),
+        None => f64::NAN,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// 1. Linearisation
+// ---------------------------------------------------------------------------------------------
+
+/// `ds/dt ≈ A (s - goal) + B tau` near an equilibrium.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Linearization {
+    pub a: Matrix4<f64>,
+    pub b: Vector4<f64>,
+}
+
+/// Linearises the acrobot of SPEC §1 about `goal` with `tau = 0`; errors unless the goal is an
+/// equilibrium there.
+///
+/// With `qdd = M(q)^-1 ([0, tau] - H(q, qd) - PHI(q))`: at an equilibrium (`qd = 0`,
+/// `PHI(q) = 0`) the bracket vanishes, so the derivative of `M^-1` drops out; `H` is quadratic in
+/// `qd`, so it and its derivatives vanish too. What is left is
+///
+/// ```text
+/// A = [[0, I], [-M^-1 dPHI/dq, 0]],   B = [0; M^-1 [0, 1]']
+/// ```
+///
+/// with `dPHI/dq = -[[g1 sin th1 + g2 sin(th1 + th2), g2 sin(th1 + th2)],
+///                   [g2 sin(th1 + th2),              g2 sin(th1 + th2)]]`.
+pub fn linearize(env: &AcrobotConfig, goal: &[f64; 4]) -> Result<Linearization, LqrError> {
+    env.validate().map_err(LqrError::InvalidModel)?;
+    let c = env.coeffs();
+    let [th1, th2, _, _] = *goal;
+    let cos2 = th2.cos();
+    let m11 = c.m11_0 + 2.0 * c.b * cos2;
+    let m12 = c.m22 + c.b * cos2;
+    let m22 = c.m22;
+    let det = m11 * m22 - m12 * m12;
+    // M is positive definite for every valid model (I1, I2 > 0), so det > 0; guard anyway so that
+    // a degenerate model is an error and not a NaN gain.
+    if !(det.is_finite() && det > 0.0) {
+        return Err(LqrError::InvalidModel(format!(
+            "the mass matrix at the goal is singular (det M = {det})"
+        )));
+    }
+    let m_inv = [[m22 / det, -m12 / det], [-m12 / det, m11 / det]];
+
+    // SPEC §2: the goal must be an equilibrium with tau = 0, or the linearisation (and the LQR
+    // built on it) describes nothing the acrobot can stay at. The tolerance is relative to the
+    // largest gravitational acceleration the model can produce.
+    let f = derivative::<f64>(&c, goal, 0.0);
+    let accel_scale = (c.g1.abs() + c.g2.abs())
+        * (m_inv[0][0].abs() + m_inv[0][1].abs()).max(m_inv[1][0].abs() + m_inv[1][1].abs());
+    let tol = EQUILIBRIUM_RTOL * accel_scale.max(1.0);
+    if f.iter().any(|x| !(x.abs() <= tol)) {
+        return Err(LqrError::NotAnEquilibrium {
+            goal: *goal,
+            derivative: f,
+        });
+    }
+
+    let s12 = (th1 + th2).sin();
+    let dphi = [
+        [-c.g1 * th1.sin() - c.g2 * s12, -c.g2 * s12],
+        [-c.g2 * s12, -c.g2 * s12],
+    ];
+    let mut a = Matrix4::zeros();
+    a[(0, 2)] = 1.0;
+    a[(1, 3)] = 1.0;
+    for i in 0..2 {
+        for j in 0..2 {
+            a[(2 + i, j)] = -(m_inv[i][0] * dphi[0][j] + m_inv[i][1] * dphi[1][j]);
+        }
+    }
+    let b = Vector4::new(0.0, 0.0, m_inv[0][1], m_inv[1][1]);
+    Ok(Linearization { a, b })
+}
+
+// ---------------------------------------------------------------------------------------------
+// 2. Controllability
+// ---------------------------------------------------------------------------------------------
+
+/// Numerical rank of the controllability matrix `[B, AB, ..., A^(n-1) B]`.
+///
+/// Its columns are scaled to unit length first (which does not change the rank) so that the
+/// fast modes' `A^k B`, growing like `|lambda|^k`, do not make `B` itself look negligible; a
+/// singular value counts when it exceeds [`CONTROLLABILITY_RTOL`] times the largest.
+pub fn controllability_rank(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<usize, LqrError> {
+    check_system_dims(a, b)?;
+    check_finite("A", a)?;
+    check_finite("B", b)?;
+    let (n, m) = (a.nrows(), b.ncols());
+    let mut ctrb = DMatrix::zeros(n, n * m);
+    let mut block = b.clone();
+    for k in 0..n {
+        ctrb.columns_mut(k * m, m).copy_from(&block);
+        block = a * block;
+    }
+    for mut col in ctrb.column_iter_mut() {
+        let norm = col.norm();
+        if norm > 0.0 && norm.is_finite() {
+            col /= norm;
+        }
+    }
+    check_finite("the controllability matrix", &ctrb)?;
+    let svd = SVD::try_new(ctrb, false, false, f64::EPSILON, MAX_EIGEN_ITER).ok_or(
+        LqrError::NotConverged {
+            what: "SVD of the controllability matrix",
+            iterations: MAX_EIGEN_ITER,
+            residual: f64::NAN,
+        },
+    )?;
+    let sigma = &svd.singular_values;
+    let largest = sigma.max();
+    Ok(sigma
+        .iter()
+        .filter(|&&s| s > CONTROLLABILITY_RTOL * largest)
+        .count())
+}
+
+/// SPEC §2: refuse an uncontrollable pair with the rank it has.
+pub fn check_controllable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), LqrError> {
+    let rank = controllability_rank(a, b)?;
+    let n = a.nrows();
+    if rank < n {
+        return Err(LqrError::Uncontrollable { rank, n });
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// 3. The continuous-time algebraic Riccati equation
+// ---------------------------------------------------------------------------------------------
+
+/// Relative tolerance for "the goal is an equilibrium" (see [`linearize`]).
+pub const EQUILIBRIUM_RTOL: f64 = 1e-9;
+/// Relative singular-value threshold of [`controllability_rank`].
+pub const CONTROLLABILITY_RTOL: f64 = 1e-10;
+/// The accepted relative CARE residual (see [`care_relative_residual`]).
+pub const CARE_RTOL: f64 = 1e-10;
+
+const MAX_EIGEN_ITER: usize = 10_000;
+const SIGN_MAX_ITER: usize = 100;
+const SIGN_TOL: f64 = 1e-13;
+const KLEINMAN_MAX_STEPS: usize = 8;
+
+/// The stabilising solution `P = P'` of `A'P + PA - P B R^-1 B' P + Q = 0` (`A - B R^-1 B' P`
+/// has every eigenvalue in the open left half-plane), for `n x n` A, `n x m` B, symmetric
+/// positive semi-definite Q and symmetric positive definite R.
+///
+/// Method:
+/// 1. The matrix sign function of the Hamiltonian `H = [[A, -G], [-Q, -A']]`, `G = B R^-1 B'`,
+///    by Newton's iteration `Z <- (c Z + (c Z)^-1) / 2` with determinant scaling
+///    `c = |det Z|^(-1/2n)` (Roberts 1971/1980, "Linear model reduction and solution of the
+///    algebraic Riccati equation by use of the sign function"; scaling as in Byers 1987 and
+///    Kenney & Laub 1995, "The matrix sign function"). `(sign(H) + I) [I; P] = 0` then gives P
+///    by least squares on `[S12; S22 + I] P = -[S11 + I; S21]`.
+/// 2. Newton–Kleinman refinement (Kleinman 1968, "On an iterative technique for Riccati
+///    equation computations"): `P <- lyap(A - G P, Q + P G P)` until the residual stops
+///    shrinking; each Lyapunov equation is solved through its Kronecker form, `O(n^6)`, which
+///    is nothing at the acrobot's n = 4 but limits this solver to small systems.
+///
+/// Requires no imaginary-axis eigenvalues of H, i.e. (A, B) stabilisable and (Q, A) without
+/// unobservable modes on the imaginary axis; otherwise an error says which step failed.
+pub fn solve_care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<DMatrix<f64>, LqrError> {
+    validate_care_inputs(a, b, q, r)?;
+    let n = a.nrows();
+    let r_inv = r
+        .clone()
+        .cholesky()
+        .ok_or_else(|| LqrError::NotPositiveDefinite {
+            name: "R".into(),
+            min_eigenvalue: min_symmetric_eigenvalue(r).unwrap_or(f64::NAN),
+        })?
+        .inverse();
+    let g = symmetrise(&(b * r_inv * b.transpose()));
+
+    let mut h = DMatrix::zeros(2 * n, 2 * n);
+    h.view_mut((0, 0), (n, n)).copy_from(a);
+    h.view_mut((0, n), (n, n)).copy_from(&(-&g));
+    h.view_mut((n, 0), (n, n)).copy_from(&(-q));
+    h.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    let s = matrix_sign(&h)?;
+
+    // The stable invariant subspace of H is ker(sign(H) + I) = range [I; P].
+    let id = DMatrix::<f64>::identity(n, n);
+    let mut lhs = DMatrix::zeros(2 * n, n);
+    lhs.view_mut((0, 0), (n, n))
+        .copy_from(&s.view((0, n), (n, n)));
+    lhs.view_mut((n, 0), (n, n))
+        .copy_from(&(s.view((n, n), (n, n)) + &id));
+    let mut rhs = DMatrix::zeros(2 * n, n);
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(s.view((0, 0), (n, n)) + &id)));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-s.view((n, 0), (n, n))));
+    let svd = SVD::try_new(lhs, true, true, f64::EPSILON, MAX_EIGEN_ITER).ok_or(
+        LqrError::NotConverged {
+            what: "SVD of the stable subspace",
+            iterations: MAX_EIGEN_ITER,
+            residual: f64::NAN,
+        },
+    )?;
+    let sigma_max = svd.singular_values.max();
+    let sigma_min = svd.singular_values.min();
+    if !(sigma_min > 1e-12 * sigma_max) {
+        return Err(LqrError::NoStabilisingSolution(format!(
+            "the stable invariant subspace of the Hamiltonian is not of the form [I; P] \
+             (smallest singular value {sigma_min:e} of {sigma_max:e}); (A, B) is probably not \
+             stabilisable"
+        )));
+    }
+    let p = svd
+        .solve(&rhs, 0.0)
+        .map_err(|e| LqrError::NoStabilisingSolution(e.to_string()))?;
+    let mut p = symmetrise(&p);
+    check_stabilising(a, &g, &p, care_relative_residual(a, b, q, r, &p))?;
+
+    // Newton–Kleinman from a stabilising start converges monotonically (Kleinman 1968); a couple
+    // of steps take the sign function's answer to the rounding floor.
+    let mut residual = residual_with_g(a, &g, q, &p);
+    let mut steps = 0;
+    while steps < KLEINMAN_MAX_STEPS && residual > 0.0 {
+        let closed = a - &g * &p;
+        let Some(next) = lyapunov(&closed, &(q + &p * &g * &p)) else {
+            break;
+        };
+        let next = symmetrise(&next);
+        let next_residual = residual_with_g(a, &g, q, &next);
+        if !(next_residual < residual) {
+            break;
+        }
+        p = next;
+        residual = next_residual;
+        steps += 1;
+    }
+    if !(residual <= CARE_RTOL) {
+        return Err(LqrError::NotConverged {
+            what: "the refined solution does not satisfy the Riccati equation",
+            iterations: steps,
+            residual,
+        });
+    }
+    check_stabilising(a, &g, &p, residual)?;
+    Ok(p)
+}
+
+/// `||A'P + PA - P B R^-1 B' P + Q||_F` (absolute).
+pub fn care_residual(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> f64 {
+    match r.clone().try_inverse() {
+        Some(r_inv) => riccati_terms(a, &(b * r_inv * b.transpose()), q, p).0,
+        None => f64::NAN,
+    }
+}
+
+/// The residual relative to the size of the equation's terms,
+/// `||A'P + PA - PGP + Q|| / (||A'P + PA|| + ||PGP|| + ||Q||)`: about machine precision times
+/// the conditioning for an exact solution, whatever the scale of Q.
+pub fn care_relative_residual(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> f64 {
+    match r.clone().try_inverse() {
+        Some(r_inv) => residual_with_g(a, &(b * r_inv * b.transpose()), q, p),
+        None => f64::NAN,
+    }
+}
+
+fn residual_with_g(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>, p: &DMatrix<f64>) -> f64 {
+    let (abs, scale) = riccati_terms(a, g, q, p);
+    if abs == 0.0 { 0.0 } else { abs / scale }
+}
+
+/// (residual norm, sum of the norms of its terms).
+fn riccati_terms(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+) -> (f64, f64) {
+    let lin = a.transpose() * p + p * a;
+    let quad = p * g * p;
+    let res = &lin - &quad + q;
+    (res.norm(), lin.norm() + quad.norm() + q.norm())
+}
+
+fn check_stabilising(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+    residual: f64,
+) -> Result<(), LqrError> {
+    let closed = a - g * p;
+    let max_re = eigenvalues(&closed)?
+        .iter()
+        .map(|z| z.0)
+        .fold(f64::NEG_INFINITY, f64::max);
+    if !(max_re < 0.0) {
+        return Err(LqrError::NoStabilisingSolution(format!(
+            "the candidate P (relative residual {residual:e}) leaves a closed-loop eigenvalue \
+             with real part {max_re:e} >= 0; (A, B) is probably not stabilisable"
+        )));
+    }
+    Ok(())
+}
+
+/// sign(H) by the scaled Newton iteration (see [`solve_care`]).
+fn matrix_sign(h: &DMatrix<f64>) -> Result<DMatrix<f64>, LqrError> {
+    let dim = h.nrows() as f64;
+    let mut z = h.clone();
+    let mut scale = true;
+    let mut previous_change = f64::INFINITY;
+    let mut change = f64::INFINITY;
+    for _ in 0..SIGN_MAX_ITER {
+        let lu = z.clone().lu();
+        let Some(z_inv) = lu.try_inverse() else {
+            return Err(LqrError::NoStabilisingSolution(
+                "the Hamiltonian matrix has an eigenvalue at 0 (an uncontrollable or unobserved \
+                 mode of A at 0)"
+                    .into(),
+            ));
+        };
+        // Determinant scaling pulls the eigenvalues' geometric mean to 1, which turns the slow
+        // initial phase of the iteration into a few steps; it is switched off near convergence,
+        // where the plain Newton iteration converges quadratically (Kenney & Laub 1995).
+        let c = if scale {
+            let log_det: f64 = lu.u().diagonal().iter().map(|d| d.abs().ln()).sum();
+            (-log_det / dim).exp()
+        } else {
+            1.0
+        };
+        let next = (&z * c + z_inv / c) * 0.5;
+        change = (&next - &z).norm() / next.norm();
+        z = next;
+        if !change.is_finite() {
+            break;
+        }
+        if change < SIGN_TOL {
+            return Ok(z);
+        }
+        if change < 1e-2 {
+            scale = false;
+        }
+        // Rounding floor: the change no longer shrinks, and the refinement takes it from here.
+        if change < 1e-7 && change >= previous_change {
+            return Ok(z);
+        }
+        previous_change = change;
+    }
+    Err(LqrError::NoStabilisingSolution(format!(
+        "the matrix sign iteration on the Hamiltonian did not converge in {SIGN_MAX_ITER} \
+         iterations (last relative change {change:e}): the Hamiltonian has eigenvalues on or near \
+         the imaginary axis, so (A, B) is not stabilisable or (Q, A) has an unobservable mode on \
+         the imaginary axis"
+    )))
+}
+
+/// X with `F' X + X F + C = 0`, through `(I ⊗ F' + F' ⊗ I) vec X = -vec C` (column-major vec).
+/// `None` when F has eigenvalues with `lambda_i + lambda_j = 0` (never for a stable F).
+fn lyapunov(f: &DMatrix<f64>, c: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = f.nrows();
+    let id = DMatrix::<f64>::identity(n, n);
+    let ft = f.transpose();
+    let op = id.kronecker(&ft) + ft.kronecker(&id);
+    let rhs = -DMatrix::from_column_slice(n * n, 1, c.as_slice());
+    let x = op.lu().solve(&rhs)?;
+    let x = DMatrix::from_column_slice(n, n, x.as_slice());
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Input checks and small helpers
+// ---------------------------------------------------------------------------------------------
+
+fn validate_care_inputs(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<(), LqrError> {
+    check_system_dims(a, b)?;
+    let (n, m) = (a.nrows(), b.ncols());
+    if q.shape() != (n, n) {
+        return Err(LqrError::DimensionMismatch(format!(
+            "Q is {} x {} but A is {n} x {n}",
+            q.nrows(),
+            q.ncols()
+        )));
+    }
+    if r.shape() != (m, m) {
+        return Err(LqrError::DimensionMismatch(format!(
+            "R is {} x {} but B has {m} columns",
+            r.nrows(),
+            r.ncols()
+        )));
+    }
+    for (name, mat) in [("A", a), ("B", b), ("Q", q), ("R", r)] {
+        check_finite(name, mat)?;
+    }
+    check_symmetric_psd("Q", q)?;
+    check_symmetric("R", r)?;
+    let r_min = min_symmetric_eigenvalue(r)?;
+    let r_max = r.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
+    // Strictly positive, and not so small against R's scale that R^-1 is rounding noise.
+    if !(r_min > m as f64 * f64::EPSILON * r_max) {
+        return Err(LqrError::NotPositiveDefinite {
+            name: "R".into(),
+            min_eigenvalue: r_min,
+        });
+    }
+    Ok(())
+}
+
+fn check_system_dims(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), LqrError> {
+    let n = a.nrows();
+    if n == 0 || a.ncols() != n {
+        return Err(LqrError::DimensionMismatch(format!(
+            "A must be square and non-empty, got {} x {}",
+            a.nrows(),
+            a.ncols()
+        )));
+    }
+    if b.nrows() != n || b.ncols() == 0 {
+        return Err(LqrError::DimensionMismatch(format!(
+            "B is {} x {} but A is {n} x {n} (B needs {n} rows and at least one column)",
+            b.nrows(),
+            b.ncols()
+        )));
+    }
+    Ok(())
+}
+
+fn check_finite<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>>(
+    name: &str,
+    m: &nalgebra::Matrix<f64, R, C, S>,
+) -> Result<(), LqrError> {
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            let v = m[(i, j)];
+            if !v.is_finite() {
+                return Err(LqrError::NotFinite {
+                    entry: format!("{name}[{i}][{j}]"),
+                    value: v,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_symmetric(name: &str, m: &DMatrix<f64>) -> Result<(), LqrError> {
+    let scale = m.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
+    let tol = 1e-12 * scale;
+    for i in 0..m.nrows() {
+        for j in i + 1..m.ncols() {
+            if (m[(i, j)] - m[(j, i)]).abs() > tol {
+                return Err(LqrError::NotSymmetric {
+                    name: name.into(),
+                    row: i,
+                    col: j,
+                    upper: m[(i, j)],
+                    lower: m[(j, i)],
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_symmetric_psd(name: &str, m: &DMatrix<f64>) -> Result<(), LqrError> {
+    check_symmetric(name, m)?;
+    let min = min_symmetric_eigenvalue(m)?;
+    let scale = m.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
+    // A semi-definite matrix's zero eigenvalues come out as +-rounding.
+    if min < -(m.nrows() as f64) * 1e-13 * scale {
+        return Err(LqrError::NotPositiveSemiDefinite {
+            name: name.into(),
+            min_eigenvalue: min,
+        });
+    }
+    Ok(())
+}
+
+fn min_symmetric_eigenvalue(m: &DMatrix<f64>) -> Result<f64, LqrError> {
+    SymmetricEigen::try_new(symmetrise(m), f64::EPSILON, MAX_EIGEN_ITER)
+        .map(|e| e.eigenvalues.min())
+        .ok_or(LqrError::NotConverged {
+            what: "symmetric eigendecomposition",
+            iterations: MAX_EIGEN_ITER,
+            residual: f64::NAN,
+        })
+}
+
+/// Eigenvalues as `(re, im)`, sorted by real part, then imaginary part.
+pub fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LqrError> {
+    check_finite("matrix", m)?;
+    let schur =
+        Schur::try_new(m.clone(), f64::EPSILON, MAX_EIGEN_ITER).ok_or(LqrError::NotConverged {
+            what: "Schur decomposition",
+            iterations: MAX_EIGEN_ITER,
+            residual: f64::NAN,
+        })?;
+    let mut eig: Vec<(f64, f64)> = schur
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| (z.re, z.im))
+        .collect();
+    eig.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.total_cmp(&y.1)));
+    Ok(eig)
+}
+
+fn four(v: &[(f64, f64)]) -> [(f64, f64); 4] {
+    std::array::from_fn(|i| v[i])
+}
+
+fn symmetrise(m: &DMatrix<f64>) -> DMatrix<f64> {
+    (m + m.transpose()) * 0.5
+}
+
+fn dyn_matrix<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>>(
+    m: &nalgebra::Matrix<f64, R, C, S>,
+) -> DMatrix<f64> {
+    DMatrix::from_fn_generic(Dyn(m.nrows()), Dyn(m.ncols()), |i, j| m[(i, j)])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sign_of_a_diagonalisable_matrix() {
+        // sign(V diag(d) V^-1) = V diag(sign d) V^-1.
+        let v = DMatrix::from_row_slice(3, 3, &[1.0, 2.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 3.0]);
+        let v_inv = v.clone().try_inverse().unwrap();
+        let d = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![-5.0, 0.1, 40.0]));
+        let sd = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![-1.0, 1.0, 1.0]));
+        let s = matrix_sign(&(&v * d * &v_inv)).unwrap();
+        let expected = &v * sd * &v_inv;
+        assert!((s - &expected).norm() < 1e-12 * expected.norm());
+    }
+
+    #[test]
+    fn sign_iteration_refuses_imaginary_axis_eigenvalues() {
+        // A rotation generator: eigenvalues +-i, sign undefined.
+        let h = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -1.0, 0.0]);
+        assert!(matches!(
+            matrix_sign(&h),
+            Err(LqrError::NoStabilisingSolution(_))
+        ));
+    }
+
+    #[test]
+    fn lyapunov_kronecker_solve() {
+        let f = DMatrix::from_row_slice(2, 2, &[-1.0, 2.0, 0.0, -3.0]);
+        let c = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 4.0]);
+        let x = lyapunov(&f, &c).unwrap();
+        let res = f.transpose() * &x + &x * &f + &c;
+        assert!(res.norm() < 1e-13);
+    }
+
+    #[test]
+    fn rk4_substep_map_matches_rk4_on_a_linear_system() {
+        let a = Matrix4::from_fn(|i, j| ((i * 4 + j) as f64 * 0.37).sin());
+        let b = Vector4::new(0.3, -0.2, 1.0, 0.5);
+        let h = 0.05;
+        let (s0, u) = (Vector4::new(1.0, -2.0, 0.5, 0.25), 0.7);
+        let f = |s: &Vector4<f64>| a * s + b * u;
+        let k1 = f(&s0);
+        let k2 = f(&(s0 + k1 * (h / 2.0)));
+        let k3 = f(&(s0 + k2 * (h / 2.0)));
+        let k4 = f(&(s0 + k3 * h));
+        let rk4 = s0 + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        let map = substep_map(&a, &b, h, Integrator::Rk4);
+        let mapped = map.fixed_view::<4, 4>(0, 0) * s0 + map.fixed_view::<4, 1>(0, 4) * u;
+        assert!((rk4 - mapped).norm() < 1e-14);
+    }
+}
