@@ -154,6 +154,13 @@ fn upright_goal_is_an_equilibrium() {
 fn gain_matches_reference() {
     let reference = reference();
     let lqr = design();
+    let worst = (0..4)
+        .map(|i| ((lqr.k[i] - reference.K[i]) / reference.K[i]).abs())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "K = {:?}, largest relative error vs lqr.json {worst:e}",
+        lqr.k
+    );
     for i in 0..4 {
         assert!(
             rel_close(lqr.k[i], reference.K[i], 1e-6),
@@ -162,10 +169,10 @@ fn gain_matches_reference() {
             reference.K[i]
         );
     }
-    // SPEC §2's printed gain (8 significant digits beyond the point).
+    // SPEC §2's printed gain (the paper's and the authors' code's).
     let paper = [-1649.86567367, -460.15780461, -716.07110032, -278.15312267];
-    for i in 0..4 {
-        assert!(rel_close(lqr.k[i], paper[i], 1e-6));
+    for (k, p) in lqr.k.iter().zip(paper) {
+        assert!(rel_close(*k, p, 1e-6), "{k} vs {p}");
     }
 }
 
@@ -173,6 +180,13 @@ fn gain_matches_reference() {
 fn riccati_solution_matches_reference_and_is_symmetric() {
     let reference = reference();
     let lqr = design();
+    let worst = (0..16)
+        .map(|e| {
+            let (i, j) = (e / 4, e % 4);
+            ((lqr.p[(i, j)] - reference.P_care[i][j]) / reference.P_care[i][j]).abs()
+        })
+        .fold(0.0, f64::max);
+    eprintln!("P: largest relative error vs lqr.json {worst:e}");
     for i in 0..4 {
         for j in 0..4 {
             assert!(
@@ -200,8 +214,10 @@ fn riccati_residual_is_small() {
     let residual = relative_residual(&a, &b, &q, &r, &p);
     eprintln!("SPEC design: ||CARE residual|| / ||Q|| = {residual:e}");
     assert!(residual < 1e-9, "residual {residual:e}");
-    // The library's own residual agrees.
-    assert!((lqr::care_residual(&a, &b, &q, &r, &p) / q.norm() - residual).abs() < 1e-12);
+    // The library's own residual (summed in another order, so with other rounding) is as small.
+    let own = lqr::care_residual(&a, &b, &q, &r, &p) / q.norm();
+    eprintln!("SPEC design: library's ||CARE residual|| / ||Q|| = {own:e}");
+    assert!(own < 1e-9, "library residual {own:e}");
 }
 
 #[test]
@@ -267,18 +283,36 @@ fn discrete_spectral_radii_per_substep_and_held() {
         "per substep {per_substep}"
     );
     assert!((held - 45.0).abs() < 5.0, "held {held}");
-    // RK4 substeps approximate the continuous closed loop: exp(0.2 * max Re lambda).
+    // RK4 substeps: the per-substep map must match the exact zero-order hold of the linearised
+    // dynamics over each 0.01 s substep, exp(dt [[A, B], [0, 0]]) (Taylor series, converged).
     let rk4 = AcrobotConfig {
         integrator: ssac::env::Integrator::Rk4,
         ..env.clone()
     };
-    let slowest = lqr.closed_loop_eigenvalues[3].0;
-    let continuous = (env.agent_dt() * slowest).exp();
-    let rk4_radius = lqr.discrete_spectral_radius(&rk4, true);
-    assert!(
-        (rk4_radius - continuous).abs() < 1e-6,
-        "{rk4_radius} vs {continuous}"
+    let mut z = nalgebra::SMatrix::<f64, 5, 5>::zeros();
+    z.fixed_view_mut::<4, 4>(0, 0).copy_from(&lqr.a);
+    z.fixed_view_mut::<4, 1>(0, 4).copy_from(&lqr.b);
+    let z = z * env.dt;
+    let (mut exp, mut term) = (
+        nalgebra::SMatrix::<f64, 5, 5>::identity(),
+        nalgebra::SMatrix::<f64, 5, 5>::identity(),
     );
+    for k in 1..30 {
+        term = term * z / k as f64;
+        exp += term;
+    }
+    let k_row = nalgebra::Vector4::from(lqr.k).transpose();
+    let zoh = exp.fixed_view::<4, 4>(0, 0) - exp.fixed_view::<4, 1>(0, 4) * k_row;
+    let zoh = DMatrix::from_column_slice(4, 4, zoh.pow(env.substeps as u32).as_slice());
+    let exact = zoh
+        .complex_eigenvalues()
+        .iter()
+        .map(|z| z.norm())
+        .fold(0.0, f64::max);
+    let rk4_radius = lqr.discrete_spectral_radius(&rk4, true);
+    eprintln!("RK4 per substep {rk4_radius}, exact zero-order hold {exact}");
+    // RK4 is exact to O((dt |A|)^5 / 120) per substep.
+    assert!((rk4_radius - exact).abs() < 1e-7, "{rk4_radius} vs {exact}");
 }
 
 /// The law balances the nonlinear acrobot at 100 Hz from a small perturbation, and the same gain

@@ -326,7 +326,7 @@ pub fn linearize(env: &AcrobotConfig, goal: &[f64; 4]) -> Result<Linearization, 
     let accel_scale = (c.g1.abs() + c.g2.abs())
         * (m_inv[0][0].abs() + m_inv[0][1].abs()).max(m_inv[1][0].abs() + m_inv[1][1].abs());
     let tol = EQUILIBRIUM_RTOL * accel_scale.max(1.0);
-    if f.iter().any(|x| !(x.abs() <= tol)) {
+    if f.iter().any(|x| x.is_nan() || x.abs() > tol) {
         return Err(LqrError::NotAnEquilibrium {
             goal: *goal,
             derivative: f,
@@ -452,7 +452,7 @@ pub fn solve_care(
             min_eigenvalue: min_symmetric_eigenvalue(r).unwrap_or(f64::NAN),
         })?
         .inverse();
-    let g = symmetrise(&(b * r_inv * b.transpose()));
+    let g = symmetrise(&(b * &r_inv * b.transpose()));
 
     let mut h = DMatrix::zeros(2 * n, 2 * n);
     h.view_mut((0, 0), (n, n)).copy_from(a);
@@ -482,7 +482,7 @@ pub fn solve_care(
     )?;
     let sigma_max = svd.singular_values.max();
     let sigma_min = svd.singular_values.min();
-    if !(sigma_min > 1e-12 * sigma_max) {
+    if sigma_min.is_nan() || sigma_min <= 1e-12 * sigma_max {
         return Err(LqrError::NoStabilisingSolution(format!(
             "the stable invariant subspace of the Hamiltonian is not of the form [I; P] \
              (smallest singular value {sigma_min:e} of {sigma_max:e}); (A, B) is probably not \
@@ -493,38 +493,45 @@ pub fn solve_care(
         .solve(&rhs, 0.0)
         .map_err(|e| LqrError::NoStabilisingSolution(e.to_string()))?;
     let mut p = symmetrise(&p);
-    check_stabilising(a, &g, &p, care_relative_residual(a, b, q, r, &p))?;
+    let eq = Riccati {
+        a,
+        b,
+        q,
+        r_inv: &r_inv,
+    };
+    eq.check_stabilising(&p)?;
 
     // Newton–Kleinman from a stabilising start converges monotonically (Kleinman 1968); a couple
     // of steps take the sign function's answer to the rounding floor.
-    let mut residual = residual_with_g(a, &g, q, &p);
+    let mut residual = eq.relative_residual(&p);
     let mut steps = 0;
     while steps < KLEINMAN_MAX_STEPS && residual > 0.0 {
-        let closed = a - &g * &p;
-        let Some(next) = lyapunov(&closed, &(q + &p * &g * &p)) else {
+        let k = eq.gain(&p);
+        let closed = a - b * &k;
+        let Some(next) = lyapunov(&closed, &(q + k.transpose() * r * &k)) else {
             break;
         };
         let next = symmetrise(&next);
-        let next_residual = residual_with_g(a, &g, q, &next);
-        if !(next_residual < residual) {
+        let next_residual = eq.relative_residual(&next);
+        if next_residual.is_nan() || next_residual >= residual {
             break;
         }
         p = next;
         residual = next_residual;
         steps += 1;
     }
-    if !(residual <= CARE_RTOL) {
+    if residual.is_nan() || residual > CARE_RTOL {
         return Err(LqrError::NotConverged {
             what: "the refined solution does not satisfy the Riccati equation",
             iterations: steps,
             residual,
         });
     }
-    check_stabilising(a, &g, &p, residual)?;
+    eq.check_stabilising(&p)?;
     Ok(p)
 }
 
-/// `||A'P + PA - P B R^-1 B' P + Q||_F` (absolute).
+/// `||A'P + PA - P B R^-1 B' P + Q||_F` (absolute). NaN if R is singular.
 pub fn care_residual(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -533,14 +540,23 @@ pub fn care_residual(
     p: &DMatrix<f64>,
 ) -> f64 {
     match r.clone().try_inverse() {
-        Some(r_inv) => riccati_terms(a, &(b * r_inv * b.transpose()), q, p).0,
+        Some(r_inv) => {
+            Riccati {
+                a,
+                b,
+                q,
+                r_inv: &r_inv,
+            }
+            .terms(p)
+            .0
+        }
         None => f64::NAN,
     }
 }
 
 /// The residual relative to the size of the equation's terms,
-/// `||A'P + PA - PGP + Q|| / (||A'P + PA|| + ||PGP|| + ||Q||)`: about machine precision times
-/// the conditioning for an exact solution, whatever the scale of Q.
+/// `||A'P + PA - PGP + Q|| / (||A'P + PA|| + ||PGP|| + ||Q||)` with `G = B R^-1 B'`: about
+/// machine precision times the conditioning for an exact solution, whatever the scale of Q.
 pub fn care_relative_residual(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -549,47 +565,64 @@ pub fn care_relative_residual(
     p: &DMatrix<f64>,
 ) -> f64 {
     match r.clone().try_inverse() {
-        Some(r_inv) => residual_with_g(a, &(b * r_inv * b.transpose()), q, p),
+        Some(r_inv) => Riccati {
+            a,
+            b,
+            q,
+            r_inv: &r_inv,
+        }
+        .relative_residual(p),
         None => f64::NAN,
     }
 }
 
-fn residual_with_g(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>, p: &DMatrix<f64>) -> f64 {
-    let (abs, scale) = riccati_terms(a, g, q, p);
-    if abs == 0.0 { 0.0 } else { abs / scale }
+/// The equation's data, for evaluating candidate solutions.
+struct Riccati<'a> {
+    a: &'a DMatrix<f64>,
+    b: &'a DMatrix<f64>,
+    q: &'a DMatrix<f64>,
+    r_inv: &'a DMatrix<f64>,
 }
 
-/// (residual norm, sum of the norms of its terms).
-fn riccati_terms(
-    a: &DMatrix<f64>,
-    g: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    p: &DMatrix<f64>,
-) -> (f64, f64) {
-    let lin = a.transpose() * p + p * a;
-    let quad = p * g * p;
-    let res = &lin - &quad + q;
-    (res.norm(), lin.norm() + quad.norm() + q.norm())
-}
-
-fn check_stabilising(
-    a: &DMatrix<f64>,
-    g: &DMatrix<f64>,
-    p: &DMatrix<f64>,
-    residual: f64,
-) -> Result<(), LqrError> {
-    let closed = a - g * p;
-    let max_re = eigenvalues(&closed)?
-        .iter()
-        .map(|z| z.0)
-        .fold(f64::NEG_INFINITY, f64::max);
-    if !(max_re < 0.0) {
-        return Err(LqrError::NoStabilisingSolution(format!(
-            "the candidate P (relative residual {residual:e}) leaves a closed-loop eigenvalue \
-             with real part {max_re:e} >= 0; (A, B) is probably not stabilisable"
-        )));
+impl Riccati<'_> {
+    /// `K = R^-1 B' P`. Always through `B' P`: for the acrobot P is ~3e5 while `B' P` is ~1e3
+    /// (a cancellation), so forming `P G P` as `(P G) P` instead would carry P's rounding
+    /// (~1e-11 absolute) through another factor of P and put a floor of ~1e-5 under the
+    /// residual that is not in the solution.
+    fn gain(&self, p: &DMatrix<f64>) -> DMatrix<f64> {
+        self.r_inv * (self.b.transpose() * p)
     }
-    Ok(())
+
+    /// (residual norm, sum of the norms of its terms).
+    fn terms(&self, p: &DMatrix<f64>) -> (f64, f64) {
+        let lin = self.a.transpose() * p + p * self.a;
+        let pb = p * self.b;
+        // P G P = (P B) R^-1 (P B)'.
+        let quad = &pb * self.r_inv * pb.transpose();
+        let res = &lin - &quad + self.q;
+        (res.norm(), lin.norm() + quad.norm() + self.q.norm())
+    }
+
+    fn relative_residual(&self, p: &DMatrix<f64>) -> f64 {
+        let (abs, scale) = self.terms(p);
+        if abs == 0.0 { 0.0 } else { abs / scale }
+    }
+
+    fn check_stabilising(&self, p: &DMatrix<f64>) -> Result<(), LqrError> {
+        let closed = self.a - self.b * self.gain(p);
+        let max_re = eigenvalues(&closed)?
+            .iter()
+            .map(|z| z.0)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if max_re.is_nan() || max_re >= 0.0 {
+            return Err(LqrError::NoStabilisingSolution(format!(
+                "the candidate P (relative residual {:e}) leaves a closed-loop eigenvalue with \
+                 real part {max_re:e} >= 0; (A, B) is probably not stabilisable",
+                self.relative_residual(p)
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// sign(H) by the scaled Newton iteration (see [`solve_care`]).
@@ -690,7 +723,7 @@ fn validate_care_inputs(
     let r_min = min_symmetric_eigenvalue(r)?;
     let r_max = r.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
     // Strictly positive, and not so small against R's scale that R^-1 is rounding noise.
-    if !(r_min > m as f64 * f64::EPSILON * r_max) {
+    if r_min.is_nan() || r_min <= m as f64 * f64::EPSILON * r_max {
         return Err(LqrError::NotPositiveDefinite {
             name: "R".into(),
             min_eigenvalue: r_min,
