@@ -91,10 +91,13 @@ impl LqrConfig {
 /// Why an LQR could not be designed. Each message names the input to change.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum LqrError {
+    /// A NaN or infinite entry in an input (named with its index).
     #[error("{entry} = {value}, expected a finite number")]
     NotFinite { entry: String, value: f64 },
+    /// Matrices whose shapes do not fit together (`A` n x n, `B` n x m, `Q` n x n, `R` m x m).
     #[error("dimension mismatch: {0}")]
     DimensionMismatch(String),
+    /// Q or R differs from its transpose (the first offending pair).
     #[error("{name} is not symmetric: entry [{row}][{col}] = {upper} but [{col}][{row}] = {lower}")]
     NotSymmetric {
         name: String,
@@ -103,15 +106,19 @@ pub enum LqrError {
         upper: f64,
         lower: f64,
     },
+    /// Q has a negative eigenvalue.
     #[error("{name} is not positive semi-definite: smallest eigenvalue {min_eigenvalue}")]
     NotPositiveSemiDefinite { name: String, min_eigenvalue: f64 },
+    /// R has an eigenvalue <= 0 (or one negligible against its largest).
     #[error(
         "{name} is not positive definite: smallest eigenvalue {min_eigenvalue} \
          (every torque must cost something: R > 0)"
     )]
     NotPositiveDefinite { name: String, min_eigenvalue: f64 },
+    /// The acrobot's parameters fail [`AcrobotConfig::validate`].
     #[error("invalid acrobot model: {0}")]
     InvalidModel(String),
+    /// `f(goal, 0) != 0`: the acrobot cannot rest at the goal without torque.
     #[error(
         "lqr.goal = {goal:?} is not an equilibrium of the acrobot with tau = 0: \
          f(goal, 0) = {derivative:?}; the goal needs zero velocities and no net gravity torque, \
@@ -121,20 +128,24 @@ pub enum LqrError {
         goal: [f64; 4],
         derivative: [f64; 4],
     },
+    /// The goal's angles are not in the wrapped observation range.
     #[error(
         "lqr.goal = {goal:?} is outside the observation range (th1 in [0, 2pi), th2 in \
          [-pi, pi)); the law u = -K (obs - goal) compares it with wrapped angles, so give the \
          goal wrapped, e.g. [pi/2, 0, 0, 0]"
     )]
     GoalNotWrapped { goal: [f64; 4] },
+    /// The controllability matrix is rank deficient (SPEC §2).
     #[error(
         "the pair (A, B) is not controllable: the controllability matrix [B, AB, ..., A^{}B] \
          has rank {rank} < {n}, so no gain can move every state (check the model parameters)",
         n - 1
     )]
     Uncontrollable { rank: usize, n: usize },
+    /// No P makes `A - B K` stable (the reason names the step that showed it).
     #[error("the Riccati equation has no stabilising solution: {0}")]
     NoStabilisingSolution(String),
+    /// An iteration ran out of steps or the refined P still misses the equation.
     #[error(
         "the Riccati solver did not converge: {what}, relative residual {residual:e} \
          after {iterations} iterations"
