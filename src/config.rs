@@ -11,6 +11,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::control::LqrConfig;
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
 
@@ -20,6 +21,8 @@ use crate::eval::{Criterion, EvalConfig};
 pub struct Config {
     /// The acrobot (SPEC §1).
     pub env: AcrobotConfig,
+    /// The LQR balance controller's design (SPEC §2).
+    pub lqr: LqrConfig,
     /// The success criterion T(s) (SPEC §3).
     pub criterion: Criterion,
     /// The evaluation protocol (SPEC §6).
@@ -54,6 +57,7 @@ impl Config {
     /// Range checks; the message names the key, the value and what was expected.
     pub fn validate(&self) -> Result<(), String> {
         self.env.validate()?;
+        self.lqr.validate().map_err(|e| e.to_string())?;
         self.criterion.validate()?;
         self.eval.validate()?;
         Ok(())

@@ -131,8 +131,8 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
     let report = LqrReport {
         k: lqr.k,
         p: rows(&lqr.p),
-        closed_loop_eigenvalues: lqr.closed_loop_eigenvalues.clone(),
-        open_loop_eigenvalues: lqr.open_loop_eigenvalues.clone(),
+        closed_loop_eigenvalues: lqr.closed_loop_eigenvalues.map(|(re, im)| [re, im]).to_vec(),
+        open_loop_eigenvalues: lqr.open_loop_eigenvalues.map(|(re, im)| [re, im]).to_vec(),
         a: rows(&lqr.a),
         b: lqr.b.iter().copied().collect(),
         spectral_radius_per_substep: lqr.discrete_spectral_radius(&config.env, true),
@@ -159,7 +159,7 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+fn rows(m: &nalgebra::Matrix4<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows())
         .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
         .collect()

@@ -20,7 +20,7 @@ pub fn write_balance_map(dir: &Path, map: &BalanceMap, file_stem: &str) -> Resul
         map.th1.len() * map.th2.len()
     );
     plots::balance_map(
-        &dir.join(file_stem),
+        dir.join(file_stem),
         &map.th1,
         &map.th2,
         &map.balanced,
@@ -74,14 +74,16 @@ pub fn write_trajectory(dir: &Path, rec: &TrajectoryRecord) -> Result<()> {
         .any(|&b| b)
         .then_some((rec.trace.time.as_slice(), rec.trace.torques.as_slice()));
     plots::trajectory(
-        &dir.join("trajectory"),
-        &rec.trace.time,
-        &th1,
-        &th2,
-        &t_step,
-        &rec.episode.torques,
-        &rec.episode.balance_on,
+        dir.join("trajectory"),
+        &plots::TrajectorySeries {
+            t_sub: &rec.trace.time,
+            th1: &th1,
+            th2: &th2,
+            t_step: &t_step,
+            torque: &rec.episode.torques,
+            balance_on: &rec.episode.balance_on,
+            torque_sub: substep_torque,
+        },
         &title,
-        substep_torque,
     )
 }
