@@ -12,4 +12,5 @@
 
 pub mod control;
 pub mod env;
+pub mod report;
 pub mod rng;

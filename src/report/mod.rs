@@ -1,0 +1,15 @@
+//! Pictures of the results (SPEC §6), as PNG (for a quick look, READMEs) and SVG (for the paper).
+//!
+//! - [`plots`]: the figures: [`balance_map`], [`heatmap`] (gate maps), [`trajectory`],
+//!   [`learning_curves`] and [`line_plot`].
+//! - [`curves`]: [`aggregate_runs`], which turns per-seed episode returns into the smoothed
+//!   mean with the best and worst seed that a learning curve shows.
+//! - `canvas` (private): the embedded font, colours, ranges and tick labels shared by all
+//!   figures, and the one place that writes files.
+
+mod canvas;
+pub mod curves;
+pub mod plots;
+
+pub use curves::{CurveSeries, aggregate_runs};
+pub use plots::{TrajectorySeries, balance_map, heatmap, learning_curves, line_plot, trajectory};

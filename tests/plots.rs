@@ -1,0 +1,718 @@
+//! The figures of SPEC §6 on hand-made data: each writes a decodable PNG and an SVG with its
+//! title, the balance map shows both of its colours, the learning-curve aggregation matches
+//! hand-computed numbers, and bad input is an error naming the path, never a panic.
+//!
+//! Set `SSAC_KEEP_PLOTS=<dir>` to write the pictures there instead of a temporary directory,
+//! to look at them.
+
+use std::f64::consts::PI;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use ssac::report::{
+    CurveSeries, TrajectorySeries, aggregate_runs, balance_map, heatmap, learning_curves,
+    line_plot, trajectory,
+};
+
+/// A directory for the pictures: `$SSAC_KEEP_PLOTS/<test>` if set, else a fresh temporary one
+/// (the guard removes it when dropped).
+fn out_dir(test: &str) -> (Option<tempfile::TempDir>, PathBuf) {
+    match std::env::var_os("SSAC_KEEP_PLOTS") {
+        Some(dir) => {
+            let dir = PathBuf::from(dir).join(test);
+            fs::create_dir_all(&dir).expect("create SSAC_KEEP_PLOTS directory");
+            (None, dir)
+        }
+        None => {
+            let tmp = tempfile::tempdir().expect("create temporary directory");
+            let dir = tmp.path().to_path_buf();
+            (Some(tmp), dir)
+        }
+    }
+}
+
+fn path_with(stem: &Path, ext: &str) -> PathBuf {
+    PathBuf::from(format!("{}.{ext}", stem.display()))
+}
+
+/// Checks the PNG signature, a non-trivial size, and that it decodes; returns the pixels.
+fn read_png(stem: &Path, size: (u32, u32)) -> image::RgbImage {
+    let path = path_with(stem, "png");
+    let bytes = fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", path.display());
+    assert!(
+        bytes.len() > 5_000,
+        "{}: only {} bytes",
+        path.display(),
+        bytes.len()
+    );
+    let img = image::load_from_memory(&bytes)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    assert_eq!(img.dimensions(), size, "{}", path.display());
+    img
+}
+
+/// Checks the SVG is an SVG and contains every one of `texts`; returns it.
+fn read_svg(stem: &Path, texts: &[&str]) -> String {
+    let path = path_with(stem, "svg");
+    let svg = fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(svg.contains("<svg"), "{} is not an SVG", path.display());
+    for text in texts {
+        assert!(svg.contains(text), "{} lacks {text:?}", path.display());
+    }
+    svg
+}
+
+/// The directory holds exactly `<stem>.png` and `<stem>.svg`, for each stem given.
+fn assert_only_files(dir: &Path, stems: &[&str]) {
+    let mut found: Vec<String> = fs::read_dir(dir)
+        .expect("read output directory")
+        .map(|e| {
+            e.expect("directory entry")
+                .file_name()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    found.sort();
+    let mut want: Vec<String> = stems
+        .iter()
+        .flat_map(|s| [format!("{s}.png"), format!("{s}.svg")])
+        .collect();
+    want.sort();
+    assert_eq!(found, want);
+}
+
+fn count_pixels(img: &image::RgbImage, pred: impl Fn([u8; 3]) -> bool) -> usize {
+    img.pixels().filter(|p| pred(p.0)).count()
+}
+
+fn is_red(p: [u8; 3]) -> bool {
+    p[0] > 200 && p[1] < 60 && p[2] < 60
+}
+
+fn is_black(p: [u8; 3]) -> bool {
+    p.iter().all(|&c| c < 40)
+}
+
+fn linspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|k| lo + (hi - lo) * k as f64 / (n - 1) as f64)
+        .collect()
+}
+
+/// Error message with its whole context chain.
+fn message(e: anyhow::Error) -> String {
+    format!("{e:#}")
+}
+
+// ---------------------------------------------------------------------------------------------
+// Balance map
+
+#[test]
+fn balance_map_shows_both_colours() {
+    let (_guard, dir) = out_dir("balance_map");
+    let th1 = linspace(0.0, 2.0 * PI, 9);
+    let th2 = linspace(-PI, PI, 7);
+    // Balanced near the upright (th1 = pi/2, th2 = 0) only.
+    let grid = |f: &dyn Fn(f64, f64) -> bool| -> Vec<Vec<bool>> {
+        th1.iter()
+            .map(|&a| th2.iter().map(|&b| f(a, b)).collect())
+            .collect()
+    };
+    let mixed = grid(&|a, b| (a - PI / 2.0).abs() < 1.0 && b.abs() < 1.5);
+    let all = grid(&|_, _| true);
+
+    let stem = dir.join("mixed");
+    let subtitle = "T(s): L2 < 0.1 over the last 10 steps — 14.3% balanced";
+    balance_map(&stem, &th1, &th2, &mixed, "Balance map (test)", subtitle).unwrap();
+    let img = read_png(&stem, (800, 600));
+    // The subtitle's "<" must be escaped, or the SVG is not well-formed.
+    read_svg(
+        &stem,
+        &["Balance map (test)", "L2 &lt; 0.1", "not balanced"],
+    );
+    let red_mixed = count_pixels(&img, is_red);
+    let black_mixed = count_pixels(&img, is_black);
+    assert!(red_mixed > 1_000, "only {red_mixed} red pixels");
+    assert!(black_mixed > 1_000, "only {black_mixed} black pixels");
+
+    let stem = dir.join("all");
+    balance_map(&stem, &th1, &th2, &all, "All balanced", "").unwrap();
+    let img = read_png(&stem, (800, 600));
+    // Only the legend's red dot is left; every cell's black dot is added.
+    let red_all = count_pixels(&img, is_red);
+    assert!(red_all < red_mixed / 4, "{red_all} red vs {red_mixed}");
+    assert!(count_pixels(&img, is_black) > black_mixed);
+
+    assert_only_files(&dir, &["mixed", "all"]);
+}
+
+#[test]
+fn balance_map_full_paper_grid_and_nan() {
+    let (_guard, dir) = out_dir("balance_map_41");
+    let mut th1 = linspace(0.0, 2.0 * PI, 41);
+    let th2 = linspace(-PI, PI, 41);
+    let balanced: Vec<Vec<bool>> = (0..41)
+        .map(|i| (0..41).map(|j| (i * 7 + j * 3) % 5 == 0).collect())
+        .collect();
+    th1[3] = f64::NAN; // one column of markers skipped, not a panic
+    let stem = dir.join("map41");
+    balance_map(
+        &stem,
+        &th1,
+        &th2,
+        &balanced,
+        "Balance map 41x41",
+        "20% balanced",
+    )
+    .unwrap();
+    read_png(&stem, (800, 600));
+    read_svg(&stem, &["Balance map 41x41", "20% balanced"]);
+}
+
+#[test]
+fn balance_map_rejects_bad_input() {
+    let (_guard, dir) = out_dir("balance_map_bad");
+    let stem = dir.join("bad");
+    let e = balance_map(&stem, &[], &[0.0], &[], "t", "s").unwrap_err();
+    let msg = message(e);
+    assert!(msg.contains("th1 is empty"), "{msg}");
+    assert!(msg.contains(&stem.display().to_string()), "{msg}");
+
+    let e = balance_map(&stem, &[0.0, 1.0], &[0.0], &[vec![true]], "t", "s").unwrap_err();
+    assert!(message(e).contains("balanced has 1 rows"));
+    let e = balance_map(&stem, &[0.0], &[0.0, 1.0], &[vec![true]], "t", "s").unwrap_err();
+    assert!(message(e).contains("balanced[0] has 1 entries"));
+    let e = balance_map(&stem, &[f64::NAN], &[0.0], &[vec![true]], "t", "s").unwrap_err();
+    assert!(message(e).contains("th1 has no finite value"));
+    assert_only_files(&dir, &[]);
+}
+
+#[test]
+fn balance_map_single_cell() {
+    let (_guard, dir) = out_dir("balance_map_single");
+    let stem = dir.join("one");
+    balance_map(
+        &stem,
+        &[1.0],
+        &[0.0],
+        &[vec![false]],
+        "One cell",
+        "0% balanced",
+    )
+    .unwrap();
+    read_png(&stem, (800, 600));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Heatmap
+
+#[test]
+fn heatmap_gate_map() {
+    let (_guard, dir) = out_dir("heatmap");
+    let x = linspace(0.0, 2.0 * PI, 41);
+    let y = linspace(-PI, PI, 31);
+    let mut z: Vec<Vec<f64>> = x
+        .iter()
+        .map(|&a| {
+            y.iter()
+                .map(|&b| 1.0 / (1.0 + (4.0 * ((a - PI / 2.0).powi(2) + b * b - 1.0)).exp()))
+                .collect()
+        })
+        .collect();
+    z[0][0] = f64::NAN; // blank cell
+    z[1][0] = 7.0; // clamped to the top colour
+    let stem = dir.join("gate");
+    heatmap(
+        &stem,
+        &x,
+        &y,
+        &z,
+        "Gate output, th1dot = th2dot = 0",
+        "θ1 [rad]",
+        "θ2 [rad]",
+        (0.0, 1.0),
+    )
+    .unwrap();
+    let img = read_png(&stem, (800, 600));
+    read_svg(&stem, &["Gate output, th1dot = th2dot = 0", "θ1 [rad]"]);
+    // Both ends of viridis appear (the cells and the colour bar).
+    let near = |p: [u8; 3], q: [u8; 3]| p.iter().zip(q).all(|(&a, b)| a.abs_diff(b) < 12);
+    assert!(count_pixels(&img, |p| near(p, [0xfd, 0xe7, 0x25])) > 100);
+    assert!(count_pixels(&img, |p| near(p, [0x44, 0x01, 0x54])) > 100);
+    assert_only_files(&dir, &["gate"]);
+}
+
+#[test]
+fn heatmap_rejects_bad_input() {
+    let (_guard, dir) = out_dir("heatmap_bad");
+    let stem = dir.join("bad");
+    let z = vec![vec![0.5; 2]; 2];
+    let e = heatmap(
+        &stem,
+        &[0.0, 1.0],
+        &[0.0, 1.0],
+        &z,
+        "t",
+        "x",
+        "y",
+        (1.0, 1.0),
+    )
+    .unwrap_err();
+    assert!(message(e).contains("zrange"));
+    let e = heatmap(
+        &stem,
+        &[1.0, 0.0],
+        &[0.0, 1.0],
+        &z,
+        "t",
+        "x",
+        "y",
+        (0.0, 1.0),
+    )
+    .unwrap_err();
+    assert!(message(e).contains("strictly increasing"));
+    let e = heatmap(&stem, &[], &[0.0], &[], "t", "x", "y", (0.0, 1.0)).unwrap_err();
+    assert!(message(e).contains("x is empty"));
+    assert_only_files(&dir, &[]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Trajectory
+
+/// A made-up rollout: 50 agent steps of 0.2 s, 20 substeps each; the balance controller takes
+/// over at step 30 and then changes the torque every substep.
+struct Rollout {
+    t_sub: Vec<f64>,
+    th1: Vec<f64>,
+    th2: Vec<f64>,
+    u_sub: Vec<f64>,
+    t_step: Vec<f64>,
+    torque: Vec<f64>,
+    balance_on: Vec<bool>,
+}
+
+fn rollout() -> Rollout {
+    let (steps, sub, dt) = (50usize, 20usize, 0.01);
+    let t_step: Vec<f64> = (0..steps).map(|i| i as f64 * 0.2).collect();
+    let balance_on: Vec<bool> = (0..steps).map(|i| i >= 30).collect();
+    let torque: Vec<f64> = (0..steps)
+        .map(|i| {
+            if i < 30 {
+                25.0 * (i as f64 * 0.9).sin()
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let t_sub: Vec<f64> = (0..steps * sub).map(|k| k as f64 * dt).collect();
+    let th1: Vec<f64> = t_sub
+        .iter()
+        .map(|&t| -PI / 2.0 + PI * (1.0 - (-t / 3.0).exp()))
+        .collect();
+    let th2: Vec<f64> = t_sub
+        .iter()
+        .map(|&t| 2.0 * (2.0 * t).sin() * (-t / 4.0).exp())
+        .collect();
+    let u_sub: Vec<f64> = (0..steps * sub)
+        .map(|k| {
+            let i = k / sub;
+            if i < 30 {
+                torque[i]
+            } else {
+                5.0 * (k as f64 * 0.3).sin() * (-(k as f64) / 300.0).exp()
+            }
+        })
+        .collect();
+    Rollout {
+        t_sub,
+        th1,
+        th2,
+        u_sub,
+        t_step,
+        torque,
+        balance_on,
+    }
+}
+
+#[test]
+fn trajectory_two_panels() {
+    let (_guard, dir) = out_dir("trajectory");
+    let r = rollout();
+    let series = TrajectorySeries {
+        t_sub: &r.t_sub,
+        th1: &r.th1,
+        th2: &r.th2,
+        t_step: &r.t_step,
+        torque: &r.torque,
+        balance_on: &r.balance_on,
+        torque_sub: Some((&r.t_sub, &r.u_sub)),
+    };
+    let stem = dir.join("traj");
+    trajectory(&stem, &series, "SSAC from [-π/2, 0, 0, 0]").unwrap();
+    read_png(&stem, (900, 700));
+    read_svg(
+        &stem,
+        &[
+            "SSAC from [-π/2, 0, 0, 0]",
+            "balance controller in charge",
+            "torque [N·m]",
+            "time [s]",
+            "θ1",
+        ],
+    );
+
+    // Without the substep torque, with NaN here and there, and never balancing.
+    let mut th1 = r.th1.clone();
+    th1[100] = f64::NAN;
+    let mut torque = r.torque.clone();
+    torque[5] = f64::NAN;
+    let off = vec![false; r.t_step.len()];
+    let series = TrajectorySeries {
+        th1: &th1,
+        torque: &torque,
+        balance_on: &off,
+        torque_sub: None,
+        ..series
+    };
+    let stem = dir.join("traj_plain");
+    trajectory(&stem, &series, "Swing-up only").unwrap();
+    read_png(&stem, (900, 700));
+    let svg = read_svg(&stem, &["Swing-up only"]);
+    assert!(!svg.contains("balance controller in charge"));
+    assert_only_files(&dir, &["traj", "traj_plain"]);
+}
+
+#[test]
+fn trajectory_degenerate_and_bad_input() {
+    let (_guard, dir) = out_dir("trajectory_bad");
+    // A single substep and a single agent step: a picture, not a panic.
+    let one = TrajectorySeries {
+        t_sub: &[0.0],
+        th1: &[-PI / 2.0],
+        th2: &[0.0],
+        t_step: &[0.0],
+        torque: &[3.0],
+        balance_on: &[true],
+        torque_sub: None,
+    };
+    let stem = dir.join("one");
+    trajectory(&stem, &one, "One step").unwrap();
+    read_png(&stem, (900, 700));
+
+    let stem = dir.join("bad");
+    let e = trajectory(&stem, &TrajectorySeries { t_sub: &[], ..one }, "t").unwrap_err();
+    assert!(message(e).contains("t_sub is empty"));
+    let e = trajectory(
+        &stem,
+        &TrajectorySeries {
+            th2: &[0.0, 1.0],
+            ..one
+        },
+        "t",
+    )
+    .unwrap_err();
+    assert!(message(e).contains("expected one per substep"));
+    let e = trajectory(
+        &stem,
+        &TrajectorySeries {
+            balance_on: &[],
+            ..one
+        },
+        "t",
+    )
+    .unwrap_err();
+    let msg = message(e);
+    assert!(msg.contains("expected one per agent step"), "{msg}");
+    assert!(msg.contains(&stem.display().to_string()), "{msg}");
+    let e = trajectory(
+        &stem,
+        &TrajectorySeries {
+            torque_sub: Some((&[0.0], &[])),
+            ..one
+        },
+        "t",
+    )
+    .unwrap_err();
+    assert!(message(e).contains("per-substep torque"));
+    assert_only_files(&dir, &["one"]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Learning curves
+
+#[test]
+fn aggregate_runs_matches_hand_computation() {
+    // Seed A: y = 2x, smoothed over 2 points -> [0, 1, 3, 5] at x = 0, 1, 2, 3.
+    // Seed B: constant 1 at x = 0.5 .. 3.5. Common range [0.5, 3], grid 0.5, 1.75, 3.
+    // A there: 0.5, 2.5, 5; B: 1, 1, 1.
+    let runs = vec![
+        (vec![0.0, 1.0, 2.0, 3.0], vec![0.0, 2.0, 4.0, 6.0]),
+        (vec![0.5, 1.5, 2.5, 3.5], vec![1.0, 1.0, 1.0, 1.0]),
+    ];
+    let c = aggregate_runs("SSAC", &runs, 3, 2, 10.0).unwrap();
+    let close = |a: &[f64], b: &[f64]| {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    };
+    assert_eq!(c.label, "SSAC");
+    assert!(close(&c.x, &[10.5, 11.75, 13.0]), "{:?}", c.x);
+    assert!(close(&c.mean, &[0.75, 1.75, 3.0]), "{:?}", c.mean);
+    assert!(close(&c.lo, &[0.5, 1.0, 1.0]), "{:?}", c.lo);
+    assert!(close(&c.hi, &[1.0, 2.5, 5.0]), "{:?}", c.hi);
+
+    // No smoothing, one seed: the seed itself, resampled.
+    let c = aggregate_runs("one", &runs[..1], 4, 0, 0.0).unwrap();
+    assert!(close(&c.mean, &[0.0, 2.0, 4.0, 6.0]), "{:?}", c.mean);
+    assert_eq!(c.lo, c.mean);
+    assert_eq!(c.hi, c.mean);
+
+    // NaN points are dropped before smoothing: A without its NaN equals A at x = 0, 2, 3.
+    let with_nan = vec![(vec![0.0, 1.0, 2.0, 3.0], vec![0.0, f64::NAN, 4.0, 6.0])];
+    let c = aggregate_runs("nan", &with_nan, 4, 1, 0.0).unwrap();
+    assert!(close(&c.mean, &[0.0, 2.0, 4.0, 6.0]), "{:?}", c.mean);
+}
+
+#[test]
+fn aggregate_runs_rejects_bad_input() {
+    let msg = |r: anyhow::Result<CurveSeries>| message(r.unwrap_err());
+    assert!(msg(aggregate_runs("A", &[], 10, 1, 0.0)).contains("no runs"));
+    let runs = vec![(vec![0.0, 1.0], vec![1.0, 2.0])];
+    assert!(msg(aggregate_runs("A", &runs, 0, 1, 0.0)).contains("n_points"));
+    let bad_len = vec![(vec![0.0, 1.0], vec![1.0])];
+    assert!(msg(aggregate_runs("A", &bad_len, 5, 1, 0.0)).contains("run 0 has 2 x values"));
+    let decreasing = vec![(vec![0.0, 2.0, 1.0], vec![1.0, 2.0, 3.0])];
+    assert!(msg(aggregate_runs("A", &decreasing, 5, 1, 0.0)).contains("decreases"));
+    let disjoint = vec![
+        (vec![0.0, 1.0], vec![1.0, 2.0]),
+        (vec![2.0, 3.0], vec![1.0, 2.0]),
+    ];
+    assert!(msg(aggregate_runs("A", &disjoint, 5, 1, 0.0)).contains("share no x range"));
+    let all_nan = vec![(vec![0.0], vec![f64::NAN])];
+    assert!(msg(aggregate_runs("A", &all_nan, 5, 1, 0.0)).contains("no finite points"));
+}
+
+#[test]
+fn learning_curves_bands_and_legend() {
+    let (_guard, dir) = out_dir("learning_curves");
+    // Three algorithms, four seeds each, episodes every 50 environment steps.
+    let algos = ["SSAC", "SAC", "TD3"];
+    let series: Vec<CurveSeries> = algos
+        .iter()
+        .enumerate()
+        .map(|(a, name)| {
+            let runs: Vec<(Vec<f64>, Vec<f64>)> = (0..4)
+                .map(|seed| {
+                    let x: Vec<f64> = (1..=400).map(|k| (k * 50) as f64).collect();
+                    let y = x
+                        .iter()
+                        .enumerate()
+                        .map(|(k, &s)| {
+                            let level = 90.0 - 25.0 * a as f64;
+                            let noise = 8.0 * ((k * (seed + 3) + a * 17) as f64).sin();
+                            level * (1.0 - (-s / 5_000.0).exp()) + noise
+                        })
+                        .collect();
+                    (x, y)
+                })
+                .collect();
+            let shift = if *name == "SSAC" { 2_000.0 } else { 0.0 };
+            aggregate_runs(name, &runs, 200, 20, shift).unwrap()
+        })
+        .collect();
+    let stem = dir.join("curves");
+    learning_curves(
+        &stem,
+        &series,
+        "Learning curves",
+        "environment steps",
+        "episode return",
+    )
+    .unwrap();
+    read_png(&stem, (800, 600));
+    read_svg(
+        &stem,
+        &[
+            "Learning curves",
+            "SSAC",
+            "TD3",
+            "environment steps",
+            "<polygon",
+        ],
+    );
+
+    // One point and NaN in the band: drawn, not a panic.
+    let odd = vec![
+        CurveSeries {
+            label: "single".into(),
+            x: vec![1.0],
+            mean: vec![2.0],
+            lo: vec![1.0],
+            hi: vec![3.0],
+        },
+        CurveSeries {
+            label: "gappy".into(),
+            x: vec![0.0, 1.0, 2.0, 3.0],
+            mean: vec![1.0, f64::NAN, 2.0, 2.5],
+            lo: vec![0.5, 0.5, f64::NAN, 2.0],
+            hi: vec![1.5, 1.5, 2.5, 3.0],
+        },
+    ];
+    let stem = dir.join("odd");
+    learning_curves(&stem, &odd, "Odd curves", "x", "y").unwrap();
+    read_png(&stem, (800, 600));
+    assert_only_files(&dir, &["curves", "odd"]);
+}
+
+#[test]
+fn learning_curves_reject_bad_input() {
+    let (_guard, dir) = out_dir("learning_curves_bad");
+    let stem = dir.join("bad");
+    let e = learning_curves(&stem, &[], "t", "x", "y").unwrap_err();
+    let msg = message(e);
+    assert!(msg.contains("no curves"), "{msg}");
+    assert!(msg.contains(&stem.display().to_string()), "{msg}");
+    let empty = CurveSeries {
+        label: "empty".into(),
+        x: vec![],
+        mean: vec![],
+        lo: vec![],
+        hi: vec![],
+    };
+    let e = learning_curves(&stem, &[empty], "t", "x", "y").unwrap_err();
+    assert!(message(e).contains("has no points"));
+    let ragged = CurveSeries {
+        label: "ragged".into(),
+        x: vec![0.0, 1.0],
+        mean: vec![0.0, 1.0],
+        lo: vec![0.0],
+        hi: vec![0.0, 1.0],
+    };
+    let e = learning_curves(&stem, &[ragged], "t", "x", "y").unwrap_err();
+    assert!(message(e).contains("x, mean, lo and hi"));
+    assert_only_files(&dir, &[]);
+}
+
+#[test]
+fn eight_distinct_colours() {
+    let (_guard, dir) = out_dir("eight_curves");
+    let series: Vec<CurveSeries> = (0..8)
+        .map(|k| {
+            let x = linspace(0.0, 1e6, 50);
+            let mean: Vec<f64> = x.iter().map(|&s| k as f64 * 10.0 + s / 1e5).collect();
+            CurveSeries {
+                label: format!("run {k}"),
+                lo: mean.iter().map(|m| m - 3.0).collect(),
+                hi: mean.iter().map(|m| m + 3.0).collect(),
+                x,
+                mean,
+            }
+        })
+        .collect();
+    let stem = dir.join("eight");
+    learning_curves(
+        &stem,
+        &series,
+        "Eight curves",
+        "environment steps",
+        "return",
+    )
+    .unwrap();
+    let svg = read_svg(&stem, &["run 7"]);
+    // Each series' line has its own stroke colour.
+    let mut strokes: Vec<&str> = svg
+        .match_indices("stroke=\"#")
+        .map(|(i, _)| &svg[i + 8..i + 15])
+        .collect();
+    strokes.sort();
+    strokes.dedup();
+    assert!(strokes.len() >= 8, "{strokes:?}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Line plot
+
+#[test]
+fn line_plot_linear_and_log() {
+    let (_guard, dir) = out_dir("line_plot");
+    let x = linspace(0.0, 2e5, 100);
+    let loss: Vec<f64> = x.iter().map(|&s| 10.0 * (-s / 3e4).exp() + 1e-3).collect();
+    let mut alpha_loss: Vec<f64> = x.iter().map(|&s| 0.5 * (-s / 8e4).exp()).collect();
+    alpha_loss[10] = 0.0; // not placeable on a log axis: skipped
+    alpha_loss[11] = -1.0;
+    alpha_loss[12] = f64::NAN;
+    let series = vec![
+        ("q1 loss".to_string(), x.clone(), loss),
+        ("alpha loss".to_string(), x.clone(), alpha_loss),
+    ];
+    let stem = dir.join("losses_log");
+    line_plot(&stem, &series, "Losses", "environment steps", "loss", true).unwrap();
+    read_png(&stem, (800, 600));
+    read_svg(&stem, &["Losses", "q1 loss", "alpha loss"]);
+
+    let stem = dir.join("losses");
+    line_plot(
+        &stem,
+        &series,
+        "Losses (linear)",
+        "environment steps",
+        "loss",
+        false,
+    )
+    .unwrap();
+    read_png(&stem, (800, 600));
+
+    // A constant series: the axis gets a span of its own.
+    let flat = vec![(
+        "balanced episodes".to_string(),
+        vec![0.0, 1.0, 2.0],
+        vec![3.0; 3],
+    )];
+    let stem = dir.join("flat");
+    line_plot(&stem, &flat, "Balanced episodes", "episode", "count", false).unwrap();
+    read_png(&stem, (800, 600));
+    assert_only_files(&dir, &["losses_log", "losses", "flat"]);
+}
+
+#[test]
+fn line_plot_rejects_bad_input() {
+    let (_guard, dir) = out_dir("line_plot_bad");
+    let stem = dir.join("bad");
+    assert!(
+        message(line_plot(&stem, &[], "t", "x", "y", false).unwrap_err()).contains("no series")
+    );
+    let ragged = vec![("a".to_string(), vec![0.0, 1.0], vec![1.0])];
+    assert!(
+        message(line_plot(&stem, &ragged, "t", "x", "y", false).unwrap_err())
+            .contains("2 x values")
+    );
+    let nonpositive = vec![("a".to_string(), vec![0.0, 1.0], vec![0.0, -1.0])];
+    let msg = message(line_plot(&stem, &nonpositive, "t", "x", "y", true).unwrap_err());
+    assert!(msg.contains("positive"), "{msg}");
+    let all_nan = vec![("a".to_string(), vec![0.0], vec![f64::NAN])];
+    assert!(line_plot(&stem, &all_nan, "t", "x", "y", false).is_err());
+    assert_only_files(&dir, &[]);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Files
+
+#[test]
+fn missing_directory_is_an_error_with_the_path() {
+    let (_guard, dir) = out_dir("missing_dir");
+    let stem = dir.join("no_such_dir").join("map");
+    let e = balance_map(&stem, &[0.0], &[0.0], &[vec![true]], "t", "s").unwrap_err();
+    let msg = message(e);
+    assert!(msg.contains("no_such_dir"), "{msg}");
+    assert!(!dir.join("no_such_dir").exists());
+    assert_only_files(&dir, &[]);
+}
+
+#[test]
+fn stem_keeps_its_dots() {
+    let (_guard, dir) = out_dir("dotted_stem");
+    let stem = dir.join("map.final");
+    balance_map(&stem, &[0.0], &[0.0], &[vec![true]], "t", "s").unwrap();
+    assert_only_files(&dir, &["map.final"]);
+}
