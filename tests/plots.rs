@@ -298,15 +298,7 @@ fn rollout() -> Rollout {
     let (steps, sub, dt) = (50usize, 20usize, 0.01);
     let t_step: Vec<f64> = (0..steps).map(|i| i as f64 * 0.2).collect();
     let balance_on: Vec<bool> = (0..steps).map(|i| i >= 30).collect();
-    let torque: Vec<f64> = (0..steps)
-        .map(|i| {
-            if i < 30 {
-                25.0 * (i as f64 * 0.9).sin()
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let swing: Vec<f64> = (0..steps).map(|i| 25.0 * (i as f64 * 0.9).sin()).collect();
     let t_sub: Vec<f64> = (0..steps * sub).map(|k| k as f64 * dt).collect();
     let th1: Vec<f64> = t_sub
         .iter()
@@ -316,16 +308,19 @@ fn rollout() -> Rollout {
         .iter()
         .map(|&t| 2.0 * (2.0 * t).sin() * (-t / 4.0).exp())
         .collect();
+    // Under the LQR the torque changes every substep; the agent-step torque is its first value.
     let u_sub: Vec<f64> = (0..steps * sub)
         .map(|k| {
             let i = k / sub;
+            let t = k as f64 * dt;
             if i < 30 {
-                torque[i]
+                swing[i]
             } else {
-                5.0 * (k as f64 * 0.3).sin() * (-(k as f64) / 300.0).exp()
+                -12.0 * (9.0 * (t - 6.0)).cos() * (-(t - 6.0) / 0.8).exp()
             }
         })
         .collect();
+    let torque: Vec<f64> = (0..steps).map(|i| u_sub[i * sub]).collect();
     Rollout {
         t_sub,
         th1,
@@ -509,7 +504,7 @@ fn learning_curves_bands_and_legend() {
                         .iter()
                         .enumerate()
                         .map(|(k, &s)| {
-                            let level = 90.0 - 25.0 * a as f64;
+                            let level = (90.0 - 25.0 * a as f64) * (0.9 + 0.07 * seed as f64);
                             let noise = 8.0 * ((k * (seed + 3) + a * 17) as f64).sin();
                             level * (1.0 - (-s / 5_000.0).exp()) + noise
                         })

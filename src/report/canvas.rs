@@ -24,7 +24,7 @@ const FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 pub(crate) const TITLE_PX: f64 = 24.0;
 pub(crate) const SUBTITLE_PX: f64 = 16.0;
 pub(crate) const AXIS_DESC_PX: f64 = 18.0;
-pub(crate) const TICK_PX: f64 = 14.0;
+pub(crate) const TICK_PX: f64 = 15.0;
 pub(crate) const LEGEND_PX: f64 = 15.0;
 
 /// Registers the embedded font with plotters, once per process.
@@ -228,10 +228,17 @@ pub(crate) fn padded_log((lo, hi): (f64, f64)) -> (f64, f64) {
     }
 }
 
-/// Tick label with at most 4 significant digits: "0.25", "12.5", "1000", and "2e6" / "1.5e-4"
-/// outside [1e-3, 1e5), where environment-step counts would otherwise crowd the x axis.
-pub(crate) fn tick_label(v: &f64) -> String {
-    let v = *v;
+/// Whether an axis over `range` labels its ticks in scientific notation: when its largest
+/// magnitude is at least 1e5 or below 1e-3, where plain numbers ("1500000", "0.00025") crowd
+/// the axis. Decided per axis, not per tick, so "80000" never stands next to "1e5".
+pub(crate) fn scientific_axis(range: std::ops::Range<f64>) -> bool {
+    let m = range.start.abs().max(range.end.abs());
+    m.is_finite() && m > 0.0 && !(1e-3..1e5).contains(&m)
+}
+
+/// Tick label with at most 4 significant digits: "0.25", "12.5", "1000", or with
+/// `scientific` "2e6", "1.5e-4" ("0" stays "0").
+pub(crate) fn tick_label(v: f64, scientific: bool) -> String {
     let a = v.abs();
     if a == 0.0 || !v.is_finite() {
         return if v.is_finite() {
@@ -240,7 +247,7 @@ pub(crate) fn tick_label(v: &f64) -> String {
             format!("{v}")
         };
     }
-    if !(1e-3..1e5).contains(&a) {
+    if scientific {
         let s = format!("{v:.3e}");
         return match s.split_once('e') {
             Some((mantissa, exp)) => format!("{}e{exp}", trim_zeros(mantissa)),
@@ -285,7 +292,7 @@ mod tests {
 
     #[test]
     fn tick_labels_are_short() {
-        let cases = [
+        let plain = [
             (0.0, "0"),
             (-0.0, "0"),
             (0.25, "0.25"),
@@ -294,14 +301,25 @@ mod tests {
             (-3.0, "-3"),
             (1000.0, "1000"),
             (25000.0, "25000"),
+        ];
+        for (v, want) in plain {
+            assert_eq!(tick_label(v, false), want, "tick_label({v})");
+        }
+        let scientific = [
+            (0.0, "0"),
             (2e6, "2e6"),
             (1.5e6, "1.5e6"),
+            (80000.0, "8e4"),
             (600000.0000001, "6e5"),
             (1.5e-4, "1.5e-4"),
         ];
-        for (v, want) in cases {
-            assert_eq!(tick_label(&v), want, "tick_label({v})");
+        for (v, want) in scientific {
+            assert_eq!(tick_label(v, true), want, "tick_label({v}, sci)");
         }
+        assert!(scientific_axis(0.0..2e5));
+        assert!(scientific_axis(1e-5..1e-4));
+        assert!(!scientific_axis(-10.0..99_999.0));
+        assert!(!scientific_axis(0.0..0.0));
     }
 
     #[test]

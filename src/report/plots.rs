@@ -19,7 +19,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::canvas::{
     AXIS_DESC_PX, BALANCE_SHADE, Figure, LEGEND_PX, TICK_PX, finite_bounds, finite_segments, font,
-    header, padded, padded_log, render, series_colour, tick_label, viridis,
+    header, padded, padded_log, render, scientific_axis, series_colour, tick_label, viridis,
 };
 use super::curves::CurveSeries;
 
@@ -28,7 +28,6 @@ const TRAJECTORY_SIZE: (u32, u32) = (900, 700);
 const CURVE_SIZE: (u32, u32) = (800, 600);
 
 const GRID_LINE: RGBColor = RGBColor(225, 225, 225);
-const LIGHT_GRID_LINE: RGBColor = RGBColor(242, 242, 242);
 
 /// A 2-D chart with plain `f64` axes, the coordinate system of most figures here.
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
@@ -121,7 +120,7 @@ impl Figure for BalanceMap<'_> {
         // Markers a little smaller than a cell, so neighbours never merge into a blob.
         let (w, h) = chart.plotting_area().dim_in_pixel();
         let cell_px = (w as f64 / self.th1.len() as f64).min(h as f64 / self.th2.len() as f64);
-        let radius = (0.36 * cell_px).clamp(1.5, 8.0);
+        let radius = (0.33 * cell_px).clamp(1.5, 8.0);
         let cells = || {
             self.th1.iter().enumerate().flat_map(move |(i, &x)| {
                 self.th2
@@ -222,7 +221,7 @@ fn angle_label(v: &f64) -> String {
     let halves = v / FRAC_PI_2;
     let k = halves.round();
     if (halves - k).abs() > 1e-9 || k.abs() > 1e6 {
-        return tick_label(v);
+        return tick_label(*v, false);
     }
     let k = k as i64;
     let sign = if k < 0 { "−" } else { "" };
@@ -383,13 +382,14 @@ impl Figure for Heatmap<'_> {
             .x_label_area_size(bottom)
             .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, y0..y1)?;
+        let (x_sci, y_sci) = (scientific_axis(x0..x1), scientific_axis(y0..y1));
         chart
             .configure_mesh()
             .disable_mesh()
             .x_desc(xlabel)
             .y_desc(ylabel)
-            .x_label_formatter(&tick_label)
-            .y_label_formatter(&tick_label)
+            .x_label_formatter(&|v| tick_label(*v, x_sci))
+            .y_label_formatter(&|v| tick_label(*v, y_sci))
             .label_style(font(TICK_PX))
             .axis_desc_style(font(AXIS_DESC_PX))
             .draw()?;
@@ -416,7 +416,7 @@ impl Figure for Heatmap<'_> {
             .configure_mesh()
             .disable_mesh()
             .disable_x_axis()
-            .y_label_formatter(&tick_label)
+            .y_label_formatter(&|v| tick_label(*v, scientific_axis(lo..hi)))
             .label_style(font(TICK_PX))
             .draw()?;
         let steps = 200;
@@ -614,22 +614,15 @@ impl Figure for TrajectoryFigure<'_> {
         if let Some((t, u)) = self.s.torque_sub {
             let colour = series_colour(1);
             let segments = finite_segments(t.iter().copied().zip(u.iter().copied()));
-            chart
-                .draw_series(segments.into_iter().map(|s| PathElement::new(s, colour)))?
-                .label("torque per substep")
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+            draw_curve(&mut chart, segments, colour.into(), "torque per substep")?;
         }
-        let colour = series_colour(0);
-        chart
-            .draw_series(
-                self.torque_steps()
-                    .into_iter()
-                    .map(|s| PathElement::new(s, colour.stroke_width(2))),
-            )?
-            .label("torque per agent step")
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        let style = series_colour(0).stroke_width(2);
+        draw_curve(
+            &mut chart,
+            self.torque_steps(),
+            style,
+            "torque per agent step",
+        )?;
         legend(&mut chart, SeriesLabelPosition::UpperRight)?;
 
         // Bottom: angles.
@@ -646,20 +639,12 @@ impl Figure for TrajectoryFigure<'_> {
             .into_iter()
             .enumerate()
         {
-            let colour = series_colour(k);
             let points = self.s.t_sub.iter().copied().zip(values.iter().copied());
-            chart
-                .draw_series(
-                    finite_segments(points)
-                        .into_iter()
-                        .map(|s| PathElement::new(s, colour.stroke_width(2))),
-                )?
-                .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+            let style = series_colour(k).stroke_width(2);
+            draw_curve(&mut chart, finite_segments(points), style, name)?;
         }
-        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        // When balanced, th1 sits near pi/2 (top) and th2 near 0: the lower right is free.
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
 }
@@ -786,17 +771,8 @@ impl Figure for LearningCurves<'_> {
             }))?;
         }
         for (k, s) in self.series.iter().enumerate() {
-            let colour = series_colour(k);
             let line = finite_segments(s.x.iter().copied().zip(s.mean.iter().copied()));
-            chart
-                .draw_series(
-                    line.into_iter()
-                        .map(|l| PathElement::new(l, colour.stroke_width(2))),
-                )?
-                .label(s.label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+            draw_curve(&mut chart, line, series_colour(k).stroke_width(2), &s.label)?;
         }
         legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
@@ -892,7 +868,6 @@ impl<'a> LinePlot<'a> {
             .build_cartesian_2d(self.x_range.0..self.x_range.1, y_axis)?;
         configure(&mut chart, xlabel, ylabel)?;
         for (k, (label, x, y)) in self.series.iter().enumerate() {
-            let colour = series_colour(k);
             let log_y = self.log_y;
             let points = x.iter().zip(y).map(|(&x, &y)| {
                 if log_y && y <= 0.0 {
@@ -901,16 +876,8 @@ impl<'a> LinePlot<'a> {
                     (x, y)
                 }
             });
-            chart
-                .draw_series(
-                    finite_segments(points)
-                        .into_iter()
-                        .map(|s| PathElement::new(s, colour.stroke_width(2))),
-                )?
-                .label(label.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-                });
+            let style = series_colour(k).stroke_width(2);
+            draw_curve(&mut chart, finite_segments(points), style, label)?;
         }
         legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         Ok(())
@@ -952,17 +919,49 @@ where
     DB::ErrorType: 'static,
     Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
 {
+    let x_sci = scientific_axis(chart.x_range());
+    let y_sci = scientific_axis(chart.y_range());
     chart
         .configure_mesh()
         .x_desc(xlabel)
         .y_desc(ylabel)
-        .x_label_formatter(&tick_label)
-        .y_label_formatter(&tick_label)
+        .x_label_formatter(&|v| tick_label(*v, x_sci))
+        .y_label_formatter(&|v| tick_label(*v, y_sci))
         .label_style(font(TICK_PX))
         .axis_desc_style(font(AXIS_DESC_PX))
         .bold_line_style(GRID_LINE)
-        .light_line_style(LIGHT_GRID_LINE)
+        // No minor grid: at plotters' default of 10 per tick it buries thin curves.
+        .max_light_lines(1)
         .draw()?;
+    Ok(())
+}
+
+/// Draws a curve given as pieces between NaNs (see [`finite_segments`]) with a legend entry.
+/// A piece of a single point (or of one point repeated) is drawn as a dot: a lone finite value
+/// between NaNs, or a run of one episode, would otherwise be invisible.
+fn draw_curve<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    segments: Vec<Vec<(f64, f64)>>,
+    style: ShapeStyle,
+    label: &str,
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    let (lines, dots): (Vec<_>, Vec<_>) = segments
+        .into_iter()
+        .partition(|s| s.iter().any(|p| *p != s[0]));
+    chart
+        .draw_series(lines.into_iter().map(|s| PathElement::new(s, style)))?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    let radius = style.stroke_width + 2;
+    chart.draw_series(
+        dots.into_iter()
+            .map(|s| Circle::new(s[0], radius, style.color.filled())),
+    )?;
     Ok(())
 }
 
@@ -1011,7 +1010,9 @@ mod tests {
 
     #[test]
     fn angle_ticks_on_the_balance_map_grid() {
-        let x = cell_range(&[0.0, PI, 2.0 * PI]).unwrap();
+        // SPEC §6: th1 in linspace(0, 2pi, 41); the half-cell margin adds no tick.
+        let th1: Vec<f64> = (0..41).map(|k| 2.0 * PI * k as f64 / 40.0).collect();
+        let x = cell_range(&th1).unwrap();
         assert_eq!(angle_ticks(x), vec![0.0, FRAC_PI_2, PI, 1.5 * PI, 2.0 * PI]);
         // Too narrow for two multiples of pi/2: plain ticks inside the range.
         let t = angle_ticks((0.1, 0.2));
