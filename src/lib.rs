@@ -10,10 +10,11 @@
 //! - [`report`]: pictures (PNG and SVG) and tables.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC) and validation.
 
+pub mod cli;
 pub mod config;
 pub mod control;
 pub mod env;
 pub mod eval;
 pub mod io;
+pub mod report;
 pub mod rng;
-pub mod cli;

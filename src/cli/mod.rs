@@ -131,7 +131,10 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
     let report = LqrReport {
         k: lqr.k,
         p: rows(&lqr.p),
-        closed_loop_eigenvalues: lqr.closed_loop_eigenvalues.map(|(re, im)| [re, im]).to_vec(),
+        closed_loop_eigenvalues: lqr
+            .closed_loop_eigenvalues
+            .map(|(re, im)| [re, im])
+            .to_vec(),
         open_loop_eigenvalues: lqr.open_loop_eigenvalues.map(|(re, im)| [re, im]).to_vec(),
         a: rows(&lqr.a),
         b: lqr.b.iter().copied().collect(),
@@ -142,7 +145,10 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!("LQR about the goal {:?}, u = -K (obs - goal)", config.lqr.goal);
+    println!(
+        "LQR about the goal {:?}, u = -K (obs - goal)",
+        config.lqr.goal
+    );
     println!("K = [{}]", fmt_row(&report.k));
     println!("P =");
     for row in &report.p {
@@ -180,7 +186,7 @@ fn parse_init(text: &str) -> Result<[f64; 4]> {
             parts.len()
         );
     }
-    let mut s = [0.0; 4];
+    let mut s = [0.0f64; 4];
     for (i, p) in parts.iter().enumerate() {
         s[i] = p
             .parse()
@@ -213,20 +219,21 @@ struct SimulateReport {
 
 fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
     let init = parse_init(&args.init)?;
-    let (mut policy, default_steps): (Box<dyn Policy>, usize) = match (&args.torques, args.controller)
-    {
-        (Some(path), _) => {
-            let torques: Vec<f64> = read_json(path)
-                .with_context(|| format!("{}: expected a JSON array of numbers", path.display()))?;
-            if let Some(i) = torques.iter().position(|t| !t.is_finite()) {
-                bail!("{}: torque {i} is not finite", path.display());
+    let (mut policy, default_steps): (Box<dyn Policy>, usize) =
+        match (&args.torques, args.controller) {
+            (Some(path), _) => {
+                let torques: Vec<f64> = read_json(path).with_context(|| {
+                    format!("{}: expected a JSON array of numbers", path.display())
+                })?;
+                if let Some(i) = torques.iter().position(|t| !t.is_finite()) {
+                    bail!("{}: torque {i} is not finite", path.display());
+                }
+                let n = torques.len();
+                (Box::new(TorqueSequence::new(torques)), n)
             }
-            let n = torques.len();
-            (Box::new(TorqueSequence::new(torques)), n)
-        }
-        (None, Some(kind)) => (kind.build(config)?, config.env.episode_steps),
-        (None, None) => bail!("give --torques FILE.json or --controller"),
-    };
+            (None, Some(kind)) => (kind.build(config)?, config.env.episode_steps),
+            (None, None) => bail!("give --torques FILE.json or --controller"),
+        };
     let steps = args.steps.unwrap_or(default_steps);
     if steps == 0 {
         bail!("--steps 0: expected at least one agent step");
@@ -265,7 +272,11 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
             o[3],
             e.torques[k],
             e.rewards[k],
-            if e.balance_on[k] { "balance" } else { "swing-up" }
+            if e.balance_on[k] {
+                "balance"
+            } else {
+                "swing-up"
+            }
         );
     }
     println!(
@@ -286,7 +297,12 @@ fn prepare_out(config: &Config, out: &Path) -> Result<()> {
 fn balance_map(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
     prepare_out(config, out)?;
     let mut policy = kind.build(config)?;
-    let map = eval::balance_map(policy.as_mut(), &config.env, &config.eval, &config.criterion);
+    let map = eval::balance_map(
+        policy.as_mut(),
+        &config.env,
+        &config.eval,
+        &config.criterion,
+    );
     eval::write::write_balance_map(out, &map, "balance_map")?;
     println!(
         "{}: {:.1}% of the {}x{} balance map balanced ({}); wrote {}",
@@ -303,7 +319,12 @@ fn balance_map(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> 
 fn trajectory(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
     prepare_out(config, out)?;
     let mut policy = kind.build(config)?;
-    let rec = eval::trajectory(policy.as_mut(), &config.env, &config.eval, &config.criterion);
+    let rec = eval::trajectory(
+        policy.as_mut(),
+        &config.env,
+        &config.eval,
+        &config.criterion,
+    );
     eval::write::write_trajectory(out, &rec)?;
     println!(
         "{}: return {:.3}, balanced: {}; wrote {}",

@@ -5,6 +5,7 @@
 pub mod criterion;
 pub mod policy;
 pub mod rollout;
+pub mod write;
 
 use std::f64::consts::PI;
 
