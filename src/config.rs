@@ -65,7 +65,7 @@ impl Config {
 
     /// The resolved configuration as TOML (written into every output directory).
     pub fn to_toml(&self) -> Result<String> {
-        toml::to_string_pretty(self).context("serialising the configuration")
+        toml::to_string(self).context("serialising the configuration")
     }
 
     /// Writes the resolved configuration to `dir/config.toml`.
@@ -154,5 +154,16 @@ mod tests {
         let text = c.to_toml().expect("serialises");
         let back: Config = toml::from_str(&text).expect("parses back");
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn paper_toml_is_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml");
+        let c = Config::load(Some(&path), &[]).expect("configs/paper.toml loads");
+        assert_eq!(
+            c,
+            Config::default(),
+            "configs/paper.toml must list SPEC's defaults"
+        );
     }
 }

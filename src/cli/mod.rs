@@ -258,8 +258,8 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "{:>4} {:>10} {:>10} {:>10} {:>10} {:>9} {:>8} {}",
-        "step", "th1", "th2", "th1dot", "th2dot", "torque", "reward", "controller"
+        "{:>4} {:>10} {:>10} {:>10} {:>10} {:>9} {:>8} controller",
+        "step", "th1", "th2", "th1dot", "th2dot", "torque", "reward"
     );
     for k in 0..e.rewards.len() {
         let o = e.observations[k];
