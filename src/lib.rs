@@ -12,4 +12,5 @@
 
 pub mod control;
 pub mod env;
+pub mod nn;
 pub mod rng;
