@@ -67,7 +67,7 @@ impl<T: Real> SquashedGaussian<T> {
     pub fn forward(&mut self, head: &[T], eps: &[T]) -> (&[T], &[T]) {
         let d = self.action_dim;
         assert!(
-            head.len() % (2 * d) == 0,
+            head.len().is_multiple_of(2 * d),
             "head has {} values, not rows of {}",
             head.len(),
             2 * d
@@ -188,6 +188,9 @@ pub struct DiagGaussian {
     pub action_dim: usize,
 }
 
+// The per-dimension formulas read over four or five parallel slices (row b, dimension i);
+// indices say that more plainly than nested zips.
+#[allow(clippy::needless_range_loop)]
 impl DiagGaussian {
     pub fn new(action_dim: usize) -> Self {
         Self { action_dim }
@@ -196,7 +199,10 @@ impl DiagGaussian {
     fn rows<T: Real>(&self, mean: &[T], log_std: &[T]) -> usize {
         let d = self.action_dim;
         assert_eq!(log_std.len(), d, "log_std must have action_dim values");
-        assert!(mean.len() % d == 0, "mean is not rows of action_dim");
+        assert!(
+            mean.len().is_multiple_of(d),
+            "mean is not rows of action_dim"
+        );
         mean.len() / d
     }
 

@@ -76,6 +76,11 @@ fn gemm_into<T: Real>(
 }
 
 /// `y[b, j] = bias[j] + sum_k x[b, k] w[j, k]` for `b < batch`: the forward of `Linear`.
+///
+/// Batch 1 (policy inference) goes through gemm too: gemm switches to its own matrix-vector
+/// kernel there, and a hand-written dot-product path (16 SIMD accumulators per output row of
+/// `W`) measured slower, 383 ns against gemm's 276 ns for the 4-32-32-32-2 policy, because
+/// every output then ends in a horizontal reduction.
 pub(crate) fn linear_forward<T: Real>(
     x: &[T],
     w: &[T],
@@ -83,25 +88,14 @@ pub(crate) fn linear_forward<T: Real>(
     (batch, n_in, n_out): (usize, usize, usize),
     y: &mut [T],
 ) {
-    if batch == 1 {
-        // Policy inference runs at batch 1, once per environment step. There gemm's dispatch
-        // and packing cost more than the arithmetic (4-32-32-32-2 is ~2k multiply-adds), so
-        // each output is a plain dot product with the contiguous row `w[j, :]`
-        // (benches/nn.rs, "policy forward batch 1": hand path vs gemm).
-        for ((y_j, w_j), &b_j) in y[..n_out].iter_mut().zip(w.chunks_exact(n_in)).zip(bias) {
-            *y_j = b_j + dot(w_j, &x[..n_in]);
-        }
-        return;
-    }
     for y_b in y[..batch * n_out].chunks_exact_mut(n_out) {
         y_b.copy_from_slice(&bias[..n_out]);
     }
     gemm_into((batch, n_out, n_in), y, true, x, (n_in, 1), w, (1, n_in));
 }
 
-/// The batched product `x W^T` through gemm, without bias and without the batch-1 shortcut:
-/// `y[b, j] (+)= sum_k x[b, k] w[j, k]`. Also used by the JVP (`W dh`) and by the benchmark
-/// that compares the batch-1 path with gemm.
+/// The product `x W^T` without bias: `y[b, j] (+)= sum_k x[b, k] w[j, k]` (the JVP's `W dh`,
+/// and the sgemm benchmark).
 pub fn matmul_xwt<T: Real>(
     x: &[T],
     w: &[T],
@@ -166,34 +160,4 @@ pub(crate) fn linear_backward_params<T: Real>(
             *g += d;
         }
     }
-}
-
-/// `sum_i a[i] b[i]` with 16 independent accumulators, so that the compiler can keep them in
-/// SIMD lanes (float addition is not associative, so it will not split one accumulator itself).
-#[inline]
-pub(crate) fn dot<T: Real>(a: &[T], b: &[T]) -> T {
-    const LANES: usize = 16;
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [T::ZERO; LANES];
-    let mut a_chunks = a.chunks_exact(LANES);
-    let mut b_chunks = b.chunks_exact(LANES);
-    for (ca, cb) in (&mut a_chunks).zip(&mut b_chunks) {
-        for l in 0..LANES {
-            acc[l] = ca[l].mul_add(cb[l], acc[l]);
-        }
-    }
-    let mut tail = T::ZERO;
-    for (&x, &y) in a_chunks.remainder().iter().zip(b_chunks.remainder()) {
-        tail = x.mul_add(y, tail);
-    }
-    // Pairwise reduction of the lanes.
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for l in 0..width {
-            acc[l] = acc[l] + acc[l + width];
-        }
-    }
-    acc[0] + tail
 }

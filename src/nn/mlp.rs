@@ -259,7 +259,7 @@ impl<T: Real> Mlp<T> {
             "workspace built for another architecture"
         );
         assert!(
-            len % row_len == 0,
+            len.is_multiple_of(row_len),
             "{len} values are not whole rows of {row_len}"
         );
         let batch = len / row_len;
