@@ -11,12 +11,13 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::algo::sac::SacConfig;
 use crate::control::LqrConfig;
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
 
 /// Everything a command may need. Each section is documented field by field in its own type.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// The acrobot (SPEC §1).
@@ -27,6 +28,26 @@ pub struct Config {
     pub criterion: Criterion,
     /// The evaluation protocol (SPEC §6).
     pub eval: EvalConfig,
+    /// `--algo sac`: Table I's SAC, Stable-Baselines 2 with the authors' zoo entry (SPEC §5).
+    pub sac: SacConfig,
+    /// `--algo sac-paper`: the SAC inside SSAC without gate and LQR (SPEC §4), an ablation.
+    pub sac_paper: SacConfig,
+    /// `--algo sac --env pendulum`: rl-baselines3-zoo's Pendulum-v1 SAC (SPEC §5).
+    pub sac_pendulum: SacConfig,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            env: AcrobotConfig::default(),
+            lqr: LqrConfig::default(),
+            criterion: Criterion::default(),
+            eval: EvalConfig::default(),
+            sac: SacConfig::table1(),
+            sac_paper: SacConfig::paper(),
+            sac_pendulum: SacConfig::pendulum(),
+        }
+    }
 }
 
 impl Config {
@@ -45,6 +66,15 @@ impl Config {
         for o in overrides {
             apply_override(&mut table, o)?;
         }
+        // Merge onto the full defaults rather than relying on serde's per-struct defaults: the
+        // presets share a type (`[sac]` and `[sac_paper]` are both `SacConfig`) but not their
+        // defaults, and a partial section must keep its own preset's values.
+        let mut merged = match toml::Value::try_from(Config::default()) {
+            Ok(toml::Value::Table(t)) => t,
+            _ => bail!("the default configuration does not serialise to a TOML table"),
+        };
+        merge(&mut merged, table);
+        let table = merged;
         // serde_path_to_error names the offending key ("env.max_torque: invalid type ...").
         let config: Config = serde_path_to_error::deserialize(toml::Value::Table(table))
             .map_err(|e| anyhow::anyhow!("{origin}: {}: {}", e.path(), e.inner().message()))?;
@@ -60,6 +90,9 @@ impl Config {
         self.lqr.validate().map_err(|e| e.to_string())?;
         self.criterion.validate()?;
         self.eval.validate()?;
+        self.sac.validate("sac")?;
+        self.sac_paper.validate("sac_paper")?;
+        self.sac_pendulum.validate("sac_pendulum")?;
         Ok(())
     }
 
@@ -71,6 +104,18 @@ impl Config {
     /// Writes the resolved configuration to `dir/config.toml`.
     pub fn write_to(&self, dir: &Path) -> Result<()> {
         crate::io::write_atomic(&dir.join("config.toml"), self.to_toml()?.as_bytes())
+    }
+}
+
+/// Deep-merges `over` onto `base`: tables merge key by key, anything else replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
     }
 }
 
@@ -154,6 +199,18 @@ mod tests {
         let text = c.to_toml().expect("serialises");
         let back: Config = toml::from_str(&text).expect("parses back");
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn a_partial_preset_section_keeps_its_own_defaults() {
+        let c = Config::load(None, &["sac_paper.gamma=0.99".into()]).expect("loads");
+        assert_eq!(c.sac_paper.gamma, 0.99);
+        assert_eq!(
+            c.sac_paper.lr,
+            SacConfig::paper().lr,
+            "not the [sac] default"
+        );
+        assert_eq!(c.sac, SacConfig::table1());
     }
 
     #[test]

@@ -10,11 +10,13 @@
 //! - [`report`]: pictures (PNG and SVG) and tables.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC) and validation.
 
+pub mod algo;
 pub mod cli;
 pub mod config;
 pub mod control;
 pub mod env;
 pub mod eval;
 pub mod io;
+pub mod nn;
 pub mod report;
 pub mod rng;

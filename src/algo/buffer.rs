@@ -92,7 +92,10 @@ impl Batch {
 
 impl ReplayBuffer {
     pub fn new(obs_dim: usize, act_dim: usize, capacity: usize) -> Self {
-        assert!(capacity > 0, "a replay buffer needs room for one transition");
+        assert!(
+            capacity > 0,
+            "a replay buffer needs room for one transition"
+        );
         Self {
             capacity,
             obs_dim,
@@ -145,7 +148,11 @@ impl ReplayBuffer {
     /// `out`, which must have room for them.
     pub fn sample_into(&self, rng: &mut Rng, n: usize, out: &mut Batch) {
         assert!(!self.is_empty(), "sampling an empty replay buffer");
-        assert!(n <= out.capacity(), "the batch has room for {}", out.capacity());
+        assert!(
+            n <= out.capacity(),
+            "the batch has room for {}",
+            out.capacity()
+        );
         let (o, a) = (self.obs_dim, self.act_dim);
         for k in 0..n {
             let i = rng.random_range(0..self.len);
@@ -162,9 +169,17 @@ impl ReplayBuffer {
     pub fn save_to(&self, store: &mut TensorStore, prefix: &str) {
         let (o, a, n) = (self.obs_dim, self.act_dim, self.len);
         store.insert(&format!("{prefix}.obs"), &[n, o], &self.obs[..n * o]);
-        store.insert(&format!("{prefix}.actions"), &[n, a], &self.actions[..n * a]);
+        store.insert(
+            &format!("{prefix}.actions"),
+            &[n, a],
+            &self.actions[..n * a],
+        );
         store.insert(&format!("{prefix}.rewards"), &[n], &self.rewards[..n]);
-        store.insert(&format!("{prefix}.next_obs"), &[n, o], &self.next_obs[..n * o]);
+        store.insert(
+            &format!("{prefix}.next_obs"),
+            &[n, o],
+            &self.next_obs[..n * o],
+        );
         store.insert(&format!("{prefix}.terminated"), &[n], &self.terminated[..n]);
         store.insert(&format!("{prefix}.truncated"), &[n], &self.truncated[..n]);
         let meta = [self.capacity as u64, self.pos as u64, self.len as u64];
@@ -187,9 +202,21 @@ impl ReplayBuffer {
             ));
         }
         let (o, a) = (self.obs_dim, self.act_dim);
-        store.read_into(&format!("{prefix}.obs"), &[len, o], &mut self.obs[..len * o])?;
-        store.read_into(&format!("{prefix}.actions"), &[len, a], &mut self.actions[..len * a])?;
-        store.read_into(&format!("{prefix}.rewards"), &[len], &mut self.rewards[..len])?;
+        store.read_into(
+            &format!("{prefix}.obs"),
+            &[len, o],
+            &mut self.obs[..len * o],
+        )?;
+        store.read_into(
+            &format!("{prefix}.actions"),
+            &[len, a],
+            &mut self.actions[..len * a],
+        )?;
+        store.read_into(
+            &format!("{prefix}.rewards"),
+            &[len],
+            &mut self.rewards[..len],
+        )?;
         let next = &mut self.next_obs[..len * o];
         store.read_into(&format!("{prefix}.next_obs"), &[len, o], next)?;
         let term = &mut self.terminated[..len];
@@ -211,7 +238,14 @@ mod tests {
         let mut b = ReplayBuffer::new(2, 1, capacity);
         for i in 0..n {
             let x = i as f32;
-            b.push(&[x, -x], &[x / 10.0], x, &[x + 1.0, -x - 1.0], i % 7 == 0, i % 5 == 0);
+            b.push(
+                &[x, -x],
+                &[x / 10.0],
+                x,
+                &[x + 1.0, -x - 1.0],
+                i % 7 == 0,
+                i % 5 == 0,
+            );
         }
         b
     }

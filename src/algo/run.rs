@@ -89,7 +89,13 @@ impl Metrics {
         for row in &self.rows {
             let cells: Vec<String> = row
                 .iter()
-                .map(|v| if v.is_nan() { String::new() } else { v.to_string() })
+                .map(|v| {
+                    if v.is_nan() {
+                        String::new()
+                    } else {
+                        v.to_string()
+                    }
+                })
                 .collect();
             s.push_str(&cells.join(","));
             s.push('\n');
@@ -141,7 +147,10 @@ impl Metrics {
             .context("checkpoint has no metrics")?
             .to_vec();
         if shape.len() != 2 || shape[1] != columns.len() {
-            bail!("checkpoint metrics have shape {shape:?} for {} columns", columns.len());
+            bail!(
+                "checkpoint metrics have shape {shape:?} for {} columns",
+                columns.len()
+            );
         }
         let flat: Vec<f64> = store.get("metrics", &shape)?;
         let rows = flat.chunks(columns.len()).map(<[f64]>::to_vec).collect();

@@ -135,9 +135,17 @@ impl SacConfig {
             Err(format!("{section}.{key} = {v}, expected {want}"))
         };
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return err("hidden", format!("{:?}", self.hidden), "non-empty, widths > 0");
+            return err(
+                "hidden",
+                format!("{:?}", self.hidden),
+                "non-empty, widths > 0",
+            );
         }
-        for (key, v) in [("lr", self.lr), ("tau", self.tau), ("ent_coef", self.ent_coef)] {
+        for (key, v) in [
+            ("lr", self.lr),
+            ("tau", self.tau),
+            ("ent_coef", self.ent_coef),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return err(key, v.to_string(), "a finite value > 0");
             }
@@ -234,7 +242,7 @@ pub struct SacLearner {
     target1_ws: MlpWorkspace,
     target2: Option<(Mlp, MlpWorkspace)>,
     log_alpha: f64,
-    alpha_opt: Adam,
+    alpha_opt: Adam<f64>,
     target_entropy: f64,
     scratch: Scratch,
     stats: SacStats,
@@ -294,7 +302,7 @@ impl SacLearner {
             target1_ws,
             target2,
             log_alpha: cfg.ent_coef.ln(),
-            alpha_opt: Adam::new(1, cfg.lr),
+            alpha_opt: Adam::<f64>::new(1, cfg.lr),
             target_entropy: cfg.target_entropy.unwrap_or(-(act_dim as f64)),
             scratch: Scratch {
                 q_hat: vec![0.0; max_batch],
@@ -500,9 +508,11 @@ impl SacLearner {
             }
         }
         let width = o + d;
-        self.q1
-            .mlp
-            .backward_input(&mut self.q1.ws, &s.grad_out[..n], &mut s.grad_q_in[..n * width]);
+        self.q1.mlp.backward_input(
+            &mut self.q1.ws,
+            &s.grad_out[..n],
+            &mut s.grad_q_in[..n * width],
+        );
         for k in 0..n {
             for j in 0..d {
                 s.grad_action[k * d + j] = s.grad_q_in[k * width + o + j];
@@ -512,9 +522,11 @@ impl SacLearner {
             for k in 0..n {
                 s.grad_out[k] = if s.grad_out[k] == 0.0 { -inv_n } else { 0.0 };
             }
-            self.q2
-                .mlp
-                .backward_input(&mut self.q2.ws, &s.grad_out[..n], &mut s.grad_q_in[..n * width]);
+            self.q2.mlp.backward_input(
+                &mut self.q2.ws,
+                &s.grad_out[..n],
+                &mut s.grad_q_in[..n * width],
+            );
             for k in 0..n {
                 for j in 0..d {
                     s.grad_action[k * d + j] += s.grad_q_in[k * width + o + j];
@@ -568,7 +580,8 @@ impl SacLearner {
             }
         }
         store.insert(&format!("{prefix}.log_alpha"), &[1], &[self.log_alpha]);
-        self.alpha_opt.save_to(store, &format!("{prefix}.log_alpha.adam"));
+        self.alpha_opt
+            .save_to(store, &format!("{prefix}.log_alpha.adam"));
     }
 
     /// Restores what [`SacLearner::save_to`] saved (same architecture).
@@ -578,9 +591,11 @@ impl SacLearner {
         self.q2.load(store, &format!("{prefix}.q2"))?;
         if let Some(v) = &mut self.v {
             v.load(store, &format!("{prefix}.v"))?;
-            self.target1.load_from(store, &format!("{prefix}.v_target"))?;
+            self.target1
+                .load_from(store, &format!("{prefix}.v_target"))?;
         } else {
-            self.target1.load_from(store, &format!("{prefix}.q1_target"))?;
+            self.target1
+                .load_from(store, &format!("{prefix}.q1_target"))?;
             if let Some((t2, _)) = &mut self.target2 {
                 t2.load_from(store, &format!("{prefix}.q2_target"))?;
             }

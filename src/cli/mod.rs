@@ -2,6 +2,7 @@
 //! only parses and calls [`run`].
 
 mod controllers;
+mod train;
 
 use std::path::{Path, PathBuf};
 
@@ -15,6 +16,7 @@ use crate::eval::{self, Policy, TorqueSequence};
 use crate::io::{create_dir, read_json, write_json};
 
 pub use controllers::ControllerKind;
+pub use train::{Algo, TrainArgs};
 
 /// Switched Soft Actor-Critic for the acrobot swing-up and balance task.
 #[derive(Parser, Debug)]
@@ -64,14 +66,20 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// The whole evaluation of a controller (SPEC §6): final reward over the fixed initial
-    /// states, balance map and trajectory, written to one directory.
+    /// Train an agent; its run directory gets metrics, checkpoints, the evaluation and figures.
+    Train(TrainArgs),
+    /// The whole evaluation (SPEC §6): final reward over the fixed initial states, balance map
+    /// and trajectory. Either of a trained run (`ssac eval RUN_DIR`, from its checkpoint) or of
+    /// a built-in controller (`ssac eval --controller lqr --out DIR`).
     Eval {
-        #[arg(long, value_enum)]
-        controller: ControllerKind,
+        /// A run directory written by `ssac train`.
+        #[arg(required_unless_present = "controller", conflicts_with_all = ["controller", "out"])]
+        run_dir: Option<PathBuf>,
+        #[arg(long, value_enum, requires = "out")]
+        controller: Option<ControllerKind>,
         /// Output directory (eval.json, balance map, trajectory, config.toml).
         #[arg(long)]
-        out: PathBuf,
+        out: Option<PathBuf>,
     },
 }
 
@@ -97,12 +105,22 @@ pub struct SimulateArgs {
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     let config = Config::load(cli.global.config.as_deref(), &cli.global.set)?;
+    let overrides = cli.global.config.is_some() || !cli.global.set.is_empty();
     match cli.command {
         Command::Lqr { json } => lqr(&config, json),
         Command::Simulate(args) => simulate(&config, &args),
         Command::BalanceMap { controller, out } => balance_map(&config, controller, &out),
         Command::Trajectory { controller, out } => trajectory(&config, controller, &out),
-        Command::Eval { controller, out } => eval_controller(&config, controller, &out),
+        Command::Train(args) => train::train(config, overrides, &args),
+        Command::Eval {
+            run_dir,
+            controller,
+            out,
+        } => match (run_dir, controller, out) {
+            (Some(dir), _, _) => train::eval_run(&dir),
+            (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
+            _ => bail!("give a run directory, or --controller and --out"),
+        },
     }
 }
 

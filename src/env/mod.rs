@@ -34,6 +34,11 @@ pub trait Env: Send {
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]);
     /// One step with `action` held; writes the next observation.
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Transition;
+    /// Whether a finished episode succeeded, from its post-step observations (`steps x
+    /// obs_dim`); `None` where the task has no success criterion.
+    fn judge_episode(&self, _observations: &[f32]) -> Option<bool> {
+        None
+    }
 }
 
 impl Env for Acrobot {

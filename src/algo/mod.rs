@@ -1,0 +1,73 @@
+//! The learning algorithms, one module each, over shared machinery:
+//!
+//! - [`buffer`]: the replay buffer; [`run`]: run directory, metrics, progress, checkpoints;
+//! - [`sac`]: SAC's learner (V network or twin targets, fixed or tuned α, per-step or batched
+//!   updates); [`offpolicy`]: the off-policy training loop SAC (and TD3) run in;
+//! - [`task`]: the environments the CLI trains on.
+
+pub mod buffer;
+pub mod offpolicy;
+pub mod run;
+pub mod sac;
+pub mod task;
+
+use crate::control::Command;
+use crate::env::write_obs;
+use crate::eval::Policy;
+
+/// Anything that maps a batch of observations to actions in `[-1, 1]` (a trained actor in
+/// evaluation mode: deterministic, no exploration noise).
+pub trait Actor {
+    /// `obs` is `n x obs_dim`, `out` is `n x act_dim`.
+    fn actions(&mut self, obs: &[f32], out: &mut [f32]);
+}
+
+impl Actor for sac::DeterministicPolicy {
+    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
+        sac::DeterministicPolicy::actions(self, obs, out);
+    }
+}
+
+/// A trained acrobot actor as an evaluation [`Policy`]: torque `limit * a`, held for the agent
+/// step (SPEC §4: `a = 25 tanh(mu)` for the deterministic SAC policy).
+pub struct ActorPolicy<A: Actor> {
+    pub actor: A,
+    pub limit: f64,
+    pub name: String,
+    obs: Vec<f32>,
+    act: Vec<f32>,
+}
+
+impl<A: Actor> ActorPolicy<A> {
+    pub fn new(actor: A, limit: f64, name: &str) -> Self {
+        Self {
+            actor,
+            limit,
+            name: name.to_string(),
+            obs: Vec::new(),
+            act: Vec::new(),
+        }
+    }
+}
+
+impl<A: Actor> Policy for ActorPolicy<A> {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn reset(&mut self, n: usize) {
+        self.obs.resize(4 * n, 0.0);
+        self.act.resize(n, 0.0);
+    }
+    fn act(&mut self, obs: &[[f64; 4]], commands: &mut [Command]) {
+        let n = obs.len();
+        self.obs.resize(4 * n, 0.0);
+        self.act.resize(n, 0.0);
+        for (k, o) in obs.iter().enumerate() {
+            write_obs(o, &mut self.obs[4 * k..4 * k + 4]);
+        }
+        self.actor.actions(&self.obs, &mut self.act);
+        for (c, &a) in commands.iter_mut().zip(&self.act) {
+            *c = Command::Hold(self.limit * a as f64);
+        }
+    }
+}
