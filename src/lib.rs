@@ -10,6 +10,9 @@
 //! - [`report`]: pictures (PNG and SVG) and tables.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC) and validation.
 
+// Numeric loops index several parallel arrays by the same row; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
 pub mod algo;
 pub mod cli;
 pub mod config;

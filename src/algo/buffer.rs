@@ -275,7 +275,10 @@ mod tests {
         for k in 0..batch.len {
             let i = batch.rewards[k] as usize;
             // Only true terminations zero the bootstrap; truncations (i % 5 == 0) do not.
-            assert_eq!(batch.not_done[k], if i % 7 == 0 { 0.0 } else { 1.0 });
+            assert_eq!(
+                batch.not_done[k],
+                if i.is_multiple_of(7) { 0.0 } else { 1.0 }
+            );
         }
         assert_eq!(b.truncated.iter().filter(|&&t| t == 1.0).count(), 4);
     }

@@ -175,7 +175,9 @@ pub fn train<E: Env>(
         ep_len += 1;
         st.env_steps += 1;
 
-        if st.env_steps >= schedule.learning_starts && st.env_steps % schedule.train_freq == 0 {
+        if st.env_steps >= schedule.learning_starts
+            && st.env_steps.is_multiple_of(schedule.train_freq)
+        {
             for _ in 0..schedule.gradient_steps {
                 buffer.sample_into(&mut st.rng, schedule.replay_batch, &mut batch);
                 agent.update(&batch, &mut st.rng);
