@@ -6,6 +6,7 @@
 //! - [`task`]: the environments the CLI trains on.
 
 pub mod buffer;
+pub mod gate;
 pub mod offpolicy;
 pub mod run;
 pub mod sac;

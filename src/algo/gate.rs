@@ -1,0 +1,506 @@
+//! SSAC's gate G: S -> [0, 1] (SPEC §4): which states the balance controller can take from.
+//!
+//! - Data: labelled LQR rollouts. Initial states are drawn half near the top, half everywhere;
+//!   the LQR runs alone for one episode; the label is T(trajectory). Generated in parallel
+//!   (rayon) on the batched acrobot; the states are drawn up front from the seed, so the
+//!   result does not depend on the number of threads.
+//! - Training: binary cross-entropy with logits and a positive-class weight
+//!   `c_w = n_total / n_positive * w` (w = 0.01: a conservative basin), over the whole dataset
+//!   in full passes — not a minibatch sample (the paper: the gate otherwise "forgets" the
+//!   basin early in training).
+//! - Quality: precision (of the states it would hand to the LQR, the fraction the LQR really
+//!   balances) and recall on held-out labelled states; gate maps on two slices (SPEC §6).
+
+use std::f64::consts::PI;
+use std::path::Path;
+
+use anyhow::Result;
+use rand::Rng as _;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::control::{Command, LinearFeedback};
+use crate::env::{AcrobotBatch, AcrobotConfig, StepResult, write_obs};
+use crate::eval::{Criterion, linspace};
+use crate::io::write_json;
+use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore};
+use crate::nn::bce_with_logits;
+use crate::report::plots;
+use crate::rng::{self, Rng};
+
+/// The gate's network, data and training (SPEC §4).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GateConfig {
+    /// Hidden layer widths (ReLU); the output is one logit, G = sigmoid(logit).
+    pub hidden: Vec<usize>,
+    /// Environment steps of labelled LQR rollouts before SSAC starts (episodes x steps).
+    pub data_steps: usize,
+    /// Range of the "near the top" initial states: th1 in pi/2 ± a, th2 ± b, th1dot ± c,
+    /// th2dot ± d.
+    pub near_top: [f64; 4],
+    /// Half-widths of th1dot and th2dot for the "everywhere" states (angles span the circle).
+    pub everywhere_velocity: [f64; 2],
+    /// w in the positive-class weight c_w = n_total / n_positive * w.
+    pub positive_weight: f64,
+    /// Pre-training: passes over the dataset (the authors' gate_generation: 50).
+    pub pretrain_epochs: usize,
+    /// Pre-training Adam learning rate (the authors' fit_model default, 1e-2).
+    pub pretrain_lr: f64,
+    /// Batch size of the passes (pre-training and online updates).
+    pub batch_size: usize,
+    /// Adam learning rate of the online gate updates during SSAC.
+    pub lr: f64,
+    /// Environment steps between online gate updates.
+    pub update_every: usize,
+    /// Passes over the whole gate dataset per online update.
+    pub update_epochs: usize,
+    /// Update the gate online from SSAC's episodes (false: the ablation "no online updates").
+    pub online_updates: bool,
+    /// Held-out labelled states for the gate's precision and recall.
+    pub test_states: usize,
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![32, 32],
+            data_steps: 1_000_000,
+            near_top: [0.5, 1.0, 5.0, 10.0],
+            everywhere_velocity: [10.0, 30.0],
+            positive_weight: 0.01,
+            pretrain_epochs: 50,
+            pretrain_lr: 1e-2,
+            batch_size: 2048,
+            lr: 1e-5,
+            update_every: 50_000,
+            update_epochs: 10,
+            online_updates: true,
+            test_states: 10_000,
+        }
+    }
+}
+
+impl GateConfig {
+    pub fn validate(&self, section: &str) -> Result<(), String> {
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(format!(
+                "{section}.hidden = {:?}, expected non-empty widths > 0",
+                self.hidden
+            ));
+        }
+        for (key, v) in [
+            ("positive_weight", self.positive_weight),
+            ("pretrain_lr", self.pretrain_lr),
+            ("lr", self.lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{section}.{key} = {v}, expected a finite value > 0"));
+            }
+        }
+        for (key, v) in [("batch_size", self.batch_size), ("update_every", self.update_every)] {
+            if v == 0 {
+                return Err(format!("{section}.{key} = 0, expected at least 1"));
+            }
+        }
+        if self
+            .near_top
+            .iter()
+            .chain(&self.everywhere_velocity)
+            .any(|x| !(x.is_finite() && *x >= 0.0))
+        {
+            return Err(format!(
+                "{section}.near_top / everywhere_velocity: expected finite half-widths >= 0"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Labelled states: `x` is `n x 4` observations, `y` is 1.0 (the LQR balances from there) or
+/// 0.0.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GateData {
+    pub x: Vec<f32>,
+    pub y: Vec<f32>,
+}
+
+impl GateData {
+    pub fn len(&self) -> usize {
+        self.y.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.y.is_empty()
+    }
+
+    pub fn positives(&self) -> usize {
+        self.y.iter().filter(|&&y| y > 0.5).count()
+    }
+
+    pub fn push(&mut self, obs: &[f64; 4], label: bool) {
+        let mut o = [0.0f32; 4];
+        write_obs(obs, &mut o);
+        self.x.extend_from_slice(&o);
+        self.y.push(label as u8 as f32);
+    }
+
+    pub fn save_to(&self, store: &mut TensorStore, prefix: &str) {
+        store.insert(&format!("{prefix}.x"), &[self.len(), 4], &self.x);
+        store.insert(&format!("{prefix}.y"), &[self.len()], &self.y);
+    }
+
+    pub fn load_from(store: &TensorStore, prefix: &str) -> Result<Self, StoreError> {
+        let n = store
+            .shape(&format!("{prefix}.y"))
+            .and_then(|s| s.first().copied())
+            .unwrap_or(0);
+        Ok(Self {
+            x: store.get(&format!("{prefix}.x"), &[n, 4])?,
+            y: store.get(&format!("{prefix}.y"), &[n])?,
+        })
+    }
+}
+
+/// Initial states for labelling: the first half near the top, the rest everywhere (SPEC §4).
+pub fn sample_states(cfg: &GateConfig, n: usize, rng: &mut Rng) -> Vec<[f64; 4]> {
+    let [a, b, c, d] = cfg.near_top;
+    let [vc, vd] = cfg.everywhere_velocity;
+    let sym = |rng: &mut Rng, w: f64| if w > 0.0 { rng.random_range(-w..w) } else { 0.0 };
+    (0..n)
+        .map(|i| {
+            if i < n / 2 {
+                [
+                    PI / 2.0 + sym(rng, a),
+                    sym(rng, b),
+                    sym(rng, c),
+                    sym(rng, d),
+                ]
+            } else {
+                [
+                    rng.random_range(0.0..2.0 * PI),
+                    rng.random_range(-PI..PI),
+                    sym(rng, vc),
+                    sym(rng, vd),
+                ]
+            }
+        })
+        .collect()
+}
+
+/// T(LQR episode) from each initial state, run in parallel chunks of the batched acrobot.
+pub fn label_states(
+    states: &[[f64; 4]],
+    env: &AcrobotConfig,
+    lqr: LinearFeedback,
+    criterion: &Criterion,
+) -> Vec<bool> {
+    const CHUNK: usize = 1024;
+    states
+        .par_chunks(CHUNK)
+        .flat_map_iter(|chunk| {
+            let n = chunk.len();
+            let mut batch = AcrobotBatch::new(env.clone(), n);
+            batch.reset_to(chunk);
+            let commands = vec![Command::Feedback(lqr); n];
+            let mut out = vec![
+                StepResult {
+                    obs: [0.0; 4],
+                    reward: 0.0,
+                    torque: 0.0,
+                    truncated: false
+                };
+                n
+            ];
+            let lookback = criterion.lookback.min(env.episode_steps);
+            let first_judged = env.episode_steps - lookback;
+            let mut ok = vec![env.episode_steps >= criterion.lookback; n];
+            for step in 0..env.episode_steps {
+                batch.step(&commands, &mut out);
+                if step >= first_judged {
+                    for (flag, r) in ok.iter_mut().zip(&out) {
+                        *flag &= criterion.distance(&r.obs) < criterion.threshold;
+                    }
+                }
+            }
+            ok.into_iter()
+        })
+        .collect()
+}
+
+/// Labelled LQR rollouts worth `steps` environment steps (SPEC §4's gate data).
+pub fn generate(
+    cfg: &GateConfig,
+    env: &AcrobotConfig,
+    lqr: LinearFeedback,
+    criterion: &Criterion,
+    steps: usize,
+    rng: &mut Rng,
+) -> GateData {
+    let n = steps / env.episode_steps.max(1);
+    let states = sample_states(cfg, n, rng);
+    let labels = label_states(&states, env, lqr, criterion);
+    let mut data = GateData::default();
+    for (s, &l) in states.iter().zip(&labels) {
+        data.push(&crate::env::acrobot::observe(s), l);
+    }
+    data
+}
+
+/// The gate network with its optimiser.
+#[derive(Clone, Debug)]
+pub struct Gate {
+    pub mlp: Mlp,
+    opt: Adam,
+    ws: MlpWorkspace,
+    grad: Vec<f32>,
+}
+
+/// One gate-training summary.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct GateFit {
+    pub loss: f64,
+    pub samples: usize,
+    pub positives: usize,
+    pub pos_weight: f64,
+}
+
+impl Gate {
+    pub fn new(cfg: &GateConfig, rng: &mut Rng) -> Self {
+        let mut sizes = vec![4];
+        sizes.extend(&cfg.hidden);
+        sizes.push(1);
+        let mlp = Mlp::new(&sizes, Activation::Relu, rng);
+        let opt = Adam::new(mlp.n_params(), cfg.lr);
+        let ws = mlp.workspace(cfg.batch_size);
+        Self {
+            opt,
+            ws,
+            grad: vec![0.0; cfg.batch_size],
+            mlp,
+        }
+    }
+
+    /// G(s) = sigmoid(logit) for a batch of observations (`n x 4`).
+    pub fn probabilities(&mut self, obs: &[f32], out: &mut [f32]) {
+        let n = obs.len() / 4;
+        let cap = self.ws.max_batch();
+        for start in (0..n).step_by(cap) {
+            let end = (start + cap).min(n);
+            let logits = self.mlp.forward(&mut self.ws, &obs[4 * start..4 * end]);
+            for (o, &l) in out[start..end].iter_mut().zip(logits) {
+                *o = 1.0 / (1.0 + (-l).exp());
+            }
+        }
+    }
+
+    /// `epochs` shuffled passes over the whole dataset in minibatches, BCE with logits and
+    /// `pos_weight = n_total / n_positive * w` (SPEC §4).
+    pub fn fit(
+        &mut self,
+        data: &GateData,
+        epochs: usize,
+        lr: f64,
+        w: f64,
+        rng: &mut Rng,
+    ) -> GateFit {
+        let n = data.len();
+        let positives = data.positives();
+        let pos_weight = if positives > 0 {
+            n as f64 / positives as f64 * w
+        } else {
+            1.0
+        };
+        let mut fit = GateFit {
+            loss: f64::NAN,
+            samples: n,
+            positives,
+            pos_weight,
+        };
+        if n == 0 || epochs == 0 {
+            return fit;
+        }
+        self.opt.set_lr(lr);
+        let batch = self.ws.max_batch();
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut xb = vec![0.0f32; 4 * batch];
+        let mut yb = vec![0.0f32; batch];
+        for _ in 0..epochs {
+            // Fisher-Yates with the run's RNG (deterministic).
+            for i in (1..n).rev() {
+                order.swap(i, rng.random_range(0..=i));
+            }
+            let mut total = 0.0;
+            for chunk in order.chunks(batch) {
+                let m = chunk.len();
+                for (k, &i) in chunk.iter().enumerate() {
+                    xb[4 * k..4 * k + 4].copy_from_slice(&data.x[4 * i..4 * i + 4]);
+                    yb[k] = data.y[i];
+                }
+                let logits = self.mlp.forward(&mut self.ws, &xb[..4 * m]);
+                let loss = bce_with_logits(
+                    logits,
+                    &yb[..m],
+                    pos_weight as f32,
+                    Some(&mut self.grad[..m]),
+                );
+                total += loss as f64 * m as f64;
+                self.mlp
+                    .backward(&mut self.ws, &self.grad[..m], GradMode::Overwrite, None);
+                let (params, grads) = self.mlp.params_and_grads_mut();
+                self.opt.step(params, grads);
+            }
+            fit.loss = total / n as f64;
+        }
+        fit
+    }
+
+    pub fn save_to(&self, store: &mut TensorStore, prefix: &str) {
+        self.mlp.save_to(store, prefix);
+        self.opt.save_to(store, &format!("{prefix}.adam"));
+    }
+
+    pub fn load_from(&mut self, store: &TensorStore, prefix: &str) -> Result<(), StoreError> {
+        self.mlp.load_from(store, prefix)?;
+        self.opt.load_from(store, &format!("{prefix}.adam"))
+    }
+}
+
+/// How well the gate's hand-over decision (G > threshold) matches the truth.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct GateQuality {
+    pub threshold: f64,
+    pub states: usize,
+    /// States the LQR really balances from.
+    pub positives: usize,
+    /// States the gate would hand to the LQR.
+    pub predicted_positive: usize,
+    /// Of the states handed to the LQR, the fraction the LQR balances.
+    pub precision: f64,
+    /// Of the states the LQR balances from, the fraction the gate hands over.
+    pub recall: f64,
+    pub accuracy: f64,
+}
+
+pub fn quality(gate: &mut Gate, test: &GateData, threshold: f64) -> GateQuality {
+    let mut p = vec![0.0f32; test.len()];
+    gate.probabilities(&test.x, &mut p);
+    let (mut tp, mut fp, mut fneg, mut correct) = (0usize, 0usize, 0usize, 0usize);
+    for (&prob, &y) in p.iter().zip(&test.y) {
+        let (pred, truth) = (prob as f64 > threshold, y > 0.5);
+        match (pred, truth) {
+            (true, true) => tp += 1,
+            (true, false) => fp += 1,
+            (false, true) => fneg += 1,
+            (false, false) => {}
+        }
+        correct += (pred == truth) as usize;
+    }
+    let ratio = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+    GateQuality {
+        threshold,
+        states: test.len(),
+        positives: tp + fneg,
+        predicted_positive: tp + fp,
+        precision: ratio(tp, tp + fp),
+        recall: ratio(tp, tp + fneg),
+        accuracy: ratio(correct, test.len()),
+    }
+}
+
+/// The gate's output on the two slices of SPEC §6, as written to `gate_map_*.json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GateMap {
+    pub slice: String,
+    pub x_name: String,
+    pub y_name: String,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    /// `g[i][j]` = G at (x[i], y[j]).
+    pub g: Vec<Vec<f64>>,
+}
+
+/// Gate maps on the slice th1dot = th2dot = 0 (angles) and th1 = pi/2, th2 = 0 (velocities).
+pub fn gate_maps(gate: &mut Gate, cfg: &GateConfig, points: usize) -> [GateMap; 2] {
+    let th1 = linspace(0.0, 2.0 * PI, points);
+    let th2 = linspace(-PI, PI, points);
+    let [vc, vd] = cfg.everywhere_velocity;
+    let d1 = linspace(-vc, vc, points);
+    let d2 = linspace(-vd, vd, points);
+    let mut map = |x: &[f64], y: &[f64], at: &dyn Fn(f64, f64) -> [f64; 4]| {
+        let mut obs = Vec::with_capacity(4 * x.len() * y.len());
+        for &a in x {
+            for &b in y {
+                let mut o = [0.0f32; 4];
+                write_obs(&at(a, b), &mut o);
+                obs.extend_from_slice(&o);
+            }
+        }
+        let mut p = vec![0.0f32; x.len() * y.len()];
+        gate.probabilities(&obs, &mut p);
+        p.chunks(y.len())
+            .map(|r| r.iter().map(|&v| v as f64).collect())
+            .collect::<Vec<Vec<f64>>>()
+    };
+    let g_angles = map(&th1, &th2, &|a, b| [a, b, 0.0, 0.0]);
+    let g_vel = map(&d1, &d2, &|a, b| [PI / 2.0, 0.0, a, b]);
+    [
+        GateMap {
+            slice: "th1dot = th2dot = 0".into(),
+            x_name: "th1".into(),
+            y_name: "th2".into(),
+            x: th1,
+            y: th2,
+            g: g_angles,
+        },
+        GateMap {
+            slice: "th1 = pi/2, th2 = 0".into(),
+            x_name: "th1dot".into(),
+            y_name: "th2dot".into(),
+            x: d1,
+            y: d2,
+            g: g_vel,
+        },
+    ]
+}
+
+/// Writes `gate_map_{tag}_angles` and `gate_map_{tag}_velocities` (JSON, PNG, SVG).
+pub fn write_gate_maps(dir: &Path, maps: &[GateMap; 2], tag: &str) -> Result<()> {
+    for (map, name, units) in [
+        (&maps[0], "angles", ("th1 [rad]", "th2 [rad]")),
+        (&maps[1], "velocities", ("th1dot [rad/s]", "th2dot [rad/s]")),
+    ] {
+        let stem = dir.join(format!("gate_map_{tag}_{name}"));
+        write_json(&stem.with_extension("json"), map)?;
+        plots::heatmap(
+            &stem,
+            &map.x,
+            &map.y,
+            &map.g,
+            &format!("Gate G(s) {tag} training, slice {}", map.slice),
+            units.0,
+            units.1,
+            (0.0, 1.0),
+        )?;
+    }
+    Ok(())
+}
+
+/// A held-out labelled set from an independent stream (same distribution as the gate data).
+pub fn test_set(
+    cfg: &GateConfig,
+    env: &AcrobotConfig,
+    lqr: LinearFeedback,
+    criterion: &Criterion,
+    seed: u64,
+) -> GateData {
+    let mut rng = rng::stream(seed, "gate-test-states");
+    generate(
+        cfg,
+        env,
+        lqr,
+        criterion,
+        cfg.test_states * env.episode_steps,
+        &mut rng,
+    )
+}
