@@ -9,7 +9,9 @@
 //! - `sgemm/*`: gemm alone, with throughput in FLOP/s ("elem/s" = 2 m n k / time), the peak to
 //!   compare the network numbers against.
 //!
-//! The benchmark binary also counts heap allocations during one SAC update and prints them.
+//! The SAC update also prints its FLOP count, the fastest of 2000 single updates (the machine
+//! is shared; the minimum is the cost without preemption) and the heap allocations it makes.
+//! Throughputs ("elem/s") are FLOP/s of the matrix products.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
@@ -44,6 +46,21 @@ const OBS_DIM: usize = 4;
 const ACT_DIM: usize = 1;
 const HIDDEN: usize = 32;
 
+/// The fastest of `samples` timings of `inner` back-to-back calls, per call: on a shared
+/// machine the minimum is the cost without preemption by other processes.
+fn fastest_per_call(samples: usize, inner: usize, mut f: impl FnMut()) -> std::time::Duration {
+    (0..samples)
+        .map(|_| {
+            let start = std::time::Instant::now();
+            for _ in 0..inner {
+                f();
+            }
+            start.elapsed() / inner as u32
+        })
+        .min()
+        .unwrap_or_default()
+}
+
 fn normal_vec(rng: &mut Rng, n: usize) -> Vec<f32> {
     (0..n).map(|_| StandardNormal.sample(rng)).collect()
 }
@@ -55,10 +72,36 @@ fn policy_sizes() -> Vec<usize> {
 fn bench_policy_forward(c: &mut Criterion) {
     let mut rng = seeded(1);
     let policy = Mlp::<f32>::new(&policy_sizes(), Activation::Relu, &mut rng);
+    {
+        // Where allocations come from: none in our code (batch 1 goes through gemm's
+        // matrix-vector path, which allocates nothing), a few inside each packed gemm call.
+        let mut ws = policy.workspace(1);
+        let obs = normal_vec(&mut rng, OBS_DIM);
+        policy.forward(&mut ws, &obs);
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        policy.forward(&mut ws, &obs);
+        let in_forward = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        let (x, w) = (
+            normal_vec(&mut rng, 128 * 32),
+            normal_vec(&mut rng, 32 * 32),
+        );
+        let mut y = vec![0.0f32; 128 * 32];
+        matmul_xwt(&x, &w, (128, 32, 32), &mut y, false); // first call: gemm's lazy set-up
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        matmul_xwt(&x, &w, (128, 32, 32), &mut y, false);
+        let in_gemm = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        println!(
+            "heap allocations: batch-1 policy forward {in_forward}, one 128x32x32 gemm {in_gemm}"
+        );
+    }
     let mut group = c.benchmark_group("policy_forward");
     for batch in [1usize, 64] {
         let mut ws = policy.workspace(batch);
         let obs = normal_vec(&mut rng, batch * OBS_DIM);
+        let fastest = fastest_per_call(2000, 100, || {
+            black_box(policy.forward(&mut ws, black_box(&obs))[0]);
+        });
+        println!("policy_forward/batch_{batch}: fastest of 2000 x 100: {fastest:.2?}");
         group.bench_function(format!("batch_{batch}"), |b| {
             b.iter(|| black_box(policy.forward(&mut ws, black_box(&obs))[0]))
         });
@@ -230,14 +273,58 @@ impl SacBench {
     }
 }
 
+/// Multiply-adds per sample of one forward through `sizes`.
+fn forward_macs(sizes: &[usize]) -> usize {
+    sizes.windows(2).map(|w| w[0] * w[1]).sum()
+}
+
+/// FLOPs of the matrix products in one `SacBench::update` at `batch`: a backward with
+/// parameter gradients costs one forward for `dW` plus one for `dX` (minus layer 0's, which is
+/// not needed unless the input gradient is asked for).
+fn sac_update_flops(batch: usize) -> usize {
+    let policy = policy_sizes();
+    let v = [OBS_DIM, HIDDEN, HIDDEN, HIDDEN, 1];
+    let q = [OBS_DIM + ACT_DIM, HIDDEN, HIDDEN, HIDDEN, 1];
+    let fwd = |s: &[usize]| forward_macs(s);
+    let first = |s: &[usize]| s[0] * s[1];
+    let bwd = |s: &[usize]| 2 * fwd(s) - first(s);
+    let q_update = fwd(&v) + 2 * (fwd(&q) + bwd(&q));
+    let v_update = fwd(&policy) + 2 * fwd(&q) + fwd(&v) + bwd(&v);
+    let policy_update = fwd(&policy) + 2 * fwd(&q) + bwd(&policy);
+    2 * batch * (q_update + v_update + policy_update)
+}
+
 fn bench_sac_update(c: &mut Criterion) {
-    let mut sac = SacBench::new(128);
+    const BATCH: usize = 128;
+    let mut sac = SacBench::new(BATCH);
     sac.update(); // warm up (first calls may initialise lazily)
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     sac.update();
     let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
-    println!("heap allocations in one SAC update: {allocations}");
-    c.bench_function("sac_update/batch_128", |b| b.iter(|| sac.update()));
+    // The non-gemm parts of the update alone: squashed Gaussian, losses, Adam, Polyak.
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    sac.head.forward(sac.policy.ws.output(), &sac.eps);
+    sac.head
+        .backward(&sac.grad_action, &sac.grad_log_prob, &mut sac.grad_head);
+    mse(&sac.q1_value, &sac.target, Some(&mut sac.grad_out));
+    sac.policy.step();
+    sac.v_target.polyak_update(&sac.v.net, POLYAK);
+    let outside_gemm = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    assert_eq!(outside_gemm, 0, "the non-gemm hot path allocated");
+    // The machine is shared: the fastest of many single updates shows the cost without
+    // preemption by other processes, next to criterion's (contended) estimate.
+    let fastest = fastest_per_call(2000, 1, || sac.update());
+    let flops = sac_update_flops(BATCH);
+    println!(
+        "sac_update/batch_128: {:.2} MFLOP of matrix products; fastest of 2000: {:.1} us ({:.1} GFLOP/s); heap allocations per update: {allocations} (all inside gemm)",
+        flops as f64 * 1e-6,
+        fastest.as_secs_f64() * 1e6,
+        flops as f64 / fastest.as_secs_f64() * 1e-9,
+    );
+    let mut group = c.benchmark_group("sac_update");
+    group.throughput(Throughput::Elements(flops as u64));
+    group.bench_function("batch_128", |b| b.iter(|| sac.update()));
+    group.finish();
 }
 
 fn bench_gate_step(c: &mut Criterion) {

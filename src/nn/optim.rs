@@ -78,7 +78,9 @@ impl<T: Real> Adam<T> {
         let bias_correction1 = 1.0 - self.beta1.powi(t);
         let bias_correction2 = 1.0 - self.beta2.powi(t);
         let step_size = T::from_f64(self.lr / bias_correction1);
-        let bias_correction2_sqrt = T::from_f64(bias_correction2.sqrt());
+        // sqrt(v_hat) = sqrt(v) / sqrt(bc2); multiplying by the reciprocal saves a division
+        // per parameter (and differs from PyTorch's division by an ulp at most).
+        let inv_bias_correction2_sqrt = T::from_f64(1.0 / bias_correction2.sqrt());
         let (beta2, one_minus_beta1, one_minus_beta2) = (
             T::from_f64(self.beta2),
             T::from_f64(1.0 - self.beta1),
@@ -94,7 +96,7 @@ impl<T: Real> Adam<T> {
             // PyTorch: exp_avg.lerp_(grad, 1 - beta1); exp_avg_sq.mul_(beta2).addcmul_(g, g, 1 - beta2)
             *m += (g - *m) * one_minus_beta1;
             *v = *v * beta2 + one_minus_beta2 * g * g;
-            let denom = v.sqrt() / bias_correction2_sqrt + eps;
+            let denom = v.sqrt() * inv_bias_correction2_sqrt + eps;
             *p -= step_size * (*m / denom);
         }
     }
