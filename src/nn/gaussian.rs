@@ -259,6 +259,11 @@ impl DiagGaussian {
     /// The entropy `sum_i (1/2 + ln(2 pi)/2 + log_std_i)`, the same for every state; its
     /// gradient w.r.t. each `log_std_i` is 1.
     pub fn entropy<T: Real>(&self, log_std: &[T]) -> T {
+        assert_eq!(
+            log_std.len(),
+            self.action_dim,
+            "log_std must have action_dim values"
+        );
         let c = T::from_f64(0.5 + HALF_LN_2PI);
         log_std.iter().map(|&s| c + s).sum()
     }

@@ -12,7 +12,24 @@
 //!   safetensors file.
 //!
 //! Everything is generic over the scalar ([`Real`]: `f32` for training, `f64` for the gradient
-//! checks) and works on row-major `batch x features` slices.
+//! checks) and works on row-major `batch x features` slices. Matrix products go through the
+//! `gemm` crate, single-threaded; our code allocates nothing after construction (`gemm` itself
+//! makes one or two small allocations per packed product, see benches/nn.rs).
+//!
+//! ## Checkpoint names
+//!
+//! One [`TensorStore`] file holds any number of these, each under its own prefix:
+//!
+//! | what | tensors | metadata |
+//! |---|---|---|
+//! | [`Mlp`] | `{prefix}.{2i}.weight` `[out, in]`, `{prefix}.{2i}.bias` `[out]` for layer `i` | `{prefix}.sizes` (`"4,32,32,32,2"`), `{prefix}.activation` (`"relu"`/`"tanh"`) |
+//! | [`Adam`] | `{prefix}.m`, `{prefix}.v` `[n_params]` (the network's flat layout), `{prefix}.step` `u64 [1]` | |
+//! | [`RmsProp`] | `{prefix}.square_avg` `[n_params]` | |
+//! | anything else | [`TensorStore::insert`] of `f32`, `f64` or `u64` (e.g. RNG states) | [`TensorStore::set_metadata`] |
+//!
+//! The network names are the state-dict keys of a PyTorch
+//! `nn.Sequential(nn.Linear, act, nn.Linear, act, ..., nn.Linear)`, so
+//! `safetensors.torch.load_file` plus `load_state_dict` (prefix stripped) loads them.
 
 pub mod gaussian;
 pub mod linalg;

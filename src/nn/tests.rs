@@ -812,3 +812,51 @@ fn store_errors_name_the_file_and_tensor() {
         .expect_err("no dir");
     assert!(err.to_string().contains("x.safetensors"), "{err}");
 }
+
+#[test]
+fn training_resumed_from_a_checkpoint_continues_bitwise() {
+    // Train 3 Adam steps, checkpoint, then 3 more both in the original and in a copy rebuilt
+    // from the file: the parameters must agree bit for bit.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("resume.safetensors");
+    let mut rng = seeded(42);
+    let sizes = [4, 16, 16, 1];
+    let x: Vec<f32> = normals(&mut rng, 8 * 4).iter().map(|&v| v as f32).collect();
+    let target: Vec<f32> = normals(&mut rng, 8).iter().map(|&v| v as f32).collect();
+    let mut grad = vec![0.0f32; 8];
+    let train = |net: &mut Mlp<f32>, adam: &mut Adam<f32>, grad: &mut [f32], steps: usize| {
+        let mut ws = net.workspace(8);
+        for _ in 0..steps {
+            let y = net.forward(&mut ws, &x);
+            mse(y, &target, Some(&mut *grad));
+            net.backward(&mut ws, grad, GradMode::Overwrite, None);
+            let (p, g) = net.params_and_grads_mut();
+            adam.step(p, g);
+        }
+    };
+    let mut net = Mlp::<f32>::new(&sizes, Activation::Tanh, &mut rng);
+    let mut adam = Adam::<f32>::new(net.n_params(), 1e-2);
+    train(&mut net, &mut adam, &mut grad, 3);
+    let mut store = TensorStore::new();
+    net.save_to(&mut store, "v");
+    adam.save_to(&mut store, "v_optim");
+    store.save(&path).expect("save");
+
+    let loaded = TensorStore::load(&path).expect("load");
+    let mut net2 = Mlp::<f32>::from_store(&loaded, "v").expect("net");
+    let mut adam2 = Adam::<f32>::new(net2.n_params(), 1e-2);
+    adam2.load_from(&loaded, "v_optim").expect("adam");
+    train(&mut net, &mut adam, &mut grad, 3);
+    train(&mut net2, &mut adam2, &mut grad, 3);
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(net2.params()), bits(net.params()));
+
+    // A checkpoint whose metadata does not describe a network says so.
+    let mut broken = TensorStore::new();
+    net.save_to(&mut broken, "v");
+    broken.set_metadata("v.sizes", "4,x,1");
+    let err = Mlp::<f32>::from_store(&broken, "v")
+        .expect_err("bad sizes")
+        .to_string();
+    assert!(err.contains("v.sizes") && err.contains("4,x,1"), "{err}");
+}
