@@ -1,9 +1,14 @@
 //! The three matrix products of a fully connected layer, on row-major `batch x features` data
 //! and PyTorch-layout weights `W[out, in]`.
 //!
-//! All batched products go through the `gemm` crate, single-threaded (`Parallelism::None`): the
-//! networks are small and the machine's other core belongs to another worker. `gemm` takes
-//! arbitrary strides, so the transposes (`x W^T`, `dy^T x`) are free.
+//! All products go through the `gemm` crate, single-threaded (`Parallelism::None`): at 32-unit
+//! layers threads cost more than they save, and seeds run in parallel processes anyway. `gemm`
+//! takes arbitrary strides, so the transposes (`x W^T`, `dy^T x`) are free.
+//!
+//! Measured alternatives (benches/nn.rs, AVX-512 machine): a hand-written 8 x 16 register-tile
+//! outer-product kernel was no faster than gemm on the 32 x 32 layers (2.8 us vs 2.6 us at
+//! batch 128) and won only on the thin input layer, so it is not kept; for batch 1 see
+//! `linear_forward`.
 
 use gemm::Parallelism;
 
