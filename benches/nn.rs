@@ -339,16 +339,17 @@ fn bench_gate_step(c: &mut Criterion) {
         .map(|&x| if x > 0.5 { 1.0 } else { 0.0 })
         .collect();
     let mut grad = vec![0.0f32; BATCH];
-    c.bench_function("gate_step/batch_8192", |b| {
-        b.iter(|| {
-            let logits = gate.net.forward(&mut gate.ws, &obs);
-            let loss = bce_with_logits(logits, &labels, 3.0, Some(&mut grad));
-            gate.net
-                .backward(&mut gate.ws, &grad, GradMode::Overwrite, None);
-            gate.step();
-            black_box(loss)
-        })
-    });
+    let mut step = || {
+        let logits = gate.net.forward(&mut gate.ws, &obs);
+        let loss = bce_with_logits(logits, &labels, 3.0, Some(&mut grad));
+        gate.net
+            .backward(&mut gate.ws, &grad, GradMode::Overwrite, None);
+        gate.step();
+        black_box(loss);
+    };
+    let fastest = fastest_per_call(200, 1, &mut step);
+    println!("gate_step/batch_8192: fastest of 200: {fastest:.2?}");
+    c.bench_function("gate_step/batch_8192", |b| b.iter(&mut step));
 }
 
 fn bench_sgemm(c: &mut Criterion) {
@@ -362,7 +363,15 @@ fn bench_sgemm(c: &mut Criterion) {
         let x = normal_vec(&mut rng, m * k);
         let w = normal_vec(&mut rng, n * k);
         let mut y = vec![0.0f32; m * n];
-        group.throughput(Throughput::Elements((2 * m * n * k) as u64));
+        let flops = 2 * m * n * k;
+        let fastest = fastest_per_call(500, 1, || {
+            matmul_xwt(black_box(&x), &w, (m, k, n), &mut y, false);
+        });
+        println!(
+            "sgemm/{m}x{k}x{n}: fastest of 500: {fastest:.2?} ({:.1} GFLOP/s)",
+            flops as f64 / fastest.as_secs_f64() * 1e-9
+        );
+        group.throughput(Throughput::Elements(flops as u64));
         group.bench_function(format!("{m}x{k}x{n}"), |b| {
             b.iter(|| {
                 matmul_xwt(black_box(&x), &w, (m, k, n), &mut y, false);
