@@ -93,10 +93,15 @@ pub(crate) fn linear_forward<T: Real>(
     (batch, n_in, n_out): (usize, usize, usize),
     y: &mut [T],
 ) {
+    gemm_into((batch, n_out, n_in), y, false, x, (n_in, 1), w, (1, n_in));
+    // The bias is added afterwards rather than copied in first for gemm to accumulate onto:
+    // row copies of 32 values are each a `memmove` call, ~5% of a SAC update in `perf`.
+    let bias = &bias[..n_out];
     for y_b in y[..batch * n_out].chunks_exact_mut(n_out) {
-        y_b.copy_from_slice(&bias[..n_out]);
+        for (y_j, &b_j) in y_b.iter_mut().zip(bias) {
+            *y_j += b_j;
+        }
     }
-    gemm_into((batch, n_out, n_in), y, true, x, (n_in, 1), w, (1, n_in));
 }
 
 /// The product `x W^T` without bias: `y[b, j] (+)= sum_k x[b, k] w[j, k]` (the JVP's `W dh`,

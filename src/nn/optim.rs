@@ -94,8 +94,11 @@ impl<T: Real> Adam<T> {
             .zip(&mut self.v)
         {
             // PyTorch: exp_avg.lerp_(grad, 1 - beta1); exp_avg_sq.mul_(beta2).addcmul_(g, g, 1 - beta2)
-            *m += (g - *m) * one_minus_beta1;
-            *v = *v * beta2 + one_minus_beta2 * g * g;
+            // Flushing subnormal moments to zero changes the step by < 1e-30 (see
+            // `Real::flush_subnormal`); in a long run of the SAC benchmark it cut Adam's share
+            // of the update from 16% to 2% (perf), dead ReLU units having zero gradients.
+            *m = (*m + (g - *m) * one_minus_beta1).flush_subnormal();
+            *v = (*v * beta2 + one_minus_beta2 * g * g).flush_subnormal();
             let denom = v.sqrt() * inv_bias_correction2_sqrt + eps;
             *p -= step_size * (*m / denom);
         }
@@ -187,7 +190,7 @@ impl<T: Real> RmsProp<T> {
         let (lr, eps) = (T::from_f64(self.lr), T::from_f64(self.eps));
         let tf_like = self.variant == RmsPropVariant::TfLike;
         for ((p, &g), v) in params.iter_mut().zip(grads).zip(&mut self.square_avg) {
-            *v = *v * alpha + one_minus_alpha * g * g;
+            *v = (*v * alpha + one_minus_alpha * g * g).flush_subnormal();
             let denom = if tf_like {
                 (*v + eps).sqrt()
             } else {

@@ -34,6 +34,8 @@ pub trait Real:
 {
     const ZERO: Self;
     const ONE: Self;
+    /// The smallest positive normal value; below it lie the subnormals.
+    const MIN_POSITIVE: Self;
 
     fn from_f64(x: f64) -> Self;
     fn to_f64(self) -> f64;
@@ -47,6 +49,17 @@ pub trait Real:
     fn min(self, other: Self) -> Self;
     /// `self * a + b`, fused where the CPU has FMA.
     fn mul_add(self, a: Self, b: Self) -> Self;
+
+    /// `self`, or zero if it is subnormal. Arithmetic on subnormals takes a microcode assist
+    /// of ~100 cycles on x86; optimiser moments of parameters whose gradient stays zero (dead
+    /// ReLU units) decay geometrically into that range and would otherwise slow every step.
+    fn flush_subnormal(self) -> Self {
+        if self.abs() < Self::MIN_POSITIVE {
+            Self::ZERO
+        } else {
+            self
+        }
+    }
 
     /// `ln(1 + e^x)` without overflow for large `x`.
     fn softplus(self) -> Self {
@@ -69,6 +82,7 @@ macro_rules! impl_real {
         impl Real for $t {
             const ZERO: Self = 0.0;
             const ONE: Self = 1.0;
+            const MIN_POSITIVE: Self = <$t>::MIN_POSITIVE;
 
             #[inline(always)]
             fn from_f64(x: f64) -> Self {

@@ -655,6 +655,34 @@ fn adam_first_two_steps() {
 }
 
 #[test]
+fn optimiser_moments_of_dead_parameters_do_not_go_subnormal() {
+    // One gradient, then zeros (a dead ReLU unit): the moments decay geometrically and must
+    // end at exactly 0, never in the slow subnormal range.
+    let mut p = [1.0f32; 2];
+    let mut adam = Adam::<f32>::new(2, 1e-3);
+    let mut rms = RmsProp::<f32>::new(2, 1e-3, 0.99, 1e-5, RmsPropVariant::Torch);
+    adam.step(&mut p, &[0.5, -1e-3]);
+    rms.step(&mut p, &[0.5, -1e-3]);
+    for _ in 0..100_000 {
+        adam.step(&mut p, &[0.0, 0.0]);
+        rms.step(&mut p, &[0.0, 0.0]);
+        let state = adam.m().iter().chain(adam.v()).chain(rms.square_avg());
+        assert!(
+            state.clone().all(|x| !x.is_subnormal()),
+            "{:?}",
+            state.collect::<Vec<_>>()
+        );
+    }
+    assert!(
+        adam.m()
+            .iter()
+            .chain(adam.v())
+            .chain(rms.square_avg())
+            .all(|&x| x == 0.0)
+    );
+}
+
+#[test]
 fn rmsprop_first_two_steps() {
     // Torch (v0 = 0, lr 0.01, alpha 0.99, eps 1e-5): step 1 has v = 0.01 g^2, so
     // p -= 0.01 g / (0.1 |g| + 1e-5), ~0.1 sign(g).
