@@ -1,9 +1,14 @@
 //! The three matrix products of a fully connected layer, on row-major `batch x features` data
 //! and PyTorch-layout weights `W[out, in]`.
 //!
-//! All batched products go through the `gemm` crate, single-threaded (`Parallelism::None`): the
-//! networks are small and the machine's other core belongs to another worker. `gemm` takes
-//! arbitrary strides, so the transposes (`x W^T`, `dy^T x`) are free.
+//! All products go through the `gemm` crate, single-threaded (`Parallelism::None`): at 32-unit
+//! layers threads cost more than they save, and seeds run in parallel processes anyway. `gemm`
+//! takes arbitrary strides, so the transposes (`x W^T`, `dy^T x`) are free.
+//!
+//! Measured alternatives (benches/nn.rs, AVX-512 machine): a hand-written 8 x 16 register-tile
+//! outer-product kernel was no faster than gemm on the 32 x 32 layers (2.8 us vs 2.6 us at
+//! batch 128) and won only on the thin input layer, so it is not kept; for batch 1 see
+//! `linear_forward`.
 
 use gemm::Parallelism;
 
@@ -88,10 +93,15 @@ pub(crate) fn linear_forward<T: Real>(
     (batch, n_in, n_out): (usize, usize, usize),
     y: &mut [T],
 ) {
+    gemm_into((batch, n_out, n_in), y, false, x, (n_in, 1), w, (1, n_in));
+    // The bias is added afterwards rather than copied in first for gemm to accumulate onto:
+    // row copies of 32 values are each a `memmove` call, ~5% of a SAC update in `perf`.
+    let bias = &bias[..n_out];
     for y_b in y[..batch * n_out].chunks_exact_mut(n_out) {
-        y_b.copy_from_slice(&bias[..n_out]);
+        for (y_j, &b_j) in y_b.iter_mut().zip(bias) {
+            *y_j += b_j;
+        }
     }
-    gemm_into((batch, n_out, n_in), y, true, x, (n_in, 1), w, (1, n_in));
 }
 
 /// The product `x W^T` without bias: `y[b, j] (+)= sum_k x[b, k] w[j, k]` (the JVP's `W dh`,

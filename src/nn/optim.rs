@@ -78,7 +78,9 @@ impl<T: Real> Adam<T> {
         let bias_correction1 = 1.0 - self.beta1.powi(t);
         let bias_correction2 = 1.0 - self.beta2.powi(t);
         let step_size = T::from_f64(self.lr / bias_correction1);
-        let bias_correction2_sqrt = T::from_f64(bias_correction2.sqrt());
+        // sqrt(v_hat) = sqrt(v) / sqrt(bc2); multiplying by the reciprocal saves a division
+        // per parameter (and differs from PyTorch's division by an ulp at most).
+        let inv_bias_correction2_sqrt = T::from_f64(1.0 / bias_correction2.sqrt());
         let (beta2, one_minus_beta1, one_minus_beta2) = (
             T::from_f64(self.beta2),
             T::from_f64(1.0 - self.beta1),
@@ -92,9 +94,12 @@ impl<T: Real> Adam<T> {
             .zip(&mut self.v)
         {
             // PyTorch: exp_avg.lerp_(grad, 1 - beta1); exp_avg_sq.mul_(beta2).addcmul_(g, g, 1 - beta2)
-            *m += (g - *m) * one_minus_beta1;
-            *v = *v * beta2 + one_minus_beta2 * g * g;
-            let denom = v.sqrt() / bias_correction2_sqrt + eps;
+            // Flushing subnormal moments to zero changes the step by < 1e-30 (see
+            // `Real::flush_subnormal`); in a long run of the SAC benchmark it cut Adam's share
+            // of the update from 16% to 2% (perf), dead ReLU units having zero gradients.
+            *m = (*m + (g - *m) * one_minus_beta1).flush_subnormal();
+            *v = (*v * beta2 + one_minus_beta2 * g * g).flush_subnormal();
+            let denom = v.sqrt() * inv_bias_correction2_sqrt + eps;
             *p -= step_size * (*m / denom);
         }
     }
@@ -185,7 +190,7 @@ impl<T: Real> RmsProp<T> {
         let (lr, eps) = (T::from_f64(self.lr), T::from_f64(self.eps));
         let tf_like = self.variant == RmsPropVariant::TfLike;
         for ((p, &g), v) in params.iter_mut().zip(grads).zip(&mut self.square_avg) {
-            *v = *v * alpha + one_minus_alpha * g * g;
+            *v = (*v * alpha + one_minus_alpha * g * g).flush_subnormal();
             let denom = if tf_like {
                 (*v + eps).sqrt()
             } else {
