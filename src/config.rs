@@ -12,6 +12,7 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use crate::algo::sac::SacConfig;
+use crate::algo::ssac::SsacConfig;
 use crate::control::LqrConfig;
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
@@ -28,6 +29,8 @@ pub struct Config {
     pub criterion: Criterion,
     /// The evaluation protocol (SPEC §6).
     pub eval: EvalConfig,
+    /// `--algo ssac` (the default): Switched Soft Actor-Critic (SPEC §4).
+    pub ssac: SsacConfig,
     /// `--algo sac`: Table I's SAC, Stable-Baselines 2 with the authors' zoo entry (SPEC §5).
     pub sac: SacConfig,
     /// `--algo sac-paper`: the SAC inside SSAC without gate and LQR (SPEC §4), an ablation.
@@ -43,6 +46,7 @@ impl Default for Config {
             lqr: LqrConfig::default(),
             criterion: Criterion::default(),
             eval: EvalConfig::default(),
+            ssac: SsacConfig::default(),
             sac: SacConfig::table1(),
             sac_paper: SacConfig::paper(),
             sac_pendulum: SacConfig::pendulum(),
@@ -90,6 +94,7 @@ impl Config {
         self.lqr.validate().map_err(|e| e.to_string())?;
         self.criterion.validate()?;
         self.eval.validate()?;
+        self.ssac.validate("ssac")?;
         self.sac.validate("sac")?;
         self.sac_paper.validate("sac_paper")?;
         self.sac_pendulum.validate("sac_pendulum")?;

@@ -10,6 +10,7 @@ pub mod gate;
 pub mod offpolicy;
 pub mod run;
 pub mod sac;
+pub mod ssac;
 pub mod task;
 
 use crate::control::Command;

@@ -647,6 +647,11 @@ impl DeterministicPolicy {
         }
     }
 
+    /// The policy network.
+    pub fn mlp(&self) -> &Mlp {
+        &self.mlp
+    }
+
     /// Actions in [-1, 1] for `obs` (`n x obs_dim`), written to `out` (`n x act_dim`).
     pub fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
         let n = obs.len() / self.mlp.input_dim();

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 
-use crate::algo::run::{RunInfo, RunOptions, checkpoint_path};
+use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
 use crate::algo::sac::{SacConfig, SacLearner};
 use crate::algo::task::{self, AcrobotTask, EnvKind};
-use crate::algo::{ActorPolicy, offpolicy};
+use crate::algo::{ActorPolicy, offpolicy, ssac};
 use crate::config::Config;
 use crate::env::{Pendulum, PendulumConfig};
 use crate::io::create_dir;
@@ -19,6 +19,8 @@ use crate::rng;
 /// The learning algorithms `ssac train` runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Algo {
+    /// Switched Soft Actor-Critic (SPEC §4), `[ssac]`.
+    Ssac,
     /// Table I's SAC (Stable-Baselines 2 SAC with the authors' zoo settings), `[sac]`.
     Sac,
     /// The SAC inside SSAC without gate and LQR (SPEC §4), `[sac_paper]`.
@@ -28,6 +30,7 @@ pub enum Algo {
 impl Algo {
     pub fn name(self) -> &'static str {
         match self {
+            Algo::Ssac => "ssac",
             Algo::Sac => "sac",
             Algo::SacPaper => "sac-paper",
         }
@@ -44,7 +47,7 @@ impl Algo {
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Algorithm (its preset is the config section of the same name).
-    #[arg(long, value_enum, default_value = "sac")]
+    #[arg(long, value_enum, default_value = "ssac")]
     pub algo: Algo,
     /// Environment.
     #[arg(long, value_enum, default_value = "acrobot")]
@@ -80,6 +83,7 @@ fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfig> {
         (Algo::SacPaper, EnvKind::Pendulum) => {
             bail!("--algo sac-paper is an acrobot ablation; on pendulum use --algo sac")
         }
+        (Algo::Ssac, _) => bail!("ssac has no SAC preset"),
     })
 }
 
@@ -115,13 +119,17 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
                     dir.display()
                 );
             }
-            let preset = sac_preset(&config, args.algo, args.env)?;
+            let default_steps = match args.algo {
+                Algo::Ssac if args.env == EnvKind::Acrobot => config.ssac.total_steps,
+                Algo::Ssac => bail!("--algo ssac needs the acrobot (its gate hands over to the LQR)"),
+                _ => sac_preset(&config, args.algo, args.env)?.total_steps,
+            };
             let total = args.steps.map(parse_steps).transpose()?;
             let info = RunInfo {
                 algo: args.algo.name().into(),
                 env: args.env.name().into(),
                 seed: args.seed,
-                total_steps: total.unwrap_or(preset.total_steps),
+                total_steps: total.unwrap_or(default_steps),
                 checkpoint_every: args.checkpoint_every.max(1),
                 jsonl: args.jsonl,
                 version: env!("CARGO_PKG_VERSION").into(),
@@ -154,6 +162,24 @@ fn parse_info(info: &RunInfo) -> Result<(Algo, EnvKind)> {
 
 fn run(dir: &Path, config: &Config, info: &RunInfo, opts: &RunOptions, resume: bool) -> Result<()> {
     let (algo, env) = parse_info(info)?;
+    if algo == Algo::Ssac {
+        let outcome = ssac::train(config, &config.ssac, opts, resume)?;
+        let g = &outcome.gate_report;
+        println!(
+            "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
+             held-out precision {:.3} recall {:.3} before, {:.3} / {:.3} after",
+            g.rollouts,
+            g.positives,
+            g.generation_seconds,
+            g.pretrain_seconds,
+            g.before.precision,
+            g.before.recall,
+            g.after.precision,
+            g.after.recall
+        );
+        let wall = last(&outcome.metrics, WALL_TIME);
+        return evaluate(dir, config, info, &outcome.metrics, wall);
+    }
     let cfg = sac_preset(config, algo, env)?.clone();
     let schedule = offpolicy::Schedule {
         learning_starts: cfg.learning_starts,
@@ -175,38 +201,50 @@ fn run(dir: &Path, config: &Config, info: &RunInfo, opts: &RunOptions, resume: b
             offpolicy::train(&mut pendulum, &mut learner, schedule, opts, resume)?
         }
     };
-    let wall = metrics
-        .column(crate::algo::run::WALL_TIME)
-        .and_then(|w| w.last().copied())
-        .unwrap_or(0.0);
+    let wall = last(&metrics, WALL_TIME);
     evaluate(dir, config, info, &metrics, wall)
 }
 
-/// Rebuilds the trained policy from the run's checkpoint and evaluates it (SPEC §6).
-fn evaluate(
-    dir: &Path,
-    config: &Config,
-    info: &RunInfo,
-    metrics: &crate::algo::run::Metrics,
-    wall: f64,
-) -> Result<()> {
+fn last(metrics: &Metrics, column: &str) -> f64 {
+    metrics
+        .column(column)
+        .and_then(|w| w.last().copied())
+        .unwrap_or(0.0)
+}
+
+/// Rebuilds the trained policy from the run's checkpoint, writes `model.safetensors` (the
+/// networks a user deploys) and evaluates it (SPEC §6).
+fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics, wall: f64) -> Result<()> {
     let (algo, env) = parse_info(info)?;
-    let cfg = sac_preset(config, algo, env)?.clone();
     let path = checkpoint_path(dir);
     let store = TensorStore::load(&path).with_context(|| format!("loading {}", path.display()))?;
-    let obs_dim = if env == EnvKind::Acrobot { 4 } else { 3 };
-    let mut learner = SacLearner::new(obs_dim, 1, &cfg, &mut rng::seeded(0));
-    learner.load_from(&store, "sac")?;
+    let counters: Vec<u64> = store.get(
+        "loop.counters",
+        store.shape("loop.counters").unwrap_or(&[2]),
+    )?;
+    let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
     let mut model = TensorStore::new();
-    learner.policy_mlp().save_to(&mut model, "policy");
     model.set_metadata("algo", &info.algo);
     model.set_metadata(
         "policy",
         "nn.Sequential of Linear/ReLU; output [mu, log_std]; action = max_torque * tanh(mu)",
     );
+    if algo == Algo::Ssac {
+        let mut policy = ssac::policy_from_store(&store, config, &config.ssac)?;
+        policy.swingup.mlp().save_to(&mut model, "policy");
+        policy.gate.mlp.save_to(&mut model, "gate");
+        model.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
+        model.save(dir.join("model.safetensors"))?;
+        let e = task::finish_acrobot(dir, config, &mut policy, run_info, metrics, wall)?;
+        print_acrobot(&e, dir);
+        return Ok(());
+    }
+    let cfg = sac_preset(config, algo, env)?.clone();
+    let obs_dim = if env == EnvKind::Acrobot { 4 } else { 3 };
+    let mut learner = SacLearner::new(obs_dim, 1, &cfg, &mut rng::seeded(0));
+    learner.load_from(&store, "sac")?;
+    learner.policy_mlp().save_to(&mut model, "policy");
     model.save(dir.join("model.safetensors"))?;
-    let counters: Vec<u64> = store.get("loop.counters", &[2])?;
-    let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
     match env {
         EnvKind::Acrobot => {
             let mut policy = ActorPolicy::new(
@@ -215,26 +253,19 @@ fn evaluate(
                 &info.algo,
             );
             let e = task::finish_acrobot(dir, config, &mut policy, run_info, metrics, wall)?;
-            println!(
-                "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map {:.1}% \
-                 ({}); last training episode {:.2}; {:.0} s; wrote {}",
-                e.algo,
-                e.seed,
-                e.mean_return,
-                e.std_return,
-                e.episodes,
-                100.0 * e.map_balanced_fraction,
-                e.criterion.description,
-                e.last_episode_return,
-                e.wall_time_s,
-                dir.display()
-            );
+            print_acrobot(&e, dir);
         }
         EnvKind::Pendulum => {
             let mut actor = learner.deterministic_policy();
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
-            let e =
-                task::finish_pendulum(dir, &mut act, run_info, config.eval.seed, metrics, wall)?;
+            let e = task::finish_pendulum(
+                dir,
+                &mut act,
+                run_info,
+                config.eval.seed,
+                metrics,
+                wall,
+            )?;
             println!(
                 "{} seed {} on pendulum: return {:.1} ± {:.1} over {} episodes; {:.0} s; wrote {}",
                 e.algo,
@@ -250,17 +281,32 @@ fn evaluate(
     Ok(())
 }
 
+fn print_acrobot(e: &task::AcrobotEval, dir: &Path) {
+    println!(
+        "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map {:.1}% ({}), \
+         {:.1}% (L1 < 0.2); last training episode {:.2}; {:.0} s; wrote {}",
+        e.algo,
+        e.seed,
+        e.mean_return,
+        e.std_return,
+        e.episodes,
+        100.0 * e.map_balanced_fraction,
+        e.criterion.description,
+        100.0 * e.map_balanced_fraction_l1_0_2,
+        e.last_episode_return,
+        e.wall_time_s,
+        dir.display()
+    );
+}
+
 /// `ssac eval RUN_DIR`: re-runs the evaluation from the run's checkpoint.
 pub fn eval_run(dir: &Path) -> Result<()> {
     let info = RunInfo::read(dir)?;
     let config = Config::load(Some(&dir.join("config.toml")), &[])?;
     let metrics = match TensorStore::load(checkpoint_path(dir)) {
-        Ok(store) => crate::algo::run::Metrics::load_from(&store)?,
+        Ok(store) => Metrics::load_from(&store)?,
         Err(e) => return Err(e).with_context(|| format!("{} has no checkpoint", dir.display())),
     };
-    let wall = metrics
-        .column(crate::algo::run::WALL_TIME)
-        .and_then(|w| w.last().copied())
-        .unwrap_or(0.0);
+    let wall = last(&metrics, WALL_TIME);
     evaluate(dir, &config, &info, &metrics, wall)
 }

@@ -1,0 +1,669 @@
+//! Switched Soft Actor-Critic (the paper's §III, SPEC §4).
+//!
+//! The policy is a gate, a balance controller and a swing-up controller: once per agent step
+//! the gate G (through a hysteresis) decides who is in charge; the LQR then acts at every
+//! substep, or the SAC swing-up policy's torque is held for the agent step. Training:
+//!
+//! 1. gate pre-training on labelled LQR rollouts ([`super::gate`]);
+//! 2. exploration episodes with uniform random swing-up actions (gate and LQR active);
+//! 3. SSAC episodes; every episode goes to `D_all`, balanced ones to `D_bal` too; replay
+//!    batches are drawn from `D_all` with probability p, else from `D_bal`; the gate gets
+//!    labels from every episode in which it handed over, and is refit periodically.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use rand::Rng as _;
+use serde::{Deserialize, Serialize};
+
+use super::buffer::{Batch, ReplayBuffer};
+use super::gate::{self, Gate, GateConfig, GateData, GateFit, GateQuality};
+use super::run::{
+    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng,
+    recent_mean, save_rng,
+};
+use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
+use crate::config::Config;
+use crate::control::{Command, LinearFeedback, Lqr};
+use crate::env::{Acrobot, write_obs};
+use crate::eval::Policy;
+use crate::io::write_json;
+use crate::nn::{Mlp, TensorStore};
+use crate::report::plots;
+use crate::rng::{self, Rng};
+
+/// SSAC's hyperparameters (SPEC §4; the appendix of the paper).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SsacConfig {
+    /// Environment steps of the whole run, counting the gate pre-training rollouts.
+    pub total_steps: usize,
+    /// Probability that a replay batch is drawn from `D_all` (else from `D_bal`, the
+    /// balanced episodes): the paper's needle lookup probability p.
+    pub needle_lookup_prob: f64,
+    /// The balance controller takes over when G rises above this...
+    pub hysteresis_on: f64,
+    /// ...and hands back when G falls below this.
+    pub hysteresis_off: f64,
+    /// Store the steps the LQR was in charge in the replay buffers (as the authors did),
+    /// with the LQR's mean torque over the agent step as the action.
+    pub store_balance_steps: bool,
+    /// The swing-up SAC: networks, losses and update schedule. `learning_starts` is the
+    /// number of exploration steps after the gate pre-training.
+    pub sac: SacConfig,
+    /// The gate: network, data, training.
+    pub gate: GateConfig,
+}
+
+impl Default for SsacConfig {
+    fn default() -> Self {
+        Self {
+            total_steps: 2_000_000,
+            needle_lookup_prob: 0.5,
+            hysteresis_on: 0.9,
+            hysteresis_off: 0.5,
+            store_balance_steps: true,
+            sac: SacConfig::paper(),
+            gate: GateConfig::default(),
+        }
+    }
+}
+
+impl SsacConfig {
+    pub fn validate(&self, section: &str) -> Result<(), String> {
+        if !(0.0..=1.0).contains(&self.needle_lookup_prob) {
+            return Err(format!(
+                "{section}.needle_lookup_prob = {}, expected a probability in [0, 1]",
+                self.needle_lookup_prob
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.hysteresis_off)
+            || !(self.hysteresis_off..=1.0).contains(&self.hysteresis_on)
+        {
+            return Err(format!(
+                "{section}.hysteresis_on = {}, hysteresis_off = {}: expected 0 <= off <= on <= 1",
+                self.hysteresis_on, self.hysteresis_off
+            ));
+        }
+        self.sac.validate(&format!("{section}.sac"))?;
+        self.gate.validate(&format!("{section}.gate"))
+    }
+}
+
+/// The hysteresis of SPEC §4: on above `on`, off below `off`, else unchanged.
+#[inline]
+pub fn hysteresis(active: bool, g: f64, on: f64, off: f64) -> bool {
+    if active { g >= off } else { g > on }
+}
+
+/// The switched policy as an evaluation [`Policy`]: gate + hysteresis + LQR + the
+/// deterministic swing-up policy (`25 tanh(mu)`).
+pub struct SwitchedPolicy {
+    pub gate: Gate,
+    pub swingup: DeterministicPolicy,
+    pub balance: LinearFeedback,
+    pub limit: f64,
+    pub on: f64,
+    pub off: f64,
+    active: Vec<bool>,
+    obs: Vec<f32>,
+    g: Vec<f32>,
+    a: Vec<f32>,
+}
+
+impl SwitchedPolicy {
+    pub fn new(
+        gate: Gate,
+        swingup: DeterministicPolicy,
+        balance: LinearFeedback,
+        limit: f64,
+        cfg: &SsacConfig,
+    ) -> Self {
+        Self {
+            gate,
+            swingup,
+            balance,
+            limit,
+            on: cfg.hysteresis_on,
+            off: cfg.hysteresis_off,
+            active: Vec::new(),
+            obs: Vec::new(),
+            g: Vec::new(),
+            a: Vec::new(),
+        }
+    }
+}
+
+impl Policy for SwitchedPolicy {
+    fn name(&self) -> String {
+        "ssac".into()
+    }
+    fn reset(&mut self, n: usize) {
+        // Each episode starts with the swing-up controller in charge (SPEC §4).
+        self.active = vec![false; n];
+    }
+    fn act(&mut self, obs: &[[f64; 4]], commands: &mut [Command]) {
+        let n = obs.len();
+        self.active.resize(n, false);
+        self.obs.resize(4 * n, 0.0);
+        self.g.resize(n, 0.0);
+        self.a.resize(n, 0.0);
+        for (k, o) in obs.iter().enumerate() {
+            write_obs(o, &mut self.obs[4 * k..4 * k + 4]);
+        }
+        self.gate.probabilities(&self.obs, &mut self.g);
+        self.swingup.actions(&self.obs, &mut self.a);
+        for k in 0..n {
+            self.active[k] = hysteresis(self.active[k], self.g[k] as f64, self.on, self.off);
+            commands[k] = if self.active[k] {
+                Command::Feedback(self.balance)
+            } else {
+                Command::Hold(self.limit * self.a[k] as f64)
+            };
+        }
+    }
+}
+
+/// The gate's pre-training record (`gate.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GateReport {
+    pub data_steps: usize,
+    pub rollouts: usize,
+    pub positives: usize,
+    pub generation_seconds: f64,
+    pub pretrain_seconds: f64,
+    pub pretrain: GateFit,
+    pub before: GateQuality,
+    pub after: GateQuality,
+    /// Labelled states in the gate dataset at the end (pre-training + online labels).
+    pub final_samples: usize,
+    pub final_positives: usize,
+    pub online_updates: usize,
+}
+
+/// What SSAC's training returns.
+pub struct SsacOutcome {
+    pub learner: SacLearner,
+    pub gate: Gate,
+    pub metrics: Metrics,
+    pub gate_report: GateReport,
+    pub env_steps: usize,
+}
+
+/// Per-episode record of the switched rollout.
+struct EpisodeRecord {
+    obs: Vec<[f64; 4]>,
+    next_obs: Vec<[f64; 4]>,
+    actions: Vec<f32>,
+    rewards: Vec<f64>,
+    on: Vec<bool>,
+}
+
+const COLUMNS: &[&str] = &[
+    "env_steps",
+    "episode",
+    "episode_return",
+    "balanced",
+    "lqr_fraction",
+    "handed_over",
+    "balanced_episodes",
+    "d_all",
+    "d_bal",
+    "gate_samples",
+    "gate_loss",
+    "q_loss",
+    "v_loss",
+    "policy_loss",
+    "entropy",
+    "alpha",
+    "updates",
+    WALL_TIME,
+];
+
+/// The mutable state of a run, all of it in every checkpoint.
+struct State {
+    rng: Rng,
+    learner: SacLearner,
+    gate: Gate,
+    gate_data: GateData,
+    d_all: ReplayBuffer,
+    d_bal: ReplayBuffer,
+    metrics: Metrics,
+    env_steps: usize,
+    /// SSAC steps after the pre-training (exploration counted in).
+    ssac_steps: usize,
+    episodes: usize,
+    balanced_episodes: usize,
+    since_update: usize,
+    next_gate_update: usize,
+    report: GateReport,
+    wall_before: f64,
+}
+
+/// Trains SSAC; with `resume`, continues from the checkpoint in `opts.out`.
+pub fn train(
+    config: &Config,
+    cfg: &SsacConfig,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<SsacOutcome> {
+    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
+    let env_cfg = &config.env;
+    let test = gate::test_set(&cfg.gate, env_cfg, lqr, &config.criterion, opts.seed);
+    let mut st = if resume {
+        load_state(config, cfg, opts)?
+    } else {
+        pretrain(config, cfg, opts, lqr, &test)?
+    };
+    let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
+    let mut env = Acrobot::new(env_cfg.clone());
+    let limit = env_cfg.max_torque;
+    let mut batch = Batch::new(4, 1, cfg.sac.replay_batch);
+    let mut g = [0.0f32];
+    let mut o32 = [0.0f32; 4];
+    let mut a = [0.0f32];
+    let mut returns = st.metrics.column("episode_return").unwrap_or_default();
+    let mut next_checkpoint = (st.env_steps / opts.checkpoint_every + 1) * opts.checkpoint_every;
+    let steps_per_episode = env_cfg.episode_steps;
+    let mut ep = EpisodeRecord {
+        obs: Vec::with_capacity(steps_per_episode),
+        next_obs: Vec::with_capacity(steps_per_episode),
+        actions: Vec::with_capacity(steps_per_episode),
+        rewards: Vec::with_capacity(steps_per_episode),
+        on: Vec::with_capacity(steps_per_episode),
+    };
+
+    while st.env_steps < opts.total_steps {
+        // One switched episode (Algorithm 1 of the paper).
+        let mut obs = env.reset(&mut st.rng);
+        let mut active = false;
+        ep.obs.clear();
+        ep.next_obs.clear();
+        ep.actions.clear();
+        ep.rewards.clear();
+        ep.on.clear();
+        let exploring = st.ssac_steps < cfg.sac.learning_starts;
+        loop {
+            write_obs(&obs, &mut o32);
+            st.gate.probabilities(&o32, &mut g);
+            active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
+            let command = if active {
+                Command::Feedback(lqr)
+            } else {
+                if exploring {
+                    a[0] = st.rng.random_range(-1.0..1.0);
+                } else {
+                    st.learner.act(&o32, &mut st.rng, false, &mut a);
+                }
+                Command::Hold(limit * a[0] as f64)
+            };
+            let r = env.step(command);
+            // Under the LQR the stored action is its mean torque over the step, scaled.
+            let action = if active {
+                (r.torque / limit).clamp(-1.0, 1.0) as f32
+            } else {
+                a[0]
+            };
+            ep.obs.push(obs);
+            ep.next_obs.push(r.obs);
+            ep.actions.push(action);
+            ep.rewards.push(r.reward);
+            ep.on.push(active);
+            st.env_steps += 1;
+            st.ssac_steps += 1;
+            st.since_update += 1;
+            obs = r.obs;
+            if r.truncated || st.env_steps >= opts.total_steps {
+                break;
+            }
+        }
+        let balanced = config.criterion.is_balanced(&ep.next_obs);
+        store_episode(&mut st, &ep, balanced, cfg.store_balance_steps);
+        add_gate_labels(&mut st.gate_data, &ep, balanced);
+        st.episodes += 1;
+        st.balanced_episodes += balanced as usize;
+
+        // Every `train_freq` steps after exploration: `gradient_steps` iterations on replay
+        // batches from D_all (probability p) or D_bal (SPEC §4 "Split replay").
+        if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
+            st.since_update = 0;
+            for _ in 0..cfg.sac.gradient_steps {
+                let from_all = st.d_bal.is_empty() || st.rng.random::<f64>() < cfg.needle_lookup_prob;
+                let source = if from_all { &st.d_all } else { &st.d_bal };
+                source.sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
+                st.learner.update(&batch, &mut st.rng);
+            }
+        }
+        let mut gate_loss = f64::NAN;
+        if cfg.gate.online_updates && st.ssac_steps >= st.next_gate_update {
+            st.next_gate_update += cfg.gate.update_every;
+            let fit = st.gate.fit(
+                &st.gate_data,
+                cfg.gate.update_epochs,
+                cfg.gate.lr,
+                cfg.gate.positive_weight,
+                &mut st.rng,
+            );
+            gate_loss = fit.loss;
+            st.report.online_updates += 1;
+        }
+
+        let stats = st.learner.take_stats();
+        let idle = |v: f64| if stats.updates == 0 { f64::NAN } else { v };
+        if stats.updates > 0 {
+            for (name, v) in [
+                ("q_loss", stats.q_loss),
+                ("v_loss", stats.v_loss),
+                ("policy_loss", stats.policy_loss),
+            ] {
+                check_finite(name, v, st.env_steps)?;
+            }
+        }
+        let lqr_steps = ep.on.iter().filter(|&&b| b).count();
+        let ep_return: f64 = ep.rewards.iter().sum();
+        st.metrics.push(vec![
+            st.env_steps as f64,
+            st.episodes as f64,
+            ep_return,
+            balanced as u8 as f64,
+            lqr_steps as f64 / ep.on.len().max(1) as f64,
+            (lqr_steps > 0) as u8 as f64,
+            st.balanced_episodes as f64,
+            st.d_all.len() as f64,
+            st.d_bal.len() as f64,
+            st.gate_data.len() as f64,
+            gate_loss,
+            idle(stats.q_loss),
+            idle(stats.v_loss),
+            idle(stats.policy_loss),
+            idle(stats.entropy),
+            stats.alpha,
+            stats.updates as f64,
+            progress.elapsed(),
+        ]);
+        returns.push(ep_return);
+        progress.update(
+            st.env_steps,
+            &format!(
+                "episode {} | return (last 10) {:.1} | balanced {}",
+                st.episodes,
+                recent_mean(&returns, 10),
+                st.balanced_episodes
+            ),
+        );
+        if st.env_steps >= next_checkpoint && st.env_steps < opts.total_steps {
+            save_state(&st, opts, progress.elapsed())?;
+            next_checkpoint += opts.checkpoint_every;
+        }
+    }
+    progress.finish();
+    st.report.after = gate::quality(&mut st.gate, &test, cfg.hysteresis_on);
+    st.report.final_samples = st.gate_data.len();
+    st.report.final_positives = st.gate_data.positives();
+    save_state(&st, opts, progress.elapsed())?;
+    let maps = gate::gate_maps(&mut st.gate, &cfg.gate, 101);
+    gate::write_gate_maps(&opts.out, &maps, "after")?;
+    write_json(&opts.out.join("gate.json"), &st.report)?;
+    write_training_plots(&opts.out, &st.metrics)?;
+    Ok(SsacOutcome {
+        learner: st.learner,
+        gate: st.gate,
+        metrics: st.metrics,
+        gate_report: st.report,
+        env_steps: st.env_steps,
+    })
+}
+
+/// Gate data, gate pre-training, and the state at the start of SSAC.
+fn pretrain(
+    config: &Config,
+    cfg: &SsacConfig,
+    opts: &RunOptions,
+    lqr: LinearFeedback,
+    test: &GateData,
+) -> Result<State> {
+    let mut rng = rng::seeded(opts.seed);
+    let mut init = rng::stream(opts.seed, "network-initialisation");
+    let learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
+    let mut gate = Gate::new(&cfg.gate, &mut init);
+    let t = Instant::now();
+    let data = gate::generate(
+        &cfg.gate,
+        &config.env,
+        lqr,
+        &config.criterion,
+        cfg.gate.data_steps,
+        &mut rng,
+    );
+    let generation_seconds = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let fit = gate.fit(
+        &data,
+        cfg.gate.pretrain_epochs,
+        cfg.gate.pretrain_lr,
+        cfg.gate.positive_weight,
+        &mut rng,
+    );
+    let pretrain_seconds = t.elapsed().as_secs_f64();
+    let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
+    let maps = gate::gate_maps(&mut gate, &cfg.gate, 101);
+    gate::write_gate_maps(&opts.out, &maps, "before")?;
+    let data_steps = data.len() * config.env.episode_steps;
+    let report = GateReport {
+        data_steps,
+        rollouts: data.len(),
+        positives: data.positives(),
+        generation_seconds,
+        pretrain_seconds,
+        pretrain: fit,
+        before,
+        ..GateReport::default()
+    };
+    Ok(State {
+        rng,
+        learner,
+        gate,
+        gate_data: data,
+        d_all: ReplayBuffer::new(4, 1, cfg.sac.buffer_size),
+        d_bal: ReplayBuffer::new(4, 1, cfg.sac.buffer_size),
+        metrics: Metrics::new(COLUMNS),
+        env_steps: data_steps,
+        ssac_steps: 0,
+        episodes: 0,
+        balanced_episodes: 0,
+        since_update: 0,
+        next_gate_update: cfg.gate.update_every,
+        report,
+        wall_before: generation_seconds + pretrain_seconds,
+    })
+}
+
+fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balance: bool) {
+    let last = ep.obs.len().saturating_sub(1);
+    for k in 0..ep.obs.len() {
+        if ep.on[k] && !store_balance {
+            continue;
+        }
+        let (mut o, mut n) = ([0.0f32; 4], [0.0f32; 4]);
+        write_obs(&ep.obs[k], &mut o);
+        write_obs(&ep.next_obs[k], &mut n);
+        let (a, r) = ([ep.actions[k]], ep.rewards[k] as f32);
+        // Time limits are not terminal (SPEC §1): the last step is a truncation.
+        st.d_all.push(&o, &a, r, &n, false, k == last);
+        if balanced {
+            st.d_bal.push(&o, &a, r, &n, false, k == last);
+        }
+    }
+}
+
+/// SPEC §4 "Gate data (2)": from an episode in which the gate handed over, the states of the
+/// final uninterrupted LQR stretch are positives if the episode balanced; otherwise every
+/// state where the LQR was in charge is a negative.
+fn add_gate_labels(data: &mut GateData, ep: &EpisodeRecord, balanced: bool) {
+    if !ep.on.iter().any(|&b| b) {
+        return;
+    }
+    if balanced {
+        let n = ep.on.len();
+        let start = ep.on.iter().rposition(|&b| !b).map_or(0, |i| i + 1);
+        for k in start..n {
+            data.push(&ep.obs[k], true);
+        }
+    } else {
+        for (o, _) in ep.obs.iter().zip(&ep.on).filter(|(_, on)| **on) {
+            data.push(o, false);
+        }
+    }
+}
+
+fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
+    let mut store = TensorStore::new();
+    st.learner.save_to(&mut store, "sac");
+    st.gate.save_to(&mut store, "gate");
+    st.gate_data.save_to(&mut store, "gate_data");
+    st.d_all.save_to(&mut store, "d_all");
+    st.d_bal.save_to(&mut store, "d_bal");
+    st.metrics.save_to(&mut store);
+    let counters = [
+        st.env_steps,
+        st.ssac_steps,
+        st.episodes,
+        st.balanced_episodes,
+        st.since_update,
+        st.next_gate_update,
+    ]
+    .map(|c| c as u64);
+    store.insert("loop.counters", &[counters.len()], &counters);
+    store.insert("loop.wall_time", &[1], &[wall]);
+    save_rng(&mut store, "loop.rng", &st.rng)?;
+    let report = serde_json::to_string(&st.report).context("serialising the gate report")?;
+    store.set_metadata("gate_report", &report);
+    store.save(checkpoint_path(&opts.out))?;
+    st.metrics.write(&opts.out, opts.jsonl)
+}
+
+fn load_state(config: &Config, cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
+    let _ = config;
+    let path = checkpoint_path(&opts.out);
+    let store =
+        TensorStore::load(&path).with_context(|| format!("resuming from {}", path.display()))?;
+    let mut init = rng::stream(opts.seed, "network-initialisation");
+    let mut learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
+    let mut gate = Gate::new(&cfg.gate, &mut init);
+    learner.load_from(&store, "sac")?;
+    gate.load_from(&store, "gate")?;
+    let mut d_all = ReplayBuffer::new(4, 1, cfg.sac.buffer_size);
+    let mut d_bal = ReplayBuffer::new(4, 1, cfg.sac.buffer_size);
+    d_all.load_from(&store, "d_all")?;
+    d_bal.load_from(&store, "d_bal")?;
+    let c: Vec<u64> = store.get("loop.counters", &[6])?;
+    let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
+    let report = restore_report(&store)?;
+    Ok(State {
+        rng: load_rng(&store, "loop.rng")?,
+        learner,
+        gate,
+        gate_data: GateData::load_from(&store, "gate_data")?,
+        d_all,
+        d_bal,
+        metrics: Metrics::load_from(&store)?,
+        env_steps: c[0] as usize,
+        ssac_steps: c[1] as usize,
+        episodes: c[2] as usize,
+        balanced_episodes: c[3] as usize,
+        since_update: c[4] as usize,
+        next_gate_update: c[5] as usize,
+        report,
+        wall_before: wall[0],
+    })
+}
+
+/// The gate report is kept as JSON metadata; only its pre-training part must survive.
+fn restore_report(store: &TensorStore) -> Result<GateReport> {
+    let v: serde_json::Value = serde_json::from_str(store.require_metadata("gate_report")?)
+        .context("checkpoint gate report")?;
+    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_f64).unwrap_or(0.0);
+    let quality = |k: &str| -> GateQuality {
+        v.get(k)
+            .and_then(|q| serde_json::from_value(q.clone()).ok())
+            .unwrap_or_default()
+    };
+    let pretrain = v.get("pretrain").cloned().unwrap_or_default();
+    let pf = |k: &str| pretrain.get(k).and_then(serde_json::Value::as_f64).unwrap_or(0.0);
+    Ok(GateReport {
+        data_steps: get("data_steps") as usize,
+        rollouts: get("rollouts") as usize,
+        positives: get("positives") as usize,
+        generation_seconds: get("generation_seconds"),
+        pretrain_seconds: get("pretrain_seconds"),
+        pretrain: GateFit {
+            loss: pf("loss"),
+            samples: pf("samples") as usize,
+            positives: pf("positives") as usize,
+            pos_weight: pf("pos_weight"),
+        },
+        before: quality("before"),
+        after: quality("after"),
+        final_samples: get("final_samples") as usize,
+        final_positives: get("final_positives") as usize,
+        online_updates: get("online_updates") as usize,
+    })
+}
+
+/// `balanced_episodes.{png,svg}` and `lqr_fraction.{png,svg}` over environment steps.
+fn write_training_plots(dir: &Path, metrics: &Metrics) -> Result<()> {
+    let (Some(x), Some(bal), Some(lqr)) = (
+        metrics.column("env_steps"),
+        metrics.column("balanced_episodes"),
+        metrics.column("lqr_fraction"),
+    ) else {
+        return Ok(());
+    };
+    if x.len() < 2 {
+        return Ok(());
+    }
+    plots::line_plot(
+        dir.join("balanced_episodes"),
+        &[("balanced episodes".to_string(), x.clone(), bal)],
+        "SSAC: balanced training episodes (cumulative)",
+        "environment steps (incl. gate pre-training)",
+        "episodes satisfying T(s)",
+        false,
+    )?;
+    let window = 100.min(lqr.len());
+    let smooth: Vec<f64> = (0..lqr.len())
+        .map(|i| {
+            let lo = (i + 1).saturating_sub(window);
+            lqr[lo..=i].iter().sum::<f64>() / (i + 1 - lo) as f64
+        })
+        .collect();
+    plots::line_plot(
+        dir.join("lqr_fraction"),
+        &[(format!("mean of {window} episodes"), x, smooth)],
+        "SSAC: fraction of each episode with the LQR in charge",
+        "environment steps (incl. gate pre-training)",
+        "fraction of agent steps",
+        false,
+    )
+}
+
+/// The trained switched policy from a checkpoint or model file with the `sac` and `gate`
+/// tensors.
+pub fn policy_from_store(
+    store: &TensorStore,
+    config: &Config,
+    cfg: &SsacConfig,
+) -> Result<SwitchedPolicy> {
+    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
+    let policy = Mlp::from_store(store, "sac.policy")?;
+    let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
+    gate.mlp.load_from(store, "gate")?;
+    Ok(SwitchedPolicy::new(
+        gate,
+        DeterministicPolicy::new(policy, 1),
+        lqr,
+        config.env.max_torque,
+        cfg,
+    ))
+}
