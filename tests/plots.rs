@@ -711,3 +711,59 @@ fn stem_keeps_its_dots() {
     balance_map(&stem, &[0.0], &[0.0], &[vec![true]], "t", "s").unwrap();
     assert_only_files(&dir, &["map.final"]);
 }
+
+#[test]
+fn extreme_values_are_a_picture_or_an_error() {
+    let (_guard, dir) = out_dir("extreme");
+    let cases: [(&str, Vec<f64>); 7] = [
+        ("ulps", vec![1.0, 1.0 + 3.0 * f64::EPSILON]),
+        ("denormal", vec![1e-310, 2e-310]),
+        ("decades", vec![1e-300, 1e300]),
+        ("huge_narrow", vec![1e300, 1.000_000_1e300]),
+        ("huge_wide", vec![-1e300, 1e300]),
+        ("max", vec![-f64::MAX, f64::MAX]),
+        ("inf", vec![f64::INFINITY, 1.0, f64::NEG_INFINITY]),
+    ];
+    for (name, y) in cases {
+        let x: Vec<f64> = (0..y.len()).map(|i| i as f64).collect();
+        let series = vec![(name.to_string(), x, y)];
+        // Either outcome is fine; a panic or a hang is not.
+        let _ = line_plot(dir.join(name), &series, name, "x", "y", false);
+        let _ = line_plot(
+            dir.join(format!("{name}_log")),
+            &series,
+            name,
+            "x",
+            "y",
+            true,
+        );
+    }
+    let huge = [-f64::MAX, f64::MAX];
+    let z = vec![vec![0.5; 2]; 2];
+    assert!(
+        heatmap(
+            dir.join("h"),
+            &huge,
+            &[0.0, 1.0],
+            &z,
+            "t",
+            "x",
+            "y",
+            (0.0, 1.0)
+        )
+        .is_err()
+    );
+    let b = vec![vec![true; 2]; 2];
+    assert!(balance_map(dir.join("b"), &huge, &[0.0, 1.0], &b, "t", "s").is_err());
+    let one = [0.0];
+    let traj = TrajectorySeries {
+        t_sub: &one,
+        th1: &one,
+        th2: &one,
+        t_step: &one,
+        torque: &[f64::MAX],
+        balance_on: &[false],
+        torque_sub: Some((&[0.0], &[-f64::MAX])),
+    };
+    assert!(trajectory(dir.join("t"), &traj, "t").is_err());
+}

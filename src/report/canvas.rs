@@ -212,20 +212,38 @@ pub(crate) fn padded((lo, hi): (f64, f64), frac: f64) -> Result<(f64, f64)> {
         let d = if lo == 0.0 { 1.0 } else { 0.1 * lo.abs() };
         (lo - d, hi + d)
     };
+    plottable_span((lo, hi))
+}
+
+/// `range` if plotters can lay an axis over it: finite, non-empty, and a finite width (an
+/// infinite one makes plotters' tick placement loop or divide by zero).
+pub(crate) fn plottable_span((lo, hi): (f64, f64)) -> Result<(f64, f64)> {
     if !(lo.is_finite() && hi.is_finite() && hi - lo > 0.0 && (hi - lo).is_finite()) {
         bail!("values span [{lo:e}, {hi:e}], too wide to plot");
     }
     Ok((lo, hi))
 }
 
-/// Like [`padded`] for a logarithmic axis: pads by a factor, `lo` must be positive.
-pub(crate) fn padded_log((lo, hi): (f64, f64)) -> (f64, f64) {
-    if hi > lo * 1.000_001 {
-        let f = (hi / lo).powf(0.05);
-        (lo / f, hi * f)
+/// Like [`padded`] for a logarithmic axis (`lo > 0`): pads by 5% of the decades spanned, and
+/// a single value by a factor of 2 either way.
+pub(crate) fn padded_log((lo, hi): (f64, f64)) -> Result<(f64, f64)> {
+    // In log space, so that a ratio like 1e300 / 1e-310 cannot overflow.
+    let (a, b) = (lo.log10(), hi.log10());
+    let pad = if b - a > 1e-6 {
+        0.05 * (b - a)
     } else {
-        (lo / 2.0, hi * 2.0)
+        2f64.log10()
+    };
+    // Near the ends of f64 the padding would underflow or overflow: go without it there.
+    let lo = Some(10f64.powf(a - pad)).filter(|v| *v > 0.0).unwrap_or(lo);
+    let hi = Some(10f64.powf(b + pad))
+        .filter(|v| v.is_finite())
+        .unwrap_or(hi);
+    // plotters' log axis divides hi by lo and never ends its tick loop if that overflows.
+    if !(lo > 0.0 && hi > lo && (hi / lo).is_finite()) {
+        bail!("values span [{lo:e}, {hi:e}], too wide for a logarithmic axis");
     }
+    Ok((lo, hi))
 }
 
 /// Whether an axis over `range` labels its ticks in scientific notation: when its largest
@@ -330,6 +348,12 @@ mod tests {
         let (lo, hi) = padded((0.0, 10.0), 0.1).unwrap();
         assert!((lo + 1.0).abs() < 1e-12 && (hi - 11.0).abs() < 1e-12);
         assert!(padded((-1e308, 1e308), 0.1).is_err());
+        let (lo, hi) = padded_log((1.0, 1.0)).unwrap();
+        assert!((lo - 0.5).abs() < 1e-12 && (hi - 2.0).abs() < 1e-12);
+        let (lo, hi) = padded_log((f64::MAX, f64::MAX)).unwrap();
+        assert!(lo > 0.0 && hi.is_finite() && hi > lo);
+        assert!(padded_log((1e-300, 1e-200)).is_ok());
+        assert!(padded_log((1e-300, 1e300)).is_err());
     }
 
     #[test]

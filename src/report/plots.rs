@@ -19,7 +19,8 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::canvas::{
     AXIS_DESC_PX, BALANCE_SHADE, Figure, LEGEND_PX, TICK_PX, finite_bounds, finite_segments, font,
-    header, padded, padded_log, render, scientific_axis, series_colour, tick_label, viridis,
+    header, padded, padded_log, plottable_span, render, scientific_axis, series_colour, tick_label,
+    viridis,
 };
 use super::curves::CurveSeries;
 
@@ -74,8 +75,10 @@ impl<'a> BalanceMap<'a> {
         subtitle: &'a str,
     ) -> Result<Self> {
         check_grid(("th1", th1), ("th2", th2), ("balanced", balanced))?;
-        let x = cell_range(th1).context("th1 has no finite value")?;
-        let y = cell_range(th2).context("th2 has no finite value")?;
+        let x =
+            plottable_span(cell_range(th1).context("th1 has no finite value")?).context("th1")?;
+        let y =
+            plottable_span(cell_range(th2).context("th2 has no finite value")?).context("th2")?;
         Ok(Self {
             th1,
             th2,
@@ -100,7 +103,8 @@ impl Figure for BalanceMap<'_> {
     {
         let body = header(root, self.title, Some(self.subtitle))?;
         let legend_width = 190;
-        let (plot, legend) = body.split_horizontally(body.dim_in_pixel().0 - legend_width);
+        let (plot, legend) =
+            body.split_horizontally(body.dim_in_pixel().0.saturating_sub(legend_width));
         let mut chart = ChartBuilder::on(&plot)
             .margin(10)
             .x_label_area_size(50)
@@ -320,15 +324,19 @@ impl<'a> Heatmap<'a> {
         check_grid(("x", x), ("y", y), ("z", z))?;
         let (lo, hi) = zrange;
         ensure!(
-            lo.is_finite() && hi.is_finite() && lo < hi,
+            lo.is_finite() && hi.is_finite() && lo < hi && (hi - lo).is_finite(),
             "zrange = ({lo}, {hi}), expected finite lo < hi"
         );
+        let x_edges = cell_edges("x", x)?;
+        let y_edges = cell_edges("y", y)?;
+        plottable_span((x_edges[0], x_edges[x.len()])).context("x")?;
+        plottable_span((y_edges[0], y_edges[y.len()])).context("y")?;
         Ok(Self {
             z,
             labels,
             zrange,
-            x_edges: cell_edges("x", x)?,
-            y_edges: cell_edges("y", y)?,
+            x_edges,
+            y_edges,
         })
     }
 }
@@ -371,7 +379,7 @@ impl Figure for Heatmap<'_> {
         let [title, xlabel, ylabel] = self.labels;
         let body = header(root, title, None)?;
         let bar_width = 110;
-        let (plot, bar) = body.split_horizontally(body.dim_in_pixel().0 - bar_width);
+        let (plot, bar) = body.split_horizontally(body.dim_in_pixel().0.saturating_sub(bar_width));
         let (xe, ye) = (&self.x_edges, &self.y_edges);
         let (x0, x1) = (xe[0], xe[xe.len() - 1]);
         let (y0, y1) = (ye[0], ye[ye.len() - 1]);
@@ -845,7 +853,7 @@ impl<'a> LinePlot<'a> {
             log_y,
             x_range: padded(x_bounds, 0.01)?,
             y_range: if log_y {
-                padded_log(y_bounds)
+                padded_log(y_bounds)?
             } else {
                 padded(y_bounds, 0.05)?
             },
