@@ -453,15 +453,15 @@ impl Figure for Heatmap<'_> {
 /// lengths and are easy to swap.
 #[derive(Debug, Clone, Copy)]
 pub struct TrajectorySeries<'a> {
-    /// Time of each substep [s].
+    /// Time of each substep, in s.
     pub t_sub: &'a [f64],
-    /// th1 at each substep [rad].
+    /// th1 at each substep, in rad.
     pub th1: &'a [f64],
-    /// th2 at each substep [rad].
+    /// th2 at each substep, in rad.
     pub th2: &'a [f64],
-    /// Start time of each agent step [s]; its torque is held until the next one starts.
+    /// Start time of each agent step, in s; its torque is held until the next one starts.
     pub t_step: &'a [f64],
-    /// Torque of each agent step [N·m].
+    /// Torque of each agent step, in N·m.
     pub torque: &'a [f64],
     /// Per agent step: the balance controller (LQR), not the swing-up policy, was in charge.
     pub balance_on: &'a [bool],
