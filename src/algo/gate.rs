@@ -23,8 +23,8 @@ use crate::control::{Command, LinearFeedback};
 use crate::env::{AcrobotBatch, AcrobotConfig, StepResult, write_obs};
 use crate::eval::{Criterion, linspace};
 use crate::io::write_json;
-use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore};
 use crate::nn::bce_with_logits;
+use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore};
 use crate::report::plots;
 use crate::rng::{self, Rng};
 
@@ -43,9 +43,11 @@ pub struct GateConfig {
     pub everywhere_velocity: [f64; 2],
     /// w in the positive-class weight c_w = n_total / n_positive * w.
     pub positive_weight: f64,
-    /// Pre-training: passes over the dataset (the authors' gate_generation: 50).
+    /// Pre-training: passes over the dataset. The authors made 50 passes in batches of 2048
+    /// over 250k states (about 6,000 Adam steps); over SPEC's 20k rollouts, 200 passes in
+    /// batches of 128 give a similar number of steps (31k) and a gate that hands over.
     pub pretrain_epochs: usize,
-    /// Pre-training Adam learning rate (the authors' fit_model default, 1e-2).
+    /// Pre-training Adam learning rate.
     pub pretrain_lr: f64,
     /// Batch size of the passes (pre-training and online updates).
     pub batch_size: usize,
@@ -57,6 +59,23 @@ pub struct GateConfig {
     pub update_epochs: usize,
     /// Update the gate online from SSAC's episodes (false: the ablation "no online updates").
     pub online_updates: bool,
+    /// Which states of SSAC's episodes become gate labels: `observed` (default) labels only
+    /// states from which the LQR stayed in charge to the end of the episode — positive if the
+    /// episode balanced, negative if it did not and the LQR had at least
+    /// `min_negative_steps` agent steps to succeed; `spec` is SPEC §4's literal reading (in an
+    /// unbalanced episode every LQR state is a negative, even where the gate handed back and
+    /// the swing-up policy caused the failure).
+    pub online_labels: OnlineLabels,
+    /// Dataset the class weight `c_w = n_total / n_positive * w` is computed on for online
+    /// updates: `pretrain` (default: fixed at its pre-training value) or `all` (SPEC §4's
+    /// literal reading, the whole growing dataset). Online positives are many near-duplicate
+    /// states near the goal (a balanced episode adds up to 50); with `all` they drive c_w
+    /// towards w and the gate's basin shrinks until it hands over nowhere (measured: recall
+    /// 0.20 -> 0.008 over one run).
+    pub pos_weight_basis: PosWeightBasis,
+    /// `observed` labelling: a state is a negative only if the LQR had this many agent steps
+    /// from it and still failed (20 steps = 4 s, four time constants of its slowest mode).
+    pub min_negative_steps: usize,
     /// Held-out labelled states for the gate's precision and recall.
     pub test_states: usize,
 }
@@ -69,13 +88,16 @@ impl Default for GateConfig {
             near_top: [0.5, 1.0, 5.0, 10.0],
             everywhere_velocity: [10.0, 30.0],
             positive_weight: 0.01,
-            pretrain_epochs: 50,
-            pretrain_lr: 1e-2,
-            batch_size: 2048,
+            pretrain_epochs: 200,
+            pretrain_lr: 3e-3,
+            batch_size: 128,
             lr: 1e-5,
             update_every: 50_000,
-            update_epochs: 10,
+            update_epochs: 1,
             online_updates: true,
+            online_labels: OnlineLabels::Observed,
+            min_negative_steps: 20,
+            pos_weight_basis: PosWeightBasis::Pretrain,
             test_states: 10_000,
         }
     }
@@ -95,10 +117,15 @@ impl GateConfig {
             ("lr", self.lr),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{section}.{key} = {v}, expected a finite value > 0"));
+                return Err(format!(
+                    "{section}.{key} = {v}, expected a finite value > 0"
+                ));
             }
         }
-        for (key, v) in [("batch_size", self.batch_size), ("update_every", self.update_every)] {
+        for (key, v) in [
+            ("batch_size", self.batch_size),
+            ("update_every", self.update_every),
+        ] {
             if v == 0 {
                 return Err(format!("{section}.{key} = 0, expected at least 1"));
             }
@@ -115,6 +142,24 @@ impl GateConfig {
         }
         Ok(())
     }
+}
+
+/// How SSAC's episodes label gate data (see [`GateConfig::online_labels`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OnlineLabels {
+    #[default]
+    Observed,
+    Spec,
+}
+
+/// See [`GateConfig::pos_weight_basis`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PosWeightBasis {
+    #[default]
+    Pretrain,
+    All,
 }
 
 /// Labelled states: `x` is `n x 4` observations, `y` is 1.0 (the LQR balances from there) or
@@ -166,7 +211,13 @@ impl GateData {
 pub fn sample_states(cfg: &GateConfig, n: usize, rng: &mut Rng) -> Vec<[f64; 4]> {
     let [a, b, c, d] = cfg.near_top;
     let [vc, vd] = cfg.everywhere_velocity;
-    let sym = |rng: &mut Rng, w: f64| if w > 0.0 { rng.random_range(-w..w) } else { 0.0 };
+    let sym = |rng: &mut Rng, w: f64| {
+        if w > 0.0 {
+            rng.random_range(-w..w)
+        } else {
+            0.0
+        }
+    };
     (0..n)
         .map(|i| {
             if i < n / 2 {
@@ -247,6 +298,14 @@ pub fn generate(
     data
 }
 
+/// SPEC §4's positive-class weight `c_w = n_total / n_positive * w` (1 without positives).
+pub fn class_weight(data: &GateData, w: f64) -> f64 {
+    match data.positives() {
+        0 => 1.0,
+        p => data.len() as f64 / p as f64 * w,
+    }
+}
+
 /// The gate network with its optimiser.
 #[derive(Clone, Debug)]
 pub struct Gate {
@@ -295,22 +354,17 @@ impl Gate {
     }
 
     /// `epochs` shuffled passes over the whole dataset in minibatches, BCE with logits and
-    /// `pos_weight = n_total / n_positive * w` (SPEC §4).
+    /// the positive-class weight `pos_weight` (see [`class_weight`]).
     pub fn fit(
         &mut self,
         data: &GateData,
         epochs: usize,
         lr: f64,
-        w: f64,
+        pos_weight: f64,
         rng: &mut Rng,
     ) -> GateFit {
         let n = data.len();
         let positives = data.positives();
-        let pos_weight = if positives > 0 {
-            n as f64 / positives as f64 * w
-        } else {
-            1.0
-        };
         let mut fit = GateFit {
             loss: f64::NAN,
             samples: n,
@@ -396,7 +450,13 @@ pub fn quality(gate: &mut Gate, test: &GateData, threshold: f64) -> GateQuality 
         }
         correct += (pred == truth) as usize;
     }
-    let ratio = |a: usize, b: usize| if b == 0 { f64::NAN } else { a as f64 / b as f64 };
+    let ratio = |a: usize, b: usize| {
+        if b == 0 {
+            f64::NAN
+        } else {
+            a as f64 / b as f64
+        }
+    };
     GateQuality {
         threshold,
         states: test.len(),

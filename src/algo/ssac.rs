@@ -18,10 +18,12 @@ use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use super::buffer::{Batch, ReplayBuffer};
-use super::gate::{self, Gate, GateConfig, GateData, GateFit, GateQuality};
+use super::gate::{
+    self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis,
+};
 use super::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng,
-    recent_mean, save_rng,
+    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
+    save_rng,
 };
 use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::config::Config;
@@ -320,7 +322,13 @@ pub fn train(
         }
         let balanced = config.criterion.is_balanced(&ep.next_obs);
         store_episode(&mut st, &ep, balanced, cfg.store_balance_steps);
-        add_gate_labels(&mut st.gate_data, &ep, balanced);
+        add_gate_labels(
+            &mut st.gate_data,
+            &ep,
+            balanced,
+            cfg.gate.online_labels,
+            cfg.gate.min_negative_steps,
+        );
         st.episodes += 1;
         st.balanced_episodes += balanced as usize;
 
@@ -329,7 +337,8 @@ pub fn train(
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
             for _ in 0..cfg.sac.gradient_steps {
-                let from_all = st.d_bal.is_empty() || st.rng.random::<f64>() < cfg.needle_lookup_prob;
+                let from_all =
+                    st.d_bal.is_empty() || st.rng.random::<f64>() < cfg.needle_lookup_prob;
                 let source = if from_all { &st.d_all } else { &st.d_bal };
                 source.sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
                 st.learner.update(&batch, &mut st.rng);
@@ -338,11 +347,15 @@ pub fn train(
         let mut gate_loss = f64::NAN;
         if cfg.gate.online_updates && st.ssac_steps >= st.next_gate_update {
             st.next_gate_update += cfg.gate.update_every;
+            let pos_weight = match cfg.gate.pos_weight_basis {
+                PosWeightBasis::Pretrain => st.report.pretrain.pos_weight,
+                PosWeightBasis::All => gate::class_weight(&st.gate_data, cfg.gate.positive_weight),
+            };
             let fit = st.gate.fit(
                 &st.gate_data,
                 cfg.gate.update_epochs,
                 cfg.gate.lr,
-                cfg.gate.positive_weight,
+                pos_weight,
                 &mut st.rng,
             );
             gate_loss = fit.loss;
@@ -442,7 +455,7 @@ fn pretrain(
         &data,
         cfg.gate.pretrain_epochs,
         cfg.gate.pretrain_lr,
-        cfg.gate.positive_weight,
+        gate::class_weight(&data, cfg.gate.positive_weight),
         &mut rng,
     );
     let pretrain_seconds = t.elapsed().as_secs_f64();
@@ -497,23 +510,49 @@ fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balan
     }
 }
 
-/// SPEC §4 "Gate data (2)": from an episode in which the gate handed over, the states of the
-/// final uninterrupted LQR stretch are positives if the episode balanced; otherwise every
-/// state where the LQR was in charge is a negative.
-fn add_gate_labels(data: &mut GateData, ep: &EpisodeRecord, balanced: bool) {
+/// SPEC §4 "Gate data (2)": labels from an episode in which the gate handed over.
+///
+/// `Spec`: the states of the final uninterrupted LQR stretch are positives if the episode
+/// balanced; otherwise every state where the LQR was in charge is a negative.
+/// `Observed` (default): only states from which the LQR stayed in charge to the end are
+/// labelled, by the outcome the LQR itself produced — a hand-back to the swing-up policy, or
+/// too few steps left to settle, says nothing about the LQR's basin.
+fn add_gate_labels(
+    data: &mut GateData,
+    ep: &EpisodeRecord,
+    balanced: bool,
+    labels: OnlineLabels,
+    min_negative_steps: usize,
+) {
+    let n = ep.on.len();
     if !ep.on.iter().any(|&b| b) {
         return;
     }
-    if balanced {
-        let n = ep.on.len();
-        let start = ep.on.iter().rposition(|&b| !b).map_or(0, |i| i + 1);
-        for k in start..n {
-            data.push(&ep.obs[k], true);
+    // Start of the last uninterrupted LQR stretch.
+    let start = ep.on.iter().rposition(|&b| !b).map_or(0, |i| i + 1);
+    let to_the_end = start < n;
+    match labels {
+        OnlineLabels::Spec => {
+            if balanced {
+                for k in start..n {
+                    data.push(&ep.obs[k], true);
+                }
+            } else {
+                for (o, _) in ep.obs.iter().zip(&ep.on).filter(|(_, on)| **on) {
+                    data.push(o, false);
+                }
+            }
         }
-    } else {
-        for (o, _) in ep.obs.iter().zip(&ep.on).filter(|(_, on)| **on) {
-            data.push(o, false);
+        OnlineLabels::Observed if to_the_end => {
+            for k in start..n {
+                if balanced {
+                    data.push(&ep.obs[k], true);
+                } else if n - k >= min_negative_steps {
+                    data.push(&ep.obs[k], false);
+                }
+            }
         }
+        OnlineLabels::Observed => {}
     }
 }
 
@@ -590,7 +629,12 @@ fn restore_report(store: &TensorStore) -> Result<GateReport> {
             .unwrap_or_default()
     };
     let pretrain = v.get("pretrain").cloned().unwrap_or_default();
-    let pf = |k: &str| pretrain.get(k).and_then(serde_json::Value::as_f64).unwrap_or(0.0);
+    let pf = |k: &str| {
+        pretrain
+            .get(k)
+            .and_then(serde_json::Value::as_f64)
+            .unwrap_or(0.0)
+    };
     Ok(GateReport {
         data_steps: get("data_steps") as usize,
         rollouts: get("rollouts") as usize,

@@ -121,7 +121,9 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
             }
             let default_steps = match args.algo {
                 Algo::Ssac if args.env == EnvKind::Acrobot => config.ssac.total_steps,
-                Algo::Ssac => bail!("--algo ssac needs the acrobot (its gate hands over to the LQR)"),
+                Algo::Ssac => {
+                    bail!("--algo ssac needs the acrobot (its gate hands over to the LQR)")
+                }
                 _ => sac_preset(&config, args.algo, args.env)?.total_steps,
             };
             let total = args.steps.map(parse_steps).transpose()?;
@@ -214,7 +216,13 @@ fn last(metrics: &Metrics, column: &str) -> f64 {
 
 /// Rebuilds the trained policy from the run's checkpoint, writes `model.safetensors` (the
 /// networks a user deploys) and evaluates it (SPEC §6).
-fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics, wall: f64) -> Result<()> {
+fn evaluate(
+    dir: &Path,
+    config: &Config,
+    info: &RunInfo,
+    metrics: &Metrics,
+    wall: f64,
+) -> Result<()> {
     let (algo, env) = parse_info(info)?;
     let path = checkpoint_path(dir);
     let store = TensorStore::load(&path).with_context(|| format!("loading {}", path.display()))?;
@@ -258,14 +266,8 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics, wall
         EnvKind::Pendulum => {
             let mut actor = learner.deterministic_policy();
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
-            let e = task::finish_pendulum(
-                dir,
-                &mut act,
-                run_info,
-                config.eval.seed,
-                metrics,
-                wall,
-            )?;
+            let e =
+                task::finish_pendulum(dir, &mut act, run_info, config.eval.seed, metrics, wall)?;
             println!(
                 "{} seed {} on pendulum: return {:.1} ± {:.1} over {} episodes; {:.0} s; wrote {}",
                 e.algo,
