@@ -8,25 +8,35 @@
 pub mod buffer;
 pub mod gate;
 pub mod offpolicy;
+pub mod registry;
 pub mod run;
 pub mod sac;
 pub mod ssac;
 pub mod task;
 
+pub use registry::Algo;
+
 use crate::control::Command;
 use crate::env::write_obs;
 use crate::eval::Policy;
+use crate::nn::TensorStore;
 
 /// Anything that maps a batch of observations to actions in `[-1, 1]` (a trained actor in
 /// evaluation mode: deterministic, no exploration noise).
 pub trait Actor {
     /// `obs` is `n x obs_dim`, `out` is `n x act_dim`.
     fn actions(&mut self, obs: &[f32], out: &mut [f32]);
+    /// Writes the networks (and any observation normalisation) a user needs to run the actor
+    /// elsewhere, under `prefix`, with metadata describing the output.
+    fn save_model(&self, store: &mut TensorStore, prefix: &str);
 }
 
-impl Actor for sac::DeterministicPolicy {
+impl Actor for Box<dyn Actor> {
     fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
-        sac::DeterministicPolicy::actions(self, obs, out);
+        (**self).actions(obs, out);
+    }
+    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
+        (**self).save_model(store, prefix);
     }
 }
 

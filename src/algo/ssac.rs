@@ -29,7 +29,7 @@ use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::config::Config;
 use crate::control::{Command, LinearFeedback, Lqr};
 use crate::env::{Acrobot, write_obs};
-use crate::eval::Policy;
+use crate::eval::{Criterion, Policy};
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
 use crate::report::plots;
@@ -51,6 +51,9 @@ pub struct SsacConfig {
     /// Store the steps the LQR was in charge in the replay buffers (as the authors did),
     /// with the LQR's mean torque over the agent step as the action.
     pub store_balance_steps: bool,
+    /// T(s) during training: which episodes go to `D_bal` and how gate data is labelled
+    /// (the authors' run script used L1 < 0.25). The evaluation always uses `[criterion]`.
+    pub train_criterion: Criterion,
     /// The swing-up SAC: networks, losses and update schedule. `learning_starts` is the
     /// number of exploration steps after the gate pre-training.
     pub sac: SacConfig,
@@ -66,6 +69,7 @@ impl Default for SsacConfig {
             hysteresis_on: 0.9,
             hysteresis_off: 0.5,
             store_balance_steps: true,
+            train_criterion: Criterion::default(),
             sac: SacConfig::paper(),
             gate: GateConfig::default(),
         }
@@ -88,6 +92,9 @@ impl SsacConfig {
                 self.hysteresis_on, self.hysteresis_off
             ));
         }
+        self.train_criterion
+            .validate()
+            .map_err(|e| format!("{section}.train_{e}"))?;
         self.sac.validate(&format!("{section}.sac"))?;
         self.gate.validate(&format!("{section}.gate"))
     }
@@ -252,7 +259,8 @@ pub fn train(
 ) -> Result<SsacOutcome> {
     let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
     let env_cfg = &config.env;
-    let test = gate::test_set(&cfg.gate, env_cfg, lqr, &config.criterion, opts.seed);
+    let criterion = &cfg.train_criterion;
+    let test = gate::test_set(&cfg.gate, env_cfg, lqr, criterion, opts.seed);
     let mut st = if resume {
         load_state(config, cfg, opts)?
     } else {
@@ -320,7 +328,7 @@ pub fn train(
                 break;
             }
         }
-        let balanced = config.criterion.is_balanced(&ep.next_obs);
+        let balanced = criterion.is_balanced(&ep.next_obs);
         store_episode(&mut st, &ep, balanced, cfg.store_balance_steps);
         add_gate_labels(
             &mut st.gate_data,
@@ -445,7 +453,7 @@ fn pretrain(
         &cfg.gate,
         &config.env,
         lqr,
-        &config.criterion,
+        &cfg.train_criterion,
         cfg.gate.data_steps,
         &mut rng,
     );

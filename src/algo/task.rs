@@ -30,6 +30,14 @@ impl EnvKind {
         }
     }
 
+    /// Observation size.
+    pub fn obs_dim(self) -> usize {
+        match self {
+            EnvKind::Acrobot => 4,
+            EnvKind::Pendulum => 3,
+        }
+    }
+
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "acrobot" => Some(EnvKind::Acrobot),

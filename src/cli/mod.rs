@@ -16,7 +16,7 @@ use crate::eval::{self, Policy, TorqueSequence};
 use crate::io::{create_dir, read_json, write_json};
 
 pub use controllers::ControllerKind;
-pub use train::{Algo, TrainArgs};
+pub use train::TrainArgs;
 
 /// Switched Soft Actor-Critic for the acrobot swing-up and balance task.
 #[derive(Parser, Debug)]

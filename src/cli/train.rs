@@ -4,49 +4,19 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
+use clap::Args;
 
+use crate::algo::Algo;
+use crate::algo::registry;
 use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
-use crate::algo::sac::{SacConfig, SacLearner};
-use crate::algo::task::{self, AcrobotTask, EnvKind};
-use crate::algo::{ActorPolicy, offpolicy, ssac};
+use crate::algo::task::{self, EnvKind};
 use crate::config::Config;
-use crate::env::{Pendulum, PendulumConfig};
 use crate::io::create_dir;
 use crate::nn::TensorStore;
-use crate::rng;
 
-/// The learning algorithms `ssac train` runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Algo {
-    /// Switched Soft Actor-Critic (SPEC §4), `[ssac]`.
-    Ssac,
-    /// Table I's SAC (Stable-Baselines 2 SAC with the authors' zoo settings), `[sac]`.
-    Sac,
-    /// The SAC inside SSAC without gate and LQR (SPEC §4), `[sac_paper]`.
-    SacPaper,
-}
-
-impl Algo {
-    pub fn name(self) -> &'static str {
-        match self {
-            Algo::Ssac => "ssac",
-            Algo::Sac => "sac",
-            Algo::SacPaper => "sac-paper",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        Algo::value_variants()
-            .iter()
-            .copied()
-            .find(|a| a.name() == name)
-    }
-}
-
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct TrainArgs {
-    /// Algorithm (its preset is the config section of the same name).
+    /// Algorithm (its preset is the config section of the same name, `-` as `_`).
     #[arg(long, value_enum, default_value = "ssac")]
     pub algo: Algo,
     /// Environment.
@@ -55,7 +25,7 @@ pub struct TrainArgs {
     /// Seed of every random draw of the run.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Environment steps (default: the preset's total_steps).
+    /// Environment steps (default: the preset's total_steps; 2e6 notation works).
     #[arg(long)]
     pub steps: Option<f64>,
     /// Run directory (created; must not hold another run).
@@ -75,19 +45,7 @@ pub struct TrainArgs {
     pub progress_json: bool,
 }
 
-fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfig> {
-    Ok(match (algo, env) {
-        (Algo::Sac, EnvKind::Acrobot) => &config.sac,
-        (Algo::SacPaper, EnvKind::Acrobot) => &config.sac_paper,
-        (Algo::Sac, EnvKind::Pendulum) => &config.sac_pendulum,
-        (Algo::SacPaper, EnvKind::Pendulum) => {
-            bail!("--algo sac-paper is an acrobot ablation; on pendulum use --algo sac")
-        }
-        (Algo::Ssac, _) => bail!("ssac has no SAC preset"),
-    })
-}
-
-fn parse_steps(steps: f64) -> Result<usize> {
+pub fn parse_steps(steps: f64) -> Result<usize> {
     if !(steps.is_finite() && steps >= 1.0 && steps.fract() == 0.0) {
         bail!("--steps {steps}: expected a whole number of environment steps >= 1 (2e6 works)");
     }
@@ -112,33 +70,7 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
         }
         None => {
             let dir = args.out.clone().context("--out DIR is required")?;
-            if RunInfo::path(&dir).exists() {
-                bail!(
-                    "{} already holds a run: continue it with --resume {} or choose another --out",
-                    dir.display(),
-                    dir.display()
-                );
-            }
-            let default_steps = match args.algo {
-                Algo::Ssac if args.env == EnvKind::Acrobot => config.ssac.total_steps,
-                Algo::Ssac => {
-                    bail!("--algo ssac needs the acrobot (its gate hands over to the LQR)")
-                }
-                _ => sac_preset(&config, args.algo, args.env)?.total_steps,
-            };
-            let total = args.steps.map(parse_steps).transpose()?;
-            let info = RunInfo {
-                algo: args.algo.name().into(),
-                env: args.env.name().into(),
-                seed: args.seed,
-                total_steps: total.unwrap_or(default_steps),
-                checkpoint_every: args.checkpoint_every.max(1),
-                jsonl: args.jsonl,
-                version: env!("CARGO_PKG_VERSION").into(),
-            };
-            create_dir(&dir)?;
-            config.write_to(&dir)?;
-            info.write(&dir)?;
+            let info = new_run(&config, args, &dir)?;
             (dir, info, config, false)
         }
     };
@@ -149,62 +81,45 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
         checkpoint_every: info.checkpoint_every,
         jsonl: info.jsonl,
         progress_json: args.progress_json,
-        progress_bar: std::io::stderr().is_terminal(),
+        progress_bar: !args.progress_json && std::io::stderr().is_terminal(),
     };
-    run(&dir, &config, &info, &opts, resume)
+    let (algo, env) = parse_info(&info)?;
+    let metrics = registry::train(algo, env, &config, &opts, resume)?;
+    evaluate(&dir, &config, &info, &metrics)
 }
 
-fn parse_info(info: &RunInfo) -> Result<(Algo, EnvKind)> {
+/// Creates the run directory with its `config.toml` and `run.json`.
+pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<RunInfo> {
+    if RunInfo::path(dir).exists() {
+        bail!(
+            "{} already holds a run: continue it with --resume {} or choose another --out",
+            dir.display(),
+            dir.display()
+        );
+    }
+    let default_steps = args.algo.default_steps(args.env, config)?;
+    let total = args.steps.map(parse_steps).transpose()?;
+    let info = RunInfo {
+        algo: args.algo.name().into(),
+        env: args.env.name().into(),
+        seed: args.seed,
+        total_steps: total.unwrap_or(default_steps),
+        checkpoint_every: args.checkpoint_every.max(1),
+        jsonl: args.jsonl,
+        version: env!("CARGO_PKG_VERSION").into(),
+    };
+    create_dir(dir)?;
+    config.write_to(dir)?;
+    info.write(dir)?;
+    Ok(info)
+}
+
+pub fn parse_info(info: &RunInfo) -> Result<(Algo, EnvKind)> {
     let algo = Algo::from_name(&info.algo)
         .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
     let env = EnvKind::from_name(&info.env)
         .with_context(|| format!("run.json: unknown env `{}`", info.env))?;
     Ok((algo, env))
-}
-
-fn run(dir: &Path, config: &Config, info: &RunInfo, opts: &RunOptions, resume: bool) -> Result<()> {
-    let (algo, env) = parse_info(info)?;
-    if algo == Algo::Ssac {
-        let outcome = ssac::train(config, &config.ssac, opts, resume)?;
-        let g = &outcome.gate_report;
-        println!(
-            "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
-             held-out precision {:.3} recall {:.3} before, {:.3} / {:.3} after",
-            g.rollouts,
-            g.positives,
-            g.generation_seconds,
-            g.pretrain_seconds,
-            g.before.precision,
-            g.before.recall,
-            g.after.precision,
-            g.after.recall
-        );
-        let wall = last(&outcome.metrics, WALL_TIME);
-        return evaluate(dir, config, info, &outcome.metrics, wall);
-    }
-    let cfg = sac_preset(config, algo, env)?.clone();
-    let schedule = offpolicy::Schedule {
-        learning_starts: cfg.learning_starts,
-        train_freq: cfg.train_freq,
-        gradient_steps: cfg.gradient_steps,
-        replay_batch: cfg.replay_batch,
-        buffer_size: cfg.buffer_size,
-    };
-    let mut init = rng::stream(info.seed, "network-initialisation");
-    let metrics = match env {
-        EnvKind::Acrobot => {
-            let mut task = AcrobotTask::new(config);
-            let mut learner = SacLearner::new(4, 1, &cfg, &mut init);
-            offpolicy::train(&mut task, &mut learner, schedule, opts, resume)?
-        }
-        EnvKind::Pendulum => {
-            let mut pendulum = Pendulum::new(PendulumConfig::default());
-            let mut learner = SacLearner::new(3, 1, &cfg, &mut init);
-            offpolicy::train(&mut pendulum, &mut learner, schedule, opts, resume)?
-        }
-    };
-    let wall = last(&metrics, WALL_TIME);
-    evaluate(dir, config, info, &metrics, wall)
 }
 
 fn last(metrics: &Metrics, column: &str) -> f64 {
@@ -216,55 +131,39 @@ fn last(metrics: &Metrics, column: &str) -> f64 {
 
 /// Rebuilds the trained policy from the run's checkpoint, writes `model.safetensors` (the
 /// networks a user deploys) and evaluates it (SPEC §6).
-fn evaluate(
-    dir: &Path,
-    config: &Config,
-    info: &RunInfo,
-    metrics: &Metrics,
-    wall: f64,
-) -> Result<()> {
+fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> Result<()> {
     let (algo, env) = parse_info(info)?;
+    let wall = last(metrics, WALL_TIME);
     let path = checkpoint_path(dir);
     let store = TensorStore::load(&path).with_context(|| format!("loading {}", path.display()))?;
-    let counters: Vec<u64> = store.get(
-        "loop.counters",
-        store.shape("loop.counters").unwrap_or(&[2]),
-    )?;
+    let counters_shape = store.shape("loop.counters").unwrap_or(&[2]).to_vec();
+    let counters: Vec<u64> = store.get("loop.counters", &counters_shape)?;
     let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
     let mut model = TensorStore::new();
-    model.set_metadata("algo", &info.algo);
-    model.set_metadata(
-        "policy",
-        "nn.Sequential of Linear/ReLU; output [mu, log_std]; action = max_torque * tanh(mu)",
-    );
-    if algo == Algo::Ssac {
-        let mut policy = ssac::policy_from_store(&store, config, &config.ssac)?;
-        policy.swingup.mlp().save_to(&mut model, "policy");
-        policy.gate.mlp.save_to(&mut model, "gate");
-        model.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
-        model.save(dir.join("model.safetensors"))?;
-        let e = task::finish_acrobot(dir, config, &mut policy, run_info, metrics, wall)?;
-        print_acrobot(&e, dir);
-        return Ok(());
-    }
-    let cfg = sac_preset(config, algo, env)?.clone();
-    let obs_dim = if env == EnvKind::Acrobot { 4 } else { 3 };
-    let mut learner = SacLearner::new(obs_dim, 1, &cfg, &mut rng::seeded(0));
-    learner.load_from(&store, "sac")?;
-    learner.policy_mlp().save_to(&mut model, "policy");
+    registry::export_model(&mut model, algo, env, config, &store)?;
     model.save(dir.join("model.safetensors"))?;
     match env {
         EnvKind::Acrobot => {
-            let mut policy = ActorPolicy::new(
-                learner.deterministic_policy(),
-                config.env.max_torque,
-                &info.algo,
+            let mut policy = registry::acrobot_policy_from_checkpoint(algo, config, &store)?;
+            let e = task::finish_acrobot(dir, config, policy.as_mut(), run_info, metrics, wall)?;
+            println!(
+                "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map \
+                 {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode {:.2}; {:.0} s; wrote {}",
+                e.algo,
+                e.seed,
+                e.mean_return,
+                e.std_return,
+                e.episodes,
+                100.0 * e.map_balanced_fraction,
+                e.criterion.description,
+                100.0 * e.map_balanced_fraction_l1_0_2,
+                e.last_episode_return,
+                e.wall_time_s,
+                dir.display()
             );
-            let e = task::finish_acrobot(dir, config, &mut policy, run_info, metrics, wall)?;
-            print_acrobot(&e, dir);
         }
         EnvKind::Pendulum => {
-            let mut actor = learner.deterministic_policy();
+            let mut actor = registry::actor_from_checkpoint(algo, env, config, &store)?;
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
             let e =
                 task::finish_pendulum(dir, &mut act, run_info, config.eval.seed, metrics, wall)?;
@@ -283,32 +182,13 @@ fn evaluate(
     Ok(())
 }
 
-fn print_acrobot(e: &task::AcrobotEval, dir: &Path) {
-    println!(
-        "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map {:.1}% ({}), \
-         {:.1}% (L1 < 0.2); last training episode {:.2}; {:.0} s; wrote {}",
-        e.algo,
-        e.seed,
-        e.mean_return,
-        e.std_return,
-        e.episodes,
-        100.0 * e.map_balanced_fraction,
-        e.criterion.description,
-        100.0 * e.map_balanced_fraction_l1_0_2,
-        e.last_episode_return,
-        e.wall_time_s,
-        dir.display()
-    );
-}
-
 /// `ssac eval RUN_DIR`: re-runs the evaluation from the run's checkpoint.
 pub fn eval_run(dir: &Path) -> Result<()> {
     let info = RunInfo::read(dir)?;
     let config = Config::load(Some(&dir.join("config.toml")), &[])?;
-    let metrics = match TensorStore::load(checkpoint_path(dir)) {
-        Ok(store) => Metrics::load_from(&store)?,
-        Err(e) => return Err(e).with_context(|| format!("{} has no checkpoint", dir.display())),
-    };
-    let wall = last(&metrics, WALL_TIME);
-    evaluate(dir, &config, &info, &metrics, wall)
+    let path = checkpoint_path(dir);
+    let store = TensorStore::load(&path)
+        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+    let metrics = Metrics::load_from(&store)?;
+    evaluate(dir, &config, &info, &metrics)
 }

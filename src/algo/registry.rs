@@ -1,0 +1,208 @@
+//! Which algorithms exist, their presets, and how each is trained and turned back into a
+//! policy from a checkpoint. Adding an algorithm means a variant of [`Algo`] and one arm in
+//! each function below; its module keeps everything else.
+
+use anyhow::{Result, bail};
+use clap::ValueEnum;
+
+use super::run::{Metrics, RunOptions};
+use super::sac::{self, SacConfig, SacLearner};
+use super::task::{AcrobotTask, EnvKind};
+use super::{Actor, ActorPolicy, offpolicy, ssac};
+use crate::config::Config;
+use crate::env::{Pendulum, PendulumConfig};
+use crate::eval::Policy;
+use crate::nn::TensorStore;
+use crate::rng;
+
+/// The learning algorithms `ssac train` runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, ValueEnum)]
+pub enum Algo {
+    /// Switched Soft Actor-Critic (SPEC §4), `[ssac]`.
+    Ssac,
+    /// Table I's SAC (Stable-Baselines 2 SAC with the authors' zoo settings), `[sac]`.
+    Sac,
+    /// The SAC inside SSAC without gate and LQR (SPEC §4), `[sac_paper]`.
+    SacPaper,
+}
+
+impl Algo {
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Ssac => "ssac",
+            Algo::Sac => "sac",
+            Algo::SacPaper => "sac-paper",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Algo::value_variants()
+            .iter()
+            .copied()
+            .find(|a| a.name() == name)
+    }
+
+    /// The preset's number of environment steps.
+    pub fn default_steps(self, env: EnvKind, config: &Config) -> Result<usize> {
+        Ok(match self {
+            Algo::Ssac => {
+                require_acrobot(self, env)?;
+                config.ssac.total_steps
+            }
+            Algo::Sac | Algo::SacPaper => sac_preset(config, self, env)?.total_steps,
+        })
+    }
+}
+
+fn require_acrobot(algo: Algo, env: EnvKind) -> Result<()> {
+    if env != EnvKind::Acrobot {
+        bail!(
+            "--algo {} runs on the acrobot only (it has no preset for {})",
+            algo.name(),
+            env.name()
+        );
+    }
+    Ok(())
+}
+
+/// The SAC preset of an algorithm and environment.
+pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfig> {
+    Ok(match (algo, env) {
+        (Algo::Sac, EnvKind::Acrobot) => &config.sac,
+        (Algo::Sac, EnvKind::Pendulum) => &config.sac_pendulum,
+        (Algo::SacPaper, _) => {
+            require_acrobot(algo, env)?;
+            &config.sac_paper
+        }
+        (Algo::Ssac, _) => &config.ssac.sac,
+    })
+}
+
+/// Trains one run; returns its per-episode metrics. The checkpoint in `opts.out` holds the
+/// trained networks afterwards.
+pub fn train(
+    algo: Algo,
+    env: EnvKind,
+    config: &Config,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<Metrics> {
+    let mut init = rng::stream(opts.seed, "network-initialisation");
+    match algo {
+        Algo::Ssac => {
+            require_acrobot(algo, env)?;
+            let outcome = ssac::train(config, &config.ssac, opts, resume)?;
+            let g = &outcome.gate_report;
+            println!(
+                "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
+                 held-out precision {:.3} recall {:.3} before, {:.3} / {:.3} after",
+                g.rollouts,
+                g.positives,
+                g.generation_seconds,
+                g.pretrain_seconds,
+                g.before.precision,
+                g.before.recall,
+                g.after.precision,
+                g.after.recall
+            );
+            Ok(outcome.metrics)
+        }
+        Algo::Sac | Algo::SacPaper => {
+            let cfg = sac_preset(config, algo, env)?;
+            let schedule = offpolicy::Schedule {
+                learning_starts: cfg.learning_starts,
+                train_freq: cfg.train_freq,
+                gradient_steps: cfg.gradient_steps,
+                replay_batch: cfg.replay_batch,
+                buffer_size: cfg.buffer_size,
+            };
+            match env {
+                EnvKind::Acrobot => {
+                    let mut task = AcrobotTask::new(config);
+                    let mut learner = SacLearner::new(4, 1, cfg, &mut init);
+                    offpolicy::train(&mut task, &mut learner, schedule, opts, resume)
+                }
+                EnvKind::Pendulum => {
+                    let mut pendulum = Pendulum::new(PendulumConfig::default());
+                    let mut learner = SacLearner::new(3, 1, cfg, &mut init);
+                    offpolicy::train(&mut pendulum, &mut learner, schedule, opts, resume)
+                }
+            }
+        }
+    }
+}
+
+/// The trained, deterministic actor (actions in [-1, 1]) of a non-switched algorithm.
+pub fn actor_from_checkpoint(
+    algo: Algo,
+    env: EnvKind,
+    config: &Config,
+    store: &TensorStore,
+) -> Result<Box<dyn Actor>> {
+    let obs_dim = env.obs_dim();
+    match algo {
+        Algo::Sac | Algo::SacPaper => {
+            let cfg = sac_preset(config, algo, env)?;
+            let mut learner = SacLearner::new(obs_dim, 1, cfg, &mut rng::seeded(0));
+            learner.load_from(store, "sac")?;
+            Ok(Box::new(learner.deterministic_policy()))
+        }
+        Algo::Ssac => bail!("ssac's policy is switched: use acrobot_policy_from_checkpoint"),
+    }
+}
+
+/// The trained acrobot policy, as the evaluation runs it.
+pub fn acrobot_policy_from_checkpoint(
+    algo: Algo,
+    config: &Config,
+    store: &TensorStore,
+) -> Result<Box<dyn Policy>> {
+    Ok(match algo {
+        Algo::Ssac => Box::new(ssac::policy_from_store(store, config, &config.ssac)?),
+        _ => {
+            let actor = actor_from_checkpoint(algo, EnvKind::Acrobot, config, store)?;
+            Box::new(ActorPolicy::new(actor, config.env.max_torque, algo.name()))
+        }
+    })
+}
+
+/// `model.safetensors`: the networks a user deploys, named for PyTorch.
+pub fn export_model(
+    policy_store: &mut TensorStore,
+    algo: Algo,
+    env: EnvKind,
+    config: &Config,
+    store: &TensorStore,
+) -> Result<()> {
+    policy_store.set_metadata("algo", algo.name());
+    match algo {
+        Algo::Ssac => {
+            let policy = ssac::policy_from_store(store, config, &config.ssac)?;
+            policy.swingup.mlp().save_to(policy_store, "policy");
+            policy.gate.mlp.save_to(policy_store, "gate");
+            policy_store.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
+        }
+        Algo::Sac | Algo::SacPaper => {
+            let actor = actor_from_checkpoint(algo, env, config, store)?;
+            actor.save_model(policy_store, "policy");
+        }
+    }
+    policy_store.set_metadata(
+        "policy",
+        "nn.Sequential of Linear/activation layers; see the algorithm's actor for its output",
+    );
+    Ok(())
+}
+
+impl Actor for sac::DeterministicPolicy {
+    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
+        sac::DeterministicPolicy::actions(self, obs, out);
+    }
+    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
+        self.mlp().save_to(store, prefix);
+        store.set_metadata(
+            &format!("{prefix}.output"),
+            "[mu, log_std] per action dim; action = max_torque * tanh(mu)",
+        );
+    }
+}
