@@ -259,7 +259,8 @@ impl TensorStore {
             .iter()
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
-        let bytes = safetensors::serialize(views, Some(metadata)).map_err(serialize_err)?;
+        let mut bytes = safetensors::serialize(views, Some(metadata)).map_err(serialize_err)?;
+        canonical_header(&mut bytes);
         write_atomic(path, &bytes)
     }
 
@@ -305,6 +306,32 @@ impl TensorStore {
             Some(p) => format!("{}: ", p.display()),
             None => String::new(),
         }
+    }
+}
+
+/// Rewrites the JSON header of a serialised safetensors buffer with its keys sorted.
+///
+/// `safetensors::serialize` takes the metadata as a `HashMap`, whose iteration order is
+/// random per process: the same store would give different bytes in two runs. The header is
+/// the same set of entries in another order, so its compact JSON has the same length and the
+/// data offsets are unchanged; only the order of the text changes.
+fn canonical_header(bytes: &mut [u8]) {
+    let Some(len) = bytes.get(..8).and_then(|b| <[u8; 8]>::try_from(b).ok()) else {
+        return;
+    };
+    let n = u64::from_le_bytes(len) as usize;
+    let Some(header) = bytes.get(8..8 + n) else {
+        return;
+    };
+    // serde_json's default map is a BTreeMap: parsing and printing sorts every object.
+    let Ok(value) = serde_json::from_slice::<serde_json::Value>(header) else {
+        return;
+    };
+    let text = value.to_string();
+    if text.len() <= n {
+        let out = &mut bytes[8..8 + n];
+        out[..text.len()].copy_from_slice(text.as_bytes());
+        out[text.len()..].fill(b' ');
     }
 }
 

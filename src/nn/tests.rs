@@ -888,3 +888,24 @@ fn training_resumed_from_a_checkpoint_continues_bitwise() {
         .to_string();
     assert!(err.contains("v.sizes") && err.contains("4,x,1"), "{err}");
 }
+
+#[test]
+fn saved_bytes_do_not_depend_on_metadata_order() {
+    // The metadata goes through a HashMap inside safetensors; the header is canonicalised.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut store = TensorStore::new();
+    for i in 0..32 {
+        store.set_metadata(&format!("key{i}"), &format!("value {i}"));
+    }
+    store.insert("w", &[2], &[1.0f32, 2.0]);
+    let bytes: Vec<Vec<u8>> = (0..4)
+        .map(|k| {
+            let path = dir.path().join(format!("s{k}.safetensors"));
+            store.save(&path).expect("save");
+            std::fs::read(&path).expect("read")
+        })
+        .collect();
+    assert!(bytes.windows(2).all(|w| w[0] == w[1]), "saves differ");
+    let back = TensorStore::load(dir.path().join("s0.safetensors")).expect("load");
+    assert_eq!(back.metadata("key17"), Some("value 17"));
+}

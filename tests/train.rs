@@ -1,0 +1,337 @@
+//! Training end to end on tiny budgets: the run directory's contract, determinism, and exact
+//! resume after SIGKILL, for SAC and SSAC.
+
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn ssac(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ssac"))
+        .args(args)
+        .output()
+        .expect("the ssac binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = ssac(args);
+    assert!(
+        out.status.success(),
+        "ssac {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// metrics.csv without the wall-time column (the one column that differs between runs).
+fn metrics_without_wall_time(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).expect("metrics.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let wall = header
+        .iter()
+        .position(|c| *c == "wall_time_s")
+        .expect("wall_time_s column");
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != wall)
+                .map(|(_, c)| c)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+fn eval_json(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("eval.json")).expect("eval.json");
+    let mut v: Value = serde_json::from_str(&text).expect("json");
+    v.as_object_mut().expect("object").remove("wall_time_s");
+    v
+}
+
+const SAC_SMALL: &[&str] = &[
+    "--algo",
+    "sac",
+    "--steps",
+    "3000",
+    "--checkpoint-every",
+    "1000",
+    "--set",
+    "sac.learning_starts=500",
+];
+
+const SSAC_SMALL: &[&str] = &[
+    "--algo",
+    "ssac",
+    "--steps",
+    "30000",
+    "--checkpoint-every",
+    "2500",
+    "--set",
+    "ssac.gate.data_steps=20000",
+    "--set",
+    "ssac.gate.pretrain_epochs=20",
+    "--set",
+    "ssac.gate.test_states=500",
+    "--set",
+    "ssac.gate.update_every=2000",
+    "--set",
+    "ssac.sac.learning_starts=2000",
+    "--set",
+    "ssac.sac.replay_batch=512",
+];
+
+fn train(dir: &Path, seed: &str, extra: &[&str]) -> String {
+    let mut args = vec!["train", "--seed", seed, "--out", path(dir)];
+    args.extend_from_slice(extra);
+    ok(&args)
+}
+
+#[test]
+fn sac_run_directory_has_the_contract_files() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("sac");
+    let out = train(&dir, "1", SAC_SMALL);
+    assert!(out.contains("balance map"), "{out}");
+    for f in [
+        "config.toml",
+        "run.json",
+        "metrics.csv",
+        "checkpoint.safetensors",
+        "model.safetensors",
+        "eval.json",
+        "balance_map.json",
+        "balance_map.png",
+        "trajectory.csv",
+        "trajectory.png",
+        "learning_curve.png",
+        "learning_curve.svg",
+    ] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let eval = eval_json(&dir);
+    for key in [
+        "mean_return",
+        "std_return",
+        "map_balanced_fraction",
+        "criterion",
+        "env_steps",
+    ] {
+        assert!(eval.get(key).is_some(), "eval.json lacks {key}");
+    }
+    assert_eq!(eval["env_steps"], 3000);
+    let header = std::fs::read_to_string(dir.join("metrics.csv")).expect("csv");
+    let header = header.lines().next().expect("header");
+    assert!(
+        header.starts_with("env_steps,episode,episode_return"),
+        "{header}"
+    );
+    // 3000 steps of 50-step episodes.
+    assert_eq!(metrics_without_wall_time(&dir).len(), 1 + 60);
+
+    // Re-running the evaluation from the checkpoint gives the same numbers.
+    let before = eval_json(&dir);
+    ok(&["eval", path(&dir)]);
+    assert_eq!(eval_json(&dir), before);
+
+    // A second run into the same directory is refused, not overwritten.
+    let again = ssac(&["train", "--algo", "sac", "--out", path(&dir)]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+}
+
+#[test]
+fn sac_same_seed_gives_identical_metrics() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    train(&a, "7", SAC_SMALL);
+    train(&b, "7", SAC_SMALL);
+    train(&c, "8", SAC_SMALL);
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    assert_ne!(metrics_without_wall_time(&a), metrics_without_wall_time(&c));
+    assert_eq!(eval_json(&a), eval_json(&b));
+    let model = |d: &Path| std::fs::read(d.join("model.safetensors")).expect("model");
+    assert!(model(&a) == model(&b), "the weights differ");
+}
+
+/// Starts a run, SIGKILLs it once a checkpoint exists (mid-run), resumes it, and checks that
+/// it ends exactly as an uninterrupted run with the same seed.
+fn killed_and_resumed_equals_uninterrupted(extra: &[&str]) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (whole, killed) = (tmp.path().join("whole"), tmp.path().join("killed"));
+    train(&whole, "5", extra);
+
+    let mut args = vec!["train", "--seed", "5", "--out", path(&killed)];
+    args.extend_from_slice(extra);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ssac"))
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let checkpoint = killed.join("checkpoint.safetensors");
+    let start = Instant::now();
+    while !checkpoint.exists() && start.elapsed() < Duration::from_secs(120) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().expect("SIGKILL");
+    let _ = child.wait();
+    assert!(checkpoint.exists(), "no checkpoint was written");
+    ok(&["train", "--resume", path(&killed)]);
+
+    assert_eq!(
+        metrics_without_wall_time(&whole),
+        metrics_without_wall_time(&killed)
+    );
+    let model = |d: &Path| std::fs::read(d.join("model.safetensors")).expect("model");
+    assert!(model(&whole) == model(&killed), "the final weights differ");
+    assert_eq!(eval_json(&whole), eval_json(&killed));
+}
+
+#[test]
+fn sac_resume_after_sigkill_is_exact() {
+    killed_and_resumed_equals_uninterrupted(SAC_SMALL);
+}
+
+#[test]
+fn ssac_resume_after_sigkill_is_exact() {
+    killed_and_resumed_equals_uninterrupted(SSAC_SMALL);
+}
+
+#[test]
+fn ssac_run_directory_has_gate_outputs_and_is_deterministic() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let out = train(&a, "2", SSAC_SMALL);
+    assert!(out.contains("gate:"), "{out}");
+    train(&b, "2", SSAC_SMALL);
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    for f in [
+        "gate.json",
+        "gate_map_before_angles.png",
+        "gate_map_before_velocities.png",
+        "gate_map_after_angles.png",
+        "gate_map_after_velocities.svg",
+        "gate_map_after_angles.json",
+        "balanced_episodes.png",
+        "lqr_fraction.png",
+        "balance_map_l1_0.2.json",
+    ] {
+        assert!(a.join(f).exists(), "{f} missing");
+    }
+    let gate: Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("gate.json")).expect("gate.json"))
+            .expect("json");
+    assert_eq!(gate["rollouts"], 400, "20000 steps of 50-step LQR rollouts");
+    for key in ["precision", "recall"] {
+        assert!(gate["before"].get(key).is_some() && gate["after"].get(key).is_some());
+    }
+    // The metrics start after the gate pre-training (env steps count it).
+    let rows = metrics_without_wall_time(&a);
+    let first: f64 = rows[1]
+        .split(',')
+        .next()
+        .expect("cell")
+        .parse()
+        .expect("number");
+    assert_eq!(first, 20_050.0);
+    let eval = eval_json(&a);
+    assert_eq!(eval["env_steps"], 30_000);
+}
+
+#[test]
+fn pendulum_sac_runs_end_to_end() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("p");
+    let out = train(
+        &dir,
+        "0",
+        &[
+            "--algo",
+            "sac",
+            "--env",
+            "pendulum",
+            "--steps",
+            "1000",
+            "--set",
+            "sac_pendulum.hidden=[32,32]",
+            "--set",
+            "sac_pendulum.batch_size=32",
+            "--set",
+            "sac_pendulum.replay_batch=32",
+        ],
+    );
+    assert!(out.contains("on pendulum"), "{out}");
+    let eval = eval_json(&dir);
+    assert_eq!(eval["episodes"], 10);
+    assert!(eval["mean_return"].as_f64().is_some_and(|r| r < 0.0));
+}
+
+#[test]
+fn bad_training_input_is_a_clear_error() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("x");
+    for (args, needle) in [
+        (
+            vec!["train", "--algo", "sac", "--steps=-5", "--out", path(&dir)],
+            "--steps",
+        ),
+        (
+            vec![
+                "train",
+                "--algo",
+                "sac",
+                "--steps",
+                "1.5",
+                "--out",
+                path(&dir),
+            ],
+            "whole number",
+        ),
+        (
+            vec![
+                "train",
+                "--algo",
+                "ssac",
+                "--env",
+                "pendulum",
+                "--out",
+                path(&dir),
+            ],
+            "acrobot",
+        ),
+        (
+            vec![
+                "train",
+                "--algo",
+                "sac",
+                "--out",
+                path(&dir),
+                "--set",
+                "sac.gamma=1.5",
+            ],
+            "sac.gamma",
+        ),
+        (
+            vec!["train", "--resume", "/nonexistent/run"],
+            "not a run directory",
+        ),
+    ] {
+        let out = ssac(&args);
+        assert!(!out.status.success(), "{args:?} should fail");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+}
