@@ -2,6 +2,7 @@
 //! only parses and calls [`run`].
 
 mod controllers;
+mod reproduce;
 mod train;
 
 use std::path::{Path, PathBuf};
@@ -16,6 +17,7 @@ use crate::eval::{self, Policy, TorqueSequence};
 use crate::io::{create_dir, read_json, write_json};
 
 pub use controllers::ControllerKind;
+pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
 
 /// Switched Soft Actor-Critic for the acrobot swing-up and balance task.
@@ -68,6 +70,9 @@ pub enum Command {
     },
     /// Train an agent; its run directory gets metrics, checkpoints, the evaluation and figures.
     Train(TrainArgs),
+    /// The paper's Table I: every algorithm x seeds, in parallel, resumable; table.md,
+    /// table.json, learning curves and balance maps.
+    Reproduce(ReproduceArgs),
     /// The whole evaluation (SPEC §6): final reward over the fixed initial states, balance map
     /// and trajectory. Either of a trained run (`ssac eval RUN_DIR`, from its checkpoint) or of
     /// a built-in controller (`ssac eval --controller lqr --out DIR`).
@@ -112,6 +117,9 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::BalanceMap { controller, out } => balance_map(&config, controller, &out),
         Command::Trajectory { controller, out } => trajectory(&config, controller, &out),
         Command::Train(args) => train::train(config, overrides, &args),
+        Command::Reproduce(args) => {
+            reproduce::reproduce(cli.global.config.as_deref(), &cli.global.set, &args)
+        }
         Command::Eval {
             run_dir,
             controller,
@@ -365,6 +373,8 @@ struct ControllerEval {
     /// Fraction of the evaluation episodes that satisfy T(s).
     eval_balanced_fraction: f64,
     map_balanced_fraction: f64,
+    /// The balance map under the authors' figure criterion (L1 < 0.2, last 10 steps).
+    map_balanced_fraction_l1_0_2: f64,
     criterion: eval::CriterionReport,
     returns: Vec<f64>,
 }
@@ -375,8 +385,11 @@ fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<
     let env = &config.env;
     let reward = eval::evaluate_reward(policy.as_mut(), env, &config.eval, &config.criterion);
     let map = eval::balance_map(policy.as_mut(), env, &config.eval, &config.criterion);
+    let loose = eval::Criterion::authors_figure();
+    let map_loose = eval::balance_map(policy.as_mut(), env, &config.eval, &loose);
     let rec = eval::trajectory(policy.as_mut(), env, &config.eval, &config.criterion);
     eval::write::write_balance_map(out, &map, "balance_map")?;
+    eval::write::write_balance_map(out, &map_loose, "balance_map_l1_0.2")?;
     eval::write::write_trajectory(out, &rec)?;
     let report = ControllerEval {
         policy: policy.name(),
@@ -386,6 +399,7 @@ fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<
         eval_seed: config.eval.seed,
         eval_balanced_fraction: reward.balanced_fraction,
         map_balanced_fraction: map.fraction,
+        map_balanced_fraction_l1_0_2: map_loose.fraction,
         criterion: (&config.criterion).into(),
         returns: reward.returns,
     };

@@ -1,0 +1,543 @@
+//! `ssac reproduce`: the paper's Table I from one command — every algorithm, several seeds, in
+//! parallel over the cores, resumable, shardable — and `--collect` to build the table, the
+//! learning curves and the balance maps from finished run directories.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command as Process, Stdio};
+use std::sync::Mutex;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+
+use crate::algo::Algo;
+use crate::algo::run::{RunInfo, checkpoint_path};
+use crate::config::Config;
+use crate::eval::mean_std;
+use crate::io::{create_dir, read_json, write_atomic, write_json};
+use crate::report::{aggregate_runs, heatmap, learning_curves};
+
+/// Table I's algorithms, in the paper's order.
+pub const TABLE1: &[&str] = &["ssac", "sac", "ppo", "td3", "trpo", "a2c"];
+
+/// The paper's Table I (2e6 interactions, 51-step episodes; mean ± population std over 4 seeds
+/// of the last training episode's return; TD3's std corrected to 6.19, SPEC §6).
+pub fn paper_row(algo: &str) -> Option<(f64, f64)> {
+    match algo {
+        "ssac" => Some((92.12, 2.35)),
+        "sac" => Some((73.01, 11.41)),
+        "ppo" => Some((0.43, 8.89)),
+        "td3" => Some((78.67, 6.19)),
+        "trpo" => Some((17.63, 3.39)),
+        "a2c" => Some((2.57, 3.63)),
+        _ => None,
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct ReproduceArgs {
+    /// Seeds per algorithm (0, 1, ...).
+    #[arg(long, default_value_t = 4)]
+    pub seeds: u64,
+    /// Environment steps per run (default: each preset's total_steps, 2e6 for Table I).
+    #[arg(long)]
+    pub steps: Option<f64>,
+    /// Algorithms, comma-separated (default: Table I's six). The LQR-only and energy-based
+    /// rows are always added.
+    #[arg(long, value_delimiter = ',')]
+    pub algos: Option<Vec<String>>,
+    /// Runs in parallel (default: the number of cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// A small smoke budget (2 seeds, 20k steps, a small gate dataset) to check the pipeline.
+    #[arg(long)]
+    pub quick: bool,
+    /// Run only shard i of n (runs k with k % n == i), e.g. --shard 3/8 for a job array.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Only build the table and figures from the run directories under these outputs.
+    #[arg(long, num_args = 1.., value_name = "DIR")]
+    pub collect: Option<Vec<PathBuf>>,
+    /// Output directory (runs/<algo>/seed<k>, table.md, table.json, figures).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Report each run's progress as JSON lines (the runs' own, prefixed with the run).
+    #[arg(long)]
+    pub progress_json: bool,
+}
+
+/// One training run of the grid.
+#[derive(Clone, Debug)]
+struct Job {
+    algo: String,
+    seed: u64,
+    dir: PathBuf,
+}
+
+fn parse_shard(text: &str) -> Result<(usize, usize)> {
+    let parse = || -> Option<(usize, usize)> {
+        let (i, n) = text.split_once('/')?;
+        Some((i.trim().parse().ok()?, n.trim().parse().ok()?))
+    };
+    match parse() {
+        Some((i, n)) if n > 0 && i < n => Ok((i, n)),
+        _ => bail!("--shard {text}: expected I/N with 0 <= I < N, e.g. --shard 0/4"),
+    }
+}
+
+/// Overrides that make `--quick` small for every algorithm.
+const QUICK_SETS: &[&str] = &[
+    "ssac.gate.data_steps=20000",
+    "ssac.gate.test_states=1000",
+    "ssac.gate.update_every=5000",
+    "ssac.sac.learning_starts=2000",
+    "sac.learning_starts=1000",
+];
+
+pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceArgs) -> Result<()> {
+    if let Some(dirs) = &args.collect {
+        return collect(dirs, &args.out);
+    }
+    let mut sets = sets.to_vec();
+    let (seeds, steps) = if args.quick {
+        sets.extend(QUICK_SETS.iter().map(|s| s.to_string()));
+        (args.seeds.min(2), Some(args.steps.unwrap_or(30_000.0)))
+    } else {
+        (args.seeds, args.steps)
+    };
+    // Validate the configuration and the algorithms once, before anything runs.
+    let config = Config::load(config_file, &sets)?;
+    let algos: Vec<String> = args
+        .algos
+        .clone()
+        .unwrap_or_else(|| TABLE1.iter().map(|s| s.to_string()).collect());
+    for a in &algos {
+        if Algo::from_name(a).is_none() {
+            bail!("--algos: unknown algorithm `{a}`");
+        }
+    }
+    if seeds == 0 {
+        bail!("--seeds 0: expected at least one seed");
+    }
+    let steps = steps.map(super::train::parse_steps).transpose()?;
+    create_dir(&args.out)?;
+    config.write_to(&args.out)?;
+    let mut jobs: Vec<Job> = Vec::new();
+    for a in &algos {
+        for seed in 0..seeds {
+            jobs.push(Job {
+                algo: a.clone(),
+                seed,
+                dir: args.out.join("runs").join(a).join(format!("seed{seed}")),
+            });
+        }
+    }
+    if let Some(shard) = &args.shard {
+        let (i, n) = parse_shard(shard)?;
+        jobs = jobs
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| k % n == i)
+            .map(|(_, j)| j)
+            .collect();
+    }
+    let workers = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    eprintln!(
+        "reproduce: {} runs ({} algorithms x {} seeds{}) on {} workers into {}",
+        jobs.len(),
+        algos.len(),
+        seeds,
+        args.shard
+            .as_ref()
+            .map_or(String::new(), |s| format!(", shard {s}")),
+        workers,
+        args.out.display()
+    );
+    let exe = std::env::current_exe().context("locating the ssac executable")?;
+    let queue = Mutex::new(jobs.into_iter());
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            scope.spawn(|| {
+                loop {
+                    let job = match queue.lock() {
+                        Ok(mut q) => q.next(),
+                        Err(_) => None,
+                    };
+                    let Some(job) = job else { break };
+                    if let Err(e) = run_job(&exe, &job, config_file, &sets, steps, args) {
+                        eprintln!("reproduce: {} seed {} failed: {e:#}", job.algo, job.seed);
+                        if let Ok(mut f) = failures.lock() {
+                            f.push(format!("{} seed {}: {e:#}", job.algo, job.seed));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    // The model-free rows are trained; the controller rows are evaluated once.
+    if args.shard.as_deref().is_none_or(|s| s.starts_with("0/")) {
+        for controller in ["lqr", "energy"] {
+            let dir = args.out.join("runs").join(controller).join("seed0");
+            if dir.join("eval.json").exists() {
+                continue;
+            }
+            let mut cmd = Process::new(&exe);
+            add_config_args(&mut cmd, config_file, &sets);
+            let status = cmd
+                .args(["eval", "--controller", controller, "--out"])
+                .arg(&dir)
+                .stdout(Stdio::null())
+                .status()
+                .with_context(|| format!("running the {controller} evaluation"))?;
+            if !status.success() {
+                eprintln!("reproduce: the {controller} evaluation failed");
+            }
+        }
+    }
+    let failures = failures.into_inner().unwrap_or_default();
+    collect(std::slice::from_ref(&args.out), &args.out)?;
+    if !failures.is_empty() {
+        bail!(
+            "{} run(s) failed (the table holds the others; run the same command again to \
+             retry them):\n  {}",
+            failures.len(),
+            failures.join("\n  ")
+        );
+    }
+    Ok(())
+}
+
+fn add_config_args(cmd: &mut Process, config_file: Option<&Path>, sets: &[String]) {
+    if let Some(f) = config_file {
+        cmd.arg("--config").arg(f);
+    }
+    for s in sets {
+        cmd.arg("--set").arg(s);
+    }
+}
+
+/// Runs (or resumes, or skips) one training run as a child process.
+fn run_job(
+    exe: &Path,
+    job: &Job,
+    config_file: Option<&Path>,
+    sets: &[String],
+    steps: Option<usize>,
+    args: &ReproduceArgs,
+) -> Result<()> {
+    if job.dir.join("eval.json").exists() {
+        eprintln!("reproduce: {} seed {} done, skipped", job.algo, job.seed);
+        return Ok(());
+    }
+    let mut cmd = Process::new(exe);
+    if checkpoint_path(&job.dir).exists() && RunInfo::path(&job.dir).exists() {
+        eprintln!("reproduce: {} seed {} resumed", job.algo, job.seed);
+        cmd.args(["train", "--resume"]).arg(&job.dir);
+    } else {
+        if job.dir.exists() {
+            // Started but never checkpointed: nothing to keep.
+            std::fs::remove_dir_all(&job.dir)
+                .with_context(|| format!("clearing {}", job.dir.display()))?;
+        }
+        eprintln!("reproduce: {} seed {} started", job.algo, job.seed);
+        add_config_args(&mut cmd, config_file, sets);
+        cmd.args(["train", "--algo", &job.algo, "--seed", &job.seed.to_string(), "--out"])
+            .arg(&job.dir);
+        if let Some(s) = steps {
+            cmd.args(["--steps", &s.to_string()]);
+        }
+    }
+    cmd.arg("--progress-json");
+    if !args.progress_json {
+        cmd.stdout(Stdio::null());
+    }
+    let log = job.dir.with_extension("log");
+    if let Some(parent) = log.parent() {
+        create_dir(parent)?;
+    }
+    let stderr = std::fs::File::create(&log)
+        .with_context(|| format!("creating the run log {}", log.display()))?;
+    let status = cmd
+        .stderr(stderr)
+        .status()
+        .with_context(|| format!("starting {}", exe.display()))?;
+    if !status.success() {
+        bail!("exit status {status}; see {}", log.display());
+    }
+    eprintln!("reproduce: {} seed {} finished", job.algo, job.seed);
+    Ok(())
+}
+
+/// One row of `table.json`. Key names are a contract (`algo`, `seeds`, `mean_return`,
+/// `std_return`, `map_balanced_fraction`).
+#[derive(Clone, Debug, Serialize)]
+pub struct TableRow {
+    pub algo: String,
+    pub seeds: usize,
+    /// Mean over seeds of each seed's final evaluation return (SPEC §6).
+    pub mean_return: f64,
+    /// Population std over seeds of those returns.
+    pub std_return: f64,
+    /// Mean over seeds of the balance-map fraction.
+    pub map_balanced_fraction: f64,
+    pub map_balanced_fraction_min: f64,
+    /// Mean over seeds of the map fraction under the authors' L1 < 0.2 criterion.
+    pub map_balanced_fraction_l1_0_2: f64,
+    /// The paper's statistic: the last training episode's return, mean ± population std.
+    pub last_episode_mean: f64,
+    pub last_episode_std: f64,
+    pub paper_mean: Option<f64>,
+    pub paper_std: Option<f64>,
+    pub env_steps: f64,
+    /// Total wall time of the algorithm's runs.
+    pub wall_time_s: f64,
+    pub criterion: String,
+}
+
+/// Reads every `runs/<algo>/seed<k>/eval.json` under the given outputs and writes
+/// `table.md`, `table.json`, `learning_curves.{png,svg}` and `balance_maps/`.
+pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    let mut evals: BTreeMap<String, Vec<(PathBuf, serde_json::Value)>> = BTreeMap::new();
+    for dir in dirs {
+        let runs = dir.join("runs");
+        let Ok(algos) = std::fs::read_dir(&runs) else {
+            bail!("{}: no runs/ directory to collect", dir.display());
+        };
+        for algo in algos.flatten() {
+            let name = algo.file_name().to_string_lossy().into_owned();
+            let Ok(seeds) = std::fs::read_dir(algo.path()) else {
+                continue;
+            };
+            for seed in seeds.flatten() {
+                let path = seed.path().join("eval.json");
+                if path.exists() {
+                    let v: serde_json::Value = read_json(&path)?;
+                    evals.entry(name.clone()).or_default().push((seed.path(), v));
+                }
+            }
+        }
+    }
+    if evals.is_empty() {
+        bail!("no finished runs (eval.json) found to collect");
+    }
+    create_dir(out)?;
+    let order: Vec<String> = TABLE1
+        .iter()
+        .map(|s| s.to_string())
+        .chain(evals.keys().cloned())
+        .fold(Vec::new(), |mut v, a| {
+            if evals.contains_key(&a) && !v.contains(&a) {
+                v.push(a);
+            }
+            v
+        });
+    let num = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
+    let mut rows = Vec::new();
+    let mut curves = Vec::new();
+    for algo in &order {
+        let runs = &evals[algo];
+        let returns: Vec<f64> = runs.iter().map(|(_, v)| num(v, "mean_return")).collect();
+        let maps: Vec<f64> = runs.iter().map(|(_, v)| num(v, "map_balanced_fraction")).collect();
+        let loose: Vec<f64> = runs
+            .iter()
+            .map(|(_, v)| num(v, "map_balanced_fraction_l1_0_2"))
+            .collect();
+        let last: Vec<f64> = runs.iter().map(|(_, v)| num(v, "last_episode_return")).collect();
+        let (mean_return, std_return) = mean_std(&returns);
+        let (last_mean, last_std) = mean_std(&last);
+        let paper = paper_row(algo);
+        rows.push(TableRow {
+            algo: algo.clone(),
+            seeds: runs.len(),
+            mean_return,
+            std_return,
+            map_balanced_fraction: mean_std(&maps).0,
+            map_balanced_fraction_min: maps.iter().copied().fold(f64::INFINITY, f64::min),
+            map_balanced_fraction_l1_0_2: mean_std(&loose).0,
+            last_episode_mean: last_mean,
+            last_episode_std: last_std,
+            paper_mean: paper.map(|p| p.0),
+            paper_std: paper.map(|p| p.1),
+            env_steps: runs.iter().map(|(_, v)| num(v, "env_steps")).fold(0.0, f64::max),
+            wall_time_s: runs
+                .iter()
+                .map(|(_, v)| num(v, "wall_time_s"))
+                .filter(|t| t.is_finite())
+                .fold(0.0, |a, b| a + b),
+            criterion: runs
+                .first()
+                .and_then(|(_, v)| v["criterion"]["description"].as_str())
+                .unwrap_or("")
+                .to_string(),
+        });
+        // Learning curve: episode return against environment steps, every seed.
+        let mut seeds = Vec::new();
+        for (dir, _) in runs {
+            if let Some((x, y)) = read_curve(&dir.join("metrics.csv")) {
+                seeds.push((x, y));
+            }
+        }
+        if !seeds.is_empty() {
+            let window = (seeds[0].0.len() / 200).clamp(1, 200);
+            if let Ok(c) = aggregate_runs(algo, &seeds, 300, window, 0.0) {
+                curves.push(c);
+            }
+        }
+        combined_map(out, algo, runs)?;
+    }
+    write_json(&out.join("table.json"), &rows)?;
+    write_atomic(&out.join("table.md"), table_markdown(&rows).as_bytes())?;
+    if !curves.is_empty() {
+        learning_curves(
+            out.join("learning_curves"),
+            &curves,
+            "Episode return during training (smoothed mean; band: best and worst seed)",
+            "environment steps (SSAC's include its gate pre-training)",
+            "episode return",
+        )?;
+    }
+    if let Some((dir, _)) = evals.get("ssac").and_then(|r| r.first()) {
+        for f in ["trajectory.png", "trajectory.svg", "trajectory.csv"] {
+            let from = dir.join(f);
+            if from.exists() {
+                std::fs::copy(&from, out.join(format!("ssac_{f}")))
+                    .with_context(|| format!("copying {}", from.display()))?;
+            }
+        }
+    }
+    print!("{}", table_markdown(&rows));
+    Ok(())
+}
+
+/// `(env_steps, episode_return)` of a run's metrics.csv.
+fn read_curve(path: &Path) -> Option<(Vec<f64>, Vec<f64>)> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next()?.split(',').collect();
+    let ix = header.iter().position(|c| *c == "env_steps")?;
+    let iy = header.iter().position(|c| *c == "episode_return")?;
+    let (mut x, mut y) = (Vec::new(), Vec::new());
+    for line in lines {
+        let cells: Vec<&str> = line.split(',').collect();
+        if let (Some(a), Some(b)) = (cells.get(ix), cells.get(iy))
+            && let (Ok(a), Ok(b)) = (a.parse::<f64>(), b.parse::<f64>())
+        {
+            x.push(a);
+            y.push(b);
+        }
+    }
+    (!x.is_empty()).then_some((x, y))
+}
+
+/// `balance_maps/<algo>.{png,svg,json}`: per cell, the fraction of seeds that balance from it;
+/// and a copy of every seed's map picture.
+fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -> Result<()> {
+    let dir = out.join("balance_maps");
+    create_dir(&dir)?;
+    let mut sum: Option<(Vec<f64>, Vec<f64>, Vec<Vec<f64>>)> = None;
+    let mut n = 0usize;
+    for (run, _) in runs {
+        let path = run.join("balance_map.json");
+        let Ok(map) = read_json::<serde_json::Value>(&path) else {
+            continue;
+        };
+        let seed = run.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        for ext in ["png", "svg"] {
+            let from = run.join(format!("balance_map.{ext}"));
+            if from.exists() {
+                std::fs::copy(&from, dir.join(format!("{algo}_{seed}.{ext}")))
+                    .with_context(|| format!("copying {}", from.display()))?;
+            }
+        }
+        let vec = |k: &str| -> Vec<f64> {
+            map[k]
+                .as_array()
+                .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default()
+        };
+        let grid: Vec<Vec<f64>> = map["balanced"]
+            .as_array()
+            .map(|rows| {
+                rows.iter()
+                    .map(|r| {
+                        r.as_array()
+                            .map(|c| c.iter().map(|b| b.as_bool().unwrap_or(false) as u8 as f64).collect())
+                            .unwrap_or_default()
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
+        match &mut sum {
+            None => sum = Some((vec("th1"), vec("th2"), grid)),
+            Some((_, _, acc)) => {
+                for (ra, rb) in acc.iter_mut().zip(&grid) {
+                    for (a, b) in ra.iter_mut().zip(rb) {
+                        *a += b;
+                    }
+                }
+            }
+        }
+        n += 1;
+    }
+    let Some((th1, th2, mut grid)) = sum else {
+        return Ok(());
+    };
+    for row in &mut grid {
+        for v in row {
+            *v /= n as f64;
+        }
+    }
+    write_json(
+        &dir.join(format!("{algo}.json")),
+        &serde_json::json!({"algo": algo, "seeds": n, "th1": th1, "th2": th2, "fraction_of_seeds": grid}),
+    )?;
+    heatmap(
+        dir.join(algo),
+        &th1,
+        &th2,
+        &grid,
+        &format!("{algo}: fraction of {n} seeds that balance from each initial state"),
+        "th1 initial [rad]",
+        "th2 initial [rad]",
+        (0.0, 1.0),
+    )
+}
+
+fn table_markdown(rows: &[TableRow]) -> String {
+    let mut s = String::new();
+    let criterion = rows.first().map_or("", |r| r.criterion.as_str());
+    s.push_str(&format!(
+        "| algorithm | seeds | final return (100 fixed states, 50 steps) | balance map ({criterion}) | balance map (L1 < 0.2) | last training episode | paper (51 steps) | wall time |\n"
+    ));
+    s.push_str("|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        let paper = match (r.paper_mean, r.paper_std) {
+            (Some(m), Some(sd)) => format!("{m:.2} ± {sd:.2}"),
+            _ => "—".into(),
+        };
+        let last = if r.last_episode_mean.is_finite() {
+            format!("{:.2} ± {:.2}", r.last_episode_mean, r.last_episode_std)
+        } else {
+            "—".into()
+        };
+        s.push_str(&format!(
+            "| {} | {} | {:.2} ± {:.2} | {:.1}% (min {:.1}%) | {:.1}% | {} | {} | {:.0} s |\n",
+            r.algo,
+            r.seeds,
+            r.mean_return,
+            r.std_return,
+            100.0 * r.map_balanced_fraction,
+            100.0 * r.map_balanced_fraction_min,
+            100.0 * r.map_balanced_fraction_l1_0_2,
+            last,
+            paper,
+            r.wall_time_s
+        ));
+    }
+    s
+}
