@@ -2,15 +2,11 @@
 //!
 //! - `policy_forward/batch_1`: one swing-up action per environment step (target <= 1 us);
 //! - `policy_forward/batch_64`;
-//! - `sac_update/batch_128`: one minibatch of Q1, Q2, V and policy updates (forward, backward,
-//!   Adam; the policy loss backpropagated through Q1 into the action) plus the Polyak update of
-//!   V's target (target <= 200 us);
+//! - (the SAC update itself is benchmarked on the real learner in `benches/sac.rs`);
 //! - `gate_step/batch_8192`: forward, weighted BCE, backward and Adam of the 4-32-32-1 gate;
 //! - `sgemm/*`: gemm alone, with throughput in FLOP/s ("elem/s" = 2 m n k / time), the peak to
 //!   compare the network numbers against.
 //!
-//! The SAC update also prints its FLOP count, the fastest of 2000 single updates (the machine
-//! is shared; the minimum is the cost without preemption) and the heap allocations it makes.
 //! Throughputs ("elem/s") are FLOP/s of the matrix products.
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -20,9 +16,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand_distr::{Distribution, StandardNormal};
 use ssac::nn::linalg::matmul_xwt;
-use ssac::nn::{
-    Activation, Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, bce_with_logits, mse,
-};
+use ssac::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, bce_with_logits};
 use ssac::rng::{Rng, seeded};
 
 /// Counts allocations so the benchmark can show the hot path makes none.
@@ -130,203 +124,6 @@ impl Trained {
     }
 }
 
-/// The paper's SAC networks and one minibatch of replay data.
-struct SacBench {
-    policy: Trained,
-    head: SquashedGaussian,
-    v: Trained,
-    v_target: Mlp,
-    v_target_ws: MlpWorkspace,
-    q1: Trained,
-    q2: Trained,
-    obs: Vec<f32>,
-    action: Vec<f32>,
-    reward: Vec<f32>,
-    next_obs: Vec<f32>,
-    eps: Vec<f32>,
-    // Scratch, preallocated like an algorithm's would be.
-    q_input: Vec<f32>,
-    target: Vec<f32>,
-    q1_value: Vec<f32>,
-    grad_out: Vec<f32>,
-    grad_q_input: Vec<f32>,
-    grad_action: Vec<f32>,
-    grad_log_prob: Vec<f32>,
-    grad_head: Vec<f32>,
-}
-
-const GAMMA: f32 = 0.95;
-const ALPHA: f32 = 0.05;
-const POLYAK: f32 = 0.995;
-
-impl SacBench {
-    fn new(batch: usize) -> Self {
-        let mut rng = seeded(2);
-        let value_sizes = [OBS_DIM, HIDDEN, HIDDEN, HIDDEN, 1];
-        let q_sizes = [OBS_DIM + ACT_DIM, HIDDEN, HIDDEN, HIDDEN, 1];
-        let v = Trained::new(&value_sizes, batch, &mut rng);
-        let mut v_target = Mlp::zeros(&value_sizes, Activation::Relu);
-        v_target.copy_params_from(&v.net);
-        let v_target_ws = v_target.workspace(batch);
-        Self {
-            policy: Trained::new(&policy_sizes(), batch, &mut rng),
-            head: SquashedGaussian::new(ACT_DIM, batch),
-            v,
-            v_target,
-            v_target_ws,
-            q1: Trained::new(&q_sizes, batch, &mut rng),
-            q2: Trained::new(&q_sizes, batch, &mut rng),
-            obs: normal_vec(&mut rng, batch * OBS_DIM),
-            action: normal_vec(&mut rng, batch * ACT_DIM),
-            reward: normal_vec(&mut rng, batch),
-            next_obs: normal_vec(&mut rng, batch * OBS_DIM),
-            eps: normal_vec(&mut rng, batch * ACT_DIM),
-            q_input: vec![0.0; batch * (OBS_DIM + ACT_DIM)],
-            target: vec![0.0; batch],
-            q1_value: vec![0.0; batch],
-            grad_out: vec![0.0; batch],
-            grad_q_input: vec![0.0; batch * (OBS_DIM + ACT_DIM)],
-            grad_action: vec![0.0; batch * ACT_DIM],
-            grad_log_prob: vec![0.0; batch],
-            grad_head: vec![0.0; batch * 2 * ACT_DIM],
-        }
-    }
-
-    fn fill_q_input(q_input: &mut [f32], obs: &[f32], action: &[f32]) {
-        let rows = q_input.chunks_exact_mut(OBS_DIM + ACT_DIM);
-        for ((row, s), a) in rows
-            .zip(obs.chunks_exact(OBS_DIM))
-            .zip(action.chunks_exact(ACT_DIM))
-        {
-            row[..OBS_DIM].copy_from_slice(s);
-            row[OBS_DIM..].copy_from_slice(a);
-        }
-    }
-
-    /// Samples `a ~ pi(.|obs)` into `self.action`-like scratch and fills `q_input` with it.
-    fn sample_policy(&mut self) {
-        let head_out = self.policy.net.forward(&mut self.policy.ws, &self.obs);
-        let (action, _) = self.head.forward(head_out, &self.eps);
-        Self::fill_q_input(&mut self.q_input, &self.obs, action);
-    }
-
-    fn update(&mut self) {
-        let batch = self.reward.len();
-        // Q1, Q2 regress r + gamma V_target(s').
-        let v_next = self.v_target.forward(&mut self.v_target_ws, &self.next_obs);
-        for ((y, &r), &v) in self.target.iter_mut().zip(&self.reward).zip(v_next) {
-            *y = r + GAMMA * v;
-        }
-        Self::fill_q_input(&mut self.q_input, &self.obs, &self.action);
-        for q in [&mut self.q1, &mut self.q2] {
-            let pred = q.net.forward(&mut q.ws, &self.q_input);
-            mse(pred, &self.target, Some(&mut self.grad_out));
-            q.net
-                .backward(&mut q.ws, &self.grad_out, GradMode::Overwrite, None);
-            q.step();
-        }
-
-        // V regresses min(Q1, Q2)(s, a~) - alpha log pi(a~|s).
-        self.sample_policy();
-        let q1 = self.q1.net.forward(&mut self.q1.ws, &self.q_input);
-        self.q1_value.copy_from_slice(q1);
-        let q2 = self.q2.net.forward(&mut self.q2.ws, &self.q_input);
-        for (((y, &q1), &q2), &logp) in self
-            .target
-            .iter_mut()
-            .zip(&self.q1_value)
-            .zip(q2)
-            .zip(self.head.log_prob())
-        {
-            *y = q1.min(q2) - ALPHA * logp;
-        }
-        let pred = self.v.net.forward(&mut self.v.ws, &self.obs);
-        mse(pred, &self.target, Some(&mut self.grad_out));
-        self.v
-            .net
-            .backward(&mut self.v.ws, &self.grad_out, GradMode::Overwrite, None);
-        self.v.step();
-
-        // The policy minimises mean(alpha log pi(a~|s) - Q1(s, a~)), through Q1 into a~.
-        self.sample_policy();
-        self.q1.net.forward(&mut self.q1.ws, &self.q_input);
-        self.grad_out.fill(-1.0 / batch as f32);
-        self.q1
-            .net
-            .backward_input(&mut self.q1.ws, &self.grad_out, &mut self.grad_q_input);
-        let rows = self.grad_q_input.chunks_exact(OBS_DIM + ACT_DIM);
-        for (g_a, row) in self.grad_action.chunks_exact_mut(ACT_DIM).zip(rows) {
-            g_a.copy_from_slice(&row[OBS_DIM..]);
-        }
-        self.grad_log_prob.fill(ALPHA / batch as f32);
-        self.head
-            .backward(&self.grad_action, &self.grad_log_prob, &mut self.grad_head);
-        self.policy.net.backward(
-            &mut self.policy.ws,
-            &self.grad_head,
-            GradMode::Overwrite,
-            None,
-        );
-        self.policy.step();
-
-        self.v_target.polyak_update(&self.v.net, POLYAK);
-    }
-}
-
-/// Multiply-adds per sample of one forward through `sizes`.
-fn forward_macs(sizes: &[usize]) -> usize {
-    sizes.windows(2).map(|w| w[0] * w[1]).sum()
-}
-
-/// FLOPs of the matrix products in one `SacBench::update` at `batch`: a backward with
-/// parameter gradients costs one forward for `dW` plus one for `dX` (minus layer 0's, which is
-/// not needed unless the input gradient is asked for).
-fn sac_update_flops(batch: usize) -> usize {
-    let policy = policy_sizes();
-    let v = [OBS_DIM, HIDDEN, HIDDEN, HIDDEN, 1];
-    let q = [OBS_DIM + ACT_DIM, HIDDEN, HIDDEN, HIDDEN, 1];
-    let fwd = |s: &[usize]| forward_macs(s);
-    let first = |s: &[usize]| s[0] * s[1];
-    let bwd = |s: &[usize]| 2 * fwd(s) - first(s);
-    let q_update = fwd(&v) + 2 * (fwd(&q) + bwd(&q));
-    let v_update = fwd(&policy) + 2 * fwd(&q) + fwd(&v) + bwd(&v);
-    let policy_update = fwd(&policy) + 2 * fwd(&q) + bwd(&policy);
-    2 * batch * (q_update + v_update + policy_update)
-}
-
-fn bench_sac_update(c: &mut Criterion) {
-    const BATCH: usize = 128;
-    let mut sac = SacBench::new(BATCH);
-    sac.update(); // warm up (first calls may initialise lazily)
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    sac.update();
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
-    // The non-gemm parts of the update alone: squashed Gaussian, losses, Adam, Polyak.
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    sac.head.forward(sac.policy.ws.output(), &sac.eps);
-    sac.head
-        .backward(&sac.grad_action, &sac.grad_log_prob, &mut sac.grad_head);
-    mse(&sac.q1_value, &sac.target, Some(&mut sac.grad_out));
-    sac.policy.step();
-    sac.v_target.polyak_update(&sac.v.net, POLYAK);
-    let outside_gemm = ALLOCATIONS.load(Ordering::Relaxed) - before;
-    assert_eq!(outside_gemm, 0, "the non-gemm hot path allocated");
-    // The machine is shared: the fastest of many single updates shows the cost without
-    // preemption by other processes, next to criterion's (contended) estimate.
-    let fastest = fastest_per_call(2000, 1, || sac.update());
-    let flops = sac_update_flops(BATCH);
-    println!(
-        "sac_update/batch_128: {:.2} MFLOP of matrix products; fastest of 2000: {:.1} us ({:.1} GFLOP/s); heap allocations per update: {allocations} (all inside gemm)",
-        flops as f64 * 1e-6,
-        fastest.as_secs_f64() * 1e6,
-        flops as f64 / fastest.as_secs_f64() * 1e-9,
-    );
-    let mut group = c.benchmark_group("sac_update");
-    group.throughput(Throughput::Elements(flops as u64));
-    group.bench_function("batch_128", |b| b.iter(|| sac.update()));
-    group.finish();
-}
-
 fn bench_gate_step(c: &mut Criterion) {
     const BATCH: usize = 8192;
     let mut rng = seeded(3);
@@ -386,6 +183,6 @@ criterion_group! {
     name = benches;
     // No plots: criterion's plotting backend needs system fonts the CI machine may lack.
     config = Criterion::default().without_plots();
-    targets = bench_policy_forward, bench_sac_update, bench_gate_step, bench_sgemm
+    targets = bench_policy_forward, bench_gate_step, bench_sgemm
 }
 criterion_main!(benches);

@@ -246,8 +246,15 @@ fn run_job(
         }
         eprintln!("reproduce: {} seed {} started", job.algo, job.seed);
         add_config_args(&mut cmd, config_file, sets);
-        cmd.args(["train", "--algo", &job.algo, "--seed", &job.seed.to_string(), "--out"])
-            .arg(&job.dir);
+        cmd.args([
+            "train",
+            "--algo",
+            &job.algo,
+            "--seed",
+            &job.seed.to_string(),
+            "--out",
+        ])
+        .arg(&job.dir);
         if let Some(s) = steps {
             cmd.args(["--steps", &s.to_string()]);
         }
@@ -317,7 +324,10 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
                 let path = seed.path().join("eval.json");
                 if path.exists() {
                     let v: serde_json::Value = read_json(&path)?;
-                    evals.entry(name.clone()).or_default().push((seed.path(), v));
+                    evals
+                        .entry(name.clone())
+                        .or_default()
+                        .push((seed.path(), v));
                 }
             }
         }
@@ -336,18 +346,25 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
             }
             v
         });
-    let num = |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
+    let num =
+        |v: &serde_json::Value, k: &str| v.get(k).and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
     let mut rows = Vec::new();
     let mut curves = Vec::new();
     for algo in &order {
         let runs = &evals[algo];
         let returns: Vec<f64> = runs.iter().map(|(_, v)| num(v, "mean_return")).collect();
-        let maps: Vec<f64> = runs.iter().map(|(_, v)| num(v, "map_balanced_fraction")).collect();
+        let maps: Vec<f64> = runs
+            .iter()
+            .map(|(_, v)| num(v, "map_balanced_fraction"))
+            .collect();
         let loose: Vec<f64> = runs
             .iter()
             .map(|(_, v)| num(v, "map_balanced_fraction_l1_0_2"))
             .collect();
-        let last: Vec<f64> = runs.iter().map(|(_, v)| num(v, "last_episode_return")).collect();
+        let last: Vec<f64> = runs
+            .iter()
+            .map(|(_, v)| num(v, "last_episode_return"))
+            .collect();
         let (mean_return, std_return) = mean_std(&returns);
         let (last_mean, last_std) = mean_std(&last);
         let paper = paper_row(algo);
@@ -363,7 +380,10 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
             last_episode_std: last_std,
             paper_mean: paper.map(|p| p.0),
             paper_std: paper.map(|p| p.1),
-            env_steps: runs.iter().map(|(_, v)| num(v, "env_steps")).fold(0.0, f64::max),
+            env_steps: runs
+                .iter()
+                .map(|(_, v)| num(v, "env_steps"))
+                .fold(0.0, f64::max),
             wall_time_s: runs
                 .iter()
                 .map(|(_, v)| num(v, "wall_time_s"))
@@ -439,14 +459,19 @@ fn read_curve(path: &Path) -> Option<(Vec<f64>, Vec<f64>)> {
 fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -> Result<()> {
     let dir = out.join("balance_maps");
     create_dir(&dir)?;
-    let mut sum: Option<(Vec<f64>, Vec<f64>, Vec<Vec<f64>>)> = None;
+    // (th1, th2, per-cell sum over seeds)
+    type Grid = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>);
+    let mut sum: Option<Grid> = None;
     let mut n = 0usize;
     for (run, _) in runs {
         let path = run.join("balance_map.json");
         let Ok(map) = read_json::<serde_json::Value>(&path) else {
             continue;
         };
-        let seed = run.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let seed = run
+            .file_name()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         for ext in ["png", "svg"] {
             let from = run.join(format!("balance_map.{ext}"));
             if from.exists() {
@@ -466,7 +491,11 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
                 rows.iter()
                     .map(|r| {
                         r.as_array()
-                            .map(|c| c.iter().map(|b| b.as_bool().unwrap_or(false) as u8 as f64).collect())
+                            .map(|c| {
+                                c.iter()
+                                    .map(|b| b.as_bool().unwrap_or(false) as u8 as f64)
+                                    .collect()
+                            })
                             .unwrap_or_default()
                     })
                     .collect()
