@@ -52,18 +52,18 @@ pub enum Command {
     },
     /// One rollout from a given initial state.
     Simulate(SimulateArgs),
-    /// The balance map of a controller: T(s) from a grid of initial angles.
+    /// The balance map of a controller or trained agent: T(s) from a grid of initial angles.
     BalanceMap {
-        #[arg(long, value_enum)]
-        controller: ControllerKind,
+        #[command(flatten)]
+        source: PolicyArgs,
         /// Output directory (balance_map.json, balance_map.png/svg, config.toml).
         #[arg(long)]
         out: PathBuf,
     },
     /// The trajectory from hanging straight down: torque and angle plots and a CSV.
     Trajectory {
-        #[arg(long, value_enum)]
-        controller: ControllerKind,
+        #[command(flatten)]
+        source: PolicyArgs,
         /// Output directory (trajectory.csv, trajectory.png/svg, config.toml).
         #[arg(long)]
         out: PathBuf,
@@ -88,17 +88,48 @@ pub enum Command {
     },
 }
 
+/// Which policy a command runs: a built-in controller or a trained agent.
+#[derive(Args, Debug, Clone)]
+pub struct PolicyArgs {
+    /// A built-in controller.
+    #[arg(
+        long,
+        value_enum,
+        required_unless_present = "run",
+        conflicts_with = "run"
+    )]
+    pub controller: Option<ControllerKind>,
+    /// A trained agent: the run directory `ssac train` wrote (its networks and its own
+    /// configuration; the environment and criterion come from this command's configuration,
+    /// so `--set env.m2=1.2` tests the agent on another robot).
+    #[arg(long, value_name = "RUN_DIR")]
+    pub run: Option<PathBuf>,
+}
+
+impl PolicyArgs {
+    pub fn build(&self, config: &Config) -> Result<Box<dyn Policy>> {
+        match (&self.run, self.controller) {
+            (Some(dir), _) => train::trained_policy(dir),
+            (None, Some(kind)) => kind.build(config),
+            (None, None) => bail!("give --controller or --run RUN_DIR"),
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
     /// Initial state th1,th2,th1dot,th2dot (write negative values as --init=-1.57,0,0,0).
     #[arg(long, value_name = "TH1,TH2,TH1DOT,TH2DOT", allow_hyphen_values = true)]
     pub init: String,
     /// JSON array of torques, one per agent step.
-    #[arg(long, value_name = "FILE.json", conflicts_with = "controller")]
+    #[arg(long, value_name = "FILE.json", conflicts_with_all = ["controller", "run"])]
     pub torques: Option<PathBuf>,
     /// A built-in controller.
-    #[arg(long, value_enum, required_unless_present = "torques")]
+    #[arg(long, value_enum, required_unless_present_any = ["torques", "run"])]
     pub controller: Option<ControllerKind>,
+    /// A trained agent: the run directory `ssac train` wrote.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with = "controller")]
+    pub run: Option<PathBuf>,
     /// Agent steps (default: env.episode_steps; with --torques: the number of torques).
     #[arg(long)]
     pub steps: Option<usize>,
@@ -114,8 +145,8 @@ pub fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Lqr { json } => lqr(&config, json),
         Command::Simulate(args) => simulate(&config, &args),
-        Command::BalanceMap { controller, out } => balance_map(&config, controller, &out),
-        Command::Trajectory { controller, out } => trajectory(&config, controller, &out),
+        Command::BalanceMap { source, out } => balance_map(&config, &source, &out),
+        Command::Trajectory { source, out } => trajectory(&config, &source, &out),
         Command::Train(args) => train::train(config, overrides, &args),
         Command::Reproduce(args) => {
             reproduce::reproduce(cli.global.config.as_deref(), &cli.global.set, &args)
@@ -247,6 +278,13 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
     let init = parse_init(&args.init)?;
     let (mut policy, default_steps): (Box<dyn Policy>, usize) =
         match (&args.torques, args.controller) {
+            (None, None) if args.run.is_some() => {
+                let source = PolicyArgs {
+                    controller: None,
+                    run: args.run.clone(),
+                };
+                (source.build(config)?, config.env.episode_steps)
+            }
             (Some(path), _) => {
                 let torques: Vec<f64> = read_json(path).with_context(|| {
                     format!("{}: expected a JSON array of numbers", path.display())
@@ -320,9 +358,9 @@ fn prepare_out(config: &Config, out: &Path) -> Result<()> {
     config.write_to(out)
 }
 
-fn balance_map(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
+fn balance_map(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
     prepare_out(config, out)?;
-    let mut policy = kind.build(config)?;
+    let mut policy = source.build(config)?;
     let map = eval::balance_map(
         policy.as_mut(),
         &config.env,
@@ -342,9 +380,9 @@ fn balance_map(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> 
     Ok(())
 }
 
-fn trajectory(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
+fn trajectory(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
     prepare_out(config, out)?;
-    let mut policy = kind.build(config)?;
+    let mut policy = source.build(config)?;
     let rec = eval::trajectory(
         policy.as_mut(),
         &config.env,

@@ -192,3 +192,21 @@ pub fn eval_run(dir: &Path) -> Result<()> {
     let metrics = Metrics::load_from(&store)?;
     evaluate(dir, &config, &info, &metrics)
 }
+
+/// The trained acrobot policy of a run directory (its networks, built with its own config).
+pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::eval::Policy>> {
+    let info = RunInfo::read(dir)?;
+    let (algo, env) = parse_info(&info)?;
+    if env != EnvKind::Acrobot {
+        bail!(
+            "{} was trained on {}, not the acrobot",
+            dir.display(),
+            env.name()
+        );
+    }
+    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+    let path = checkpoint_path(dir);
+    let store = TensorStore::load(&path)
+        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+    registry::acrobot_policy_from_checkpoint(algo, &config, &store)
+}
