@@ -5,7 +5,9 @@
 //! the energy-pumping swing-up) or a [`LinearFeedback`] law that the environment evaluates at
 //! every substep (the LQR balance controller, SPEC §1 "Timing").
 
+pub mod energy;
 pub mod lqr;
+pub use energy::{EnergyConfig, EnergyScore, EnergySwingUp, TuneConfig, TuneResult};
 pub use lqr::{Lqr, LqrConfig, LqrError};
 
 /// `u = -K (obs - goal)`, evaluated on the wrapped observation at every substep.
