@@ -11,7 +11,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
-use crate::control::LqrConfig;
+use crate::control::{EnergyConfig, LqrConfig};
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
 
@@ -23,6 +23,8 @@ pub struct Config {
     pub env: AcrobotConfig,
     /// The LQR balance controller's design (SPEC §2).
     pub lqr: LqrConfig,
+    /// The energy-pumping swing-up (model-based reference).
+    pub energy: EnergyConfig,
     /// The success criterion T(s) (SPEC §3).
     pub criterion: Criterion,
     /// The evaluation protocol (SPEC §6).
@@ -58,6 +60,7 @@ impl Config {
     pub fn validate(&self) -> Result<(), String> {
         self.env.validate()?;
         self.lqr.validate().map_err(|e| e.to_string())?;
+        self.energy.validate()?;
         self.criterion.validate()?;
         self.eval.validate()?;
         Ok(())

@@ -1,106 +1,440 @@
-use ssac::control::energy::{self, EnergyConfig};
-use ssac::control::{Lqr, LqrConfig};
-use ssac::env::AcrobotConfig;
-use ssac::eval::{Criterion, EvalConfig};
+//! The energy-pumping swing-up with the LQR hand-over (`ssac::control::energy`): the model
+//! pieces (energy, partial feedback linearisation), the hand-over and its per-environment
+//! hysteresis, the evaluation numbers of the tuned defaults (regression tests), validation, the
+//! tuner, and the CLI.
+//!
+//! The tuner itself is run by the ignored test `tune_defaults`:
+//! `cargo test --release --test energy tune_defaults -- --ignored --nocapture`.
+
+use std::f64::consts::PI;
+
+use clap::Parser as _;
+use rand::Rng as _;
+use ssac::config::Config;
+use ssac::control::energy::{self, EnergyConfig, EnergySwingUp, TuneConfig};
+use ssac::control::{Command, Lqr, LqrConfig};
+use ssac::env::GOAL;
+use ssac::env::acrobot::{AcrobotConfig, derivative};
+use ssac::eval::{self, Criterion, EvalConfig, Policy};
+use ssac::rng::seeded;
+
+/// Measured with the defaults on the default environment, LQR, evaluation and criterion
+/// (L2 < 0.1 over the last 10 steps); the runs are deterministic, so the tests below allow
+/// only a small margin for platform rounding.
+const MAP_FRACTION: f64 = 0.9756;
+const EVAL_MEAN_RETURN: f64 = 71.35;
+const EVAL_BALANCED_FRACTION: f64 = 0.99;
+const MARGIN: f64 = 0.01;
+
+fn setup() -> (AcrobotConfig, Lqr) {
+    let env = AcrobotConfig::default();
+    let lqr = Lqr::design(&env, &LqrConfig::default()).expect("the SPEC design works");
+    (env, lqr)
+}
+
+fn controller() -> EnergySwingUp {
+    let (env, lqr) = setup();
+    EnergySwingUp::new(&lqr, &env, &EnergyConfig::default())
+}
+
+fn random_state(rng: &mut ssac::rng::Rng) -> [f64; 4] {
+    [
+        rng.random_range(-PI..PI),
+        rng.random_range(-PI..PI),
+        rng.random_range(-5.0..5.0),
+        rng.random_range(-10.0..10.0),
+    ]
+}
 
 #[test]
-#[ignore]
-fn explore() {
-    let env = AcrobotConfig::default();
-    let lqr = Lqr::design(&env, &LqrConfig::default()).unwrap();
-    let eval = EvalConfig::default();
-    let crit = Criterion::default();
-    let args: Vec<f64> = std::env::var("CFG")
-        .unwrap()
-        .split(',')
-        .map(|x| x.parse().unwrap())
+fn energy_is_the_goal_energy_at_the_top_and_changes_at_th2dot_tau() {
+    let (env, _) = setup();
+    let c = controller();
+    let k = env.coeffs();
+    // Both centres of mass at their highest: E_top = g1 + g2.
+    assert!((c.target_energy() - (k.g1 + k.g2)).abs() < 1e-12);
+    assert!((c.energy(&[-PI / 2.0, 0.0, 0.0, 0.0]) + k.g1 + k.g2).abs() < 1e-12);
+    // Passivity: dE/dt = th2dot * tau along the model (the only input enters at the elbow).
+    let mut rng = seeded(3);
+    for _ in 0..100 {
+        let s = random_state(&mut rng);
+        let tau = rng.random_range(-25.0..25.0);
+        let d = derivative(&k, &s, tau);
+        let h = 1e-6;
+        let plus: [f64; 4] = std::array::from_fn(|i| s[i] + h * d[i]);
+        let minus: [f64; 4] = std::array::from_fn(|i| s[i] - h * d[i]);
+        let rate = (c.energy(&plus) - c.energy(&minus)) / (2.0 * h);
+        assert!(
+            (rate - s[3] * tau).abs() < 1e-5 * (1.0 + rate.abs()),
+            "{s:?}: dE/dt {rate} vs th2dot tau {}",
+            s[3] * tau
+        );
+    }
+}
+
+#[test]
+fn partial_feedback_linearisation_gives_the_asked_elbow_acceleration() {
+    let (env, _) = setup();
+    let c = controller();
+    let k = env.coeffs();
+    let mut rng = seeded(4);
+    for _ in 0..100 {
+        let s = random_state(&mut rng);
+        let v = rng.random_range(-50.0..50.0);
+        let tau = c.pfl_torque(&s, v);
+        let th2dd = derivative(&k, &s, tau)[3];
+        assert!((th2dd - v).abs() < 1e-9 * (1.0 + v.abs()), "{s:?}: {th2dd} vs {v}");
+    }
+}
+
+#[test]
+fn swings_up_and_balances_from_hanging_straight_down() {
+    let (env, lqr) = setup();
+    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
+    let eval_cfg = EvalConfig::default();
+    assert_eq!(eval_cfg.trajectory_init, [-PI / 2.0, 0.0, 0.0, 0.0]);
+    let rec = eval::trajectory(&mut policy, &env, &eval_cfg, &Criterion::default());
+    assert!(rec.balanced, "T(s) from hanging down");
+    let on = &rec.episode.balance_on;
+    assert!(!on[0], "the swing-up starts in charge");
+    assert!(on[on.len() - 1], "the LQR finishes");
+    // One hand-over, never handed back: the swing-up's steps come first.
+    let first = on.iter().position(|&b| b).expect("a hand-over");
+    assert!(on[first..].iter().all(|&b| b), "{on:?}");
+    // Swing-up torques are held (and clipped) for the whole agent step.
+    let substeps = env.substeps;
+    for step in 0..first {
+        let taus = &rec.trace.torques[step * substeps..(step + 1) * substeps];
+        assert!(taus.iter().all(|&t| t == taus[0] && t.abs() <= 25.0));
+    }
+}
+
+#[test]
+fn balance_map_fraction_of_the_defaults() {
+    let (env, lqr) = setup();
+    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
+    let map = eval::balance_map(
+        &mut policy,
+        &env,
+        &EvalConfig::default(),
+        &Criterion::default(),
+    );
+    assert_eq!(map.policy, "energy");
+    assert!(
+        map.fraction >= MAP_FRACTION - MARGIN,
+        "balance map {:.4}, measured {MAP_FRACTION}",
+        map.fraction
+    );
+    // SPEC §6 orientation: the independent reference balanced about 75% of the cells.
+    assert!(map.fraction > 0.75);
+}
+
+#[test]
+fn final_reward_evaluation_of_the_defaults() {
+    let (env, lqr) = setup();
+    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
+    let r = eval::evaluate_reward(
+        &mut policy,
+        &env,
+        &EvalConfig::default(),
+        &Criterion::default(),
+    );
+    assert_eq!(r.episodes, 100);
+    assert!(
+        r.balanced_fraction >= EVAL_BALANCED_FRACTION - MARGIN,
+        "{r:?}"
+    );
+    assert!(r.mean_return >= EVAL_MEAN_RETURN - 1.0, "{r:?}");
+}
+
+#[test]
+fn the_score_function_reports_both_evaluations() {
+    let (env, lqr) = setup();
+    let s = energy::score(
+        &lqr,
+        &env,
+        &EvalConfig::default(),
+        &Criterion::default(),
+        &EnergyConfig::default(),
+    );
+    assert!(s.map_fraction >= MAP_FRACTION - MARGIN, "{s:?}");
+    assert!(s.balanced_fraction >= EVAL_BALANCED_FRACTION - MARGIN, "{s:?}");
+}
+
+#[test]
+fn per_environment_state_is_independent() {
+    let (env, lqr) = setup();
+    let cfg = EnergyConfig::default();
+    // Hanging, near the top, at rest elsewhere, and moving: they hand over at different steps
+    // (or never), so a shared hysteresis would show.
+    let inits = [
+        [-PI / 2.0, 0.0, 0.0, 0.0],
+        [PI / 2.0 + 0.05, -0.05, 0.0, 0.0],
+        [0.3, 2.0, 0.0, 0.0],
+        [PI, -1.0, 1.0, -2.0],
+        [PI / 2.0 + 0.8, 0.4, 0.0, 0.0],
+        [2.0, -3.0, 0.0, 0.0],
+        [-1.0, 1.5, -2.0, 3.0],
+        [4.0, 0.5, 0.0, 0.0],
+        [PI / 2.0, 0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 0.0],
+    ];
+    let mut batched = EnergySwingUp::new(&lqr, &env, &cfg);
+    let together = eval::run_episodes(&mut batched, &env, &inits, env.episode_steps);
+    let handover_steps: Vec<Option<usize>> = together
+        .iter()
+        .map(|e| e.balance_on.iter().position(|&b| b))
         .collect();
+    let mut distinct = handover_steps.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert!(distinct.len() >= 3, "{handover_steps:?}");
+    for (init, episode) in inits.iter().zip(&together) {
+        let mut alone = EnergySwingUp::new(&lqr, &env, &cfg);
+        let single = eval::run_episodes(&mut alone, &env, &[*init], env.episode_steps);
+        assert_eq!(&single[0], episode, "from {init:?}");
+    }
+    // A reused policy starts every episode afresh (`reset`).
+    let again = eval::run_episodes(&mut batched, &env, &inits, env.episode_steps);
+    assert_eq!(again, together);
+}
+
+#[test]
+fn hands_over_with_feedback_near_the_top_and_holds_when_hanging() {
+    let (env, lqr) = setup();
+    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
+    let hanging = [3.0 * PI / 2.0, 0.0, 0.0, 0.0];
+    let near_top = [GOAL[0] + 0.02, -0.01, 0.05, -0.05];
+    let mut commands = [Command::Hold(0.0); 2];
+    policy.reset(2);
+    policy.act(&[hanging, near_top], &mut commands);
+    assert!(matches!(commands[0], Command::Hold(t) if t.abs() <= 25.0));
+    assert_eq!(commands[1], Command::Feedback(lqr.feedback()));
+    // Hanging at rest has no energy to pump from (th1dot = 0) and the elbow is straight:
+    // exactly zero torque beyond gravity's share.
+    assert!(policy.cost_to_go(&hanging) > EnergyConfig::default().release);
+    assert!(policy.cost_to_go(&near_top) < EnergyConfig::default().handover);
+}
+
+#[test]
+fn hysteresis_keeps_the_lqr_between_the_thresholds() {
+    let (env, lqr) = setup();
     let cfg = EnergyConfig {
-        kp: args[0],
-        kd: args[1],
-        alpha: args[2],
-        ke: args[3],
-        lookahead: args[4],
-        handover: args[5],
-        release: args[6],
+        handover: 1000.0,
+        release: 100_000.0,
+        ..EnergyConfig::default()
     };
-    let t = std::time::Instant::now();
-    let s = energy::score(&lqr, &env, &eval, &crit, &cfg);
-    println!("{s:?} {:?}", t.elapsed());
+    let mut policy = EnergySwingUp::new(&lqr, &env, &cfg);
+    let inside = [GOAL[0] + 0.01, 0.0, 0.0, 0.0];
+    let between = [GOAL[0] + 0.1, 0.0, 0.0, 0.0];
+    let outside = [GOAL[0] + 1.0, 0.0, 0.0, 0.0];
+    let v = policy.cost_to_go(&between);
+    assert!(cfg.handover < v && v < cfg.release, "{v}");
+    assert!(policy.cost_to_go(&inside) < cfg.handover);
+    assert!(policy.cost_to_go(&outside) > cfg.release);
+    let mut cmd = [Command::Hold(0.0); 2];
+    policy.reset(2);
+    // Env 0 enters the basin, env 1 does not.
+    policy.act(&[inside, between], &mut cmd);
+    assert!(cmd[0].is_feedback() && !cmd[1].is_feedback());
+    // Both between the thresholds: env 0 keeps the LQR, env 1 keeps the swing-up.
+    policy.act(&[between, between], &mut cmd);
+    assert!(cmd[0].is_feedback() && !cmd[1].is_feedback());
+    // Env 0 leaves: handed back.
+    policy.act(&[outside, between], &mut cmd);
+    assert!(!cmd[0].is_feedback() && !cmd[1].is_feedback());
+    // reset clears the hysteresis.
+    policy.act(&[inside, inside], &mut cmd);
+    policy.reset(2);
+    policy.act(&[between, between], &mut cmd);
+    assert!(!cmd[0].is_feedback() && !cmd[1].is_feedback());
 }
 
 #[test]
-#[ignore]
-fn explore_signs() {
-    use rand::Rng as _;
-    let env = AcrobotConfig::default();
-    let lqr = Lqr::design(&env, &LqrConfig::default()).unwrap();
-    let eval = EvalConfig::default();
-    let crit = Criterion::default();
-    let mut rng = ssac::rng::seeded(1);
-    let mut res = vec![];
-    let n: usize = std::env::var("N").unwrap().parse().unwrap();
-    for _ in 0..n {
-        let lu = |rng: &mut ssac::rng::Rng, lo: f64, hi: f64| {
-            rng.random_range(f64::ln(lo)..f64::ln(hi)).exp()
-        };
-        let sa = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let se = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let on_a = rng.random_bool(0.5);
-        let on_e = rng.random_bool(0.5);
-        let h = lu(&mut rng, 10.0, 1e5);
-        let cfg = EnergyConfig {
-            kp: lu(&mut rng, 1.0, 200.0),
-            kd: lu(&mut rng, 0.1, 40.0),
-            alpha: if on_a {
-                sa * lu(&mut rng, 0.05, 3.0)
-            } else {
-                0.0
-            },
-            ke: if on_e {
-                se * lu(&mut rng, 0.001, 5.0)
-            } else {
-                0.0
-            },
-            lookahead: if rng.random_bool(0.5) {
-                0.0
-            } else {
-                lu(&mut rng, 0.01, 0.2)
-            },
-            handover: h,
-            release: h * lu(&mut rng, 1.0, 100.0),
-        };
-        let s = energy::score(&lqr, &env, &eval, &crit, &cfg);
-        res.push((s.map_fraction, cfg));
-    }
-    res.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (f, c) in res.iter().take(25) {
-        println!("{f:.4} {c:?}");
-    }
+fn cost_to_go_wraps_the_angles_about_the_goal() {
+    let c = controller();
+    let a = [GOAL[0] + 0.1, 0.2, 0.3, -0.4];
+    let b = [GOAL[0] + 0.1 + 2.0 * PI, 0.2 - 2.0 * PI, 0.3, -0.4];
+    assert!((c.cost_to_go(&a) - c.cost_to_go(&b)).abs() < 1e-6 * c.cost_to_go(&a));
+    assert_eq!(c.cost_to_go(&GOAL), 0.0);
 }
 
 #[test]
-#[ignore]
-fn tune_run() {
-    let env = AcrobotConfig::default();
-    let lqr = Lqr::design(&env, &LqrConfig::default()).unwrap();
-    let eval = EvalConfig::default();
+fn validation_names_the_key() {
+    assert_eq!(EnergyConfig::default().validate(), Ok(()));
+    let bad = [
+        ("energy.kp", EnergyConfig { kp: -1.0, ..Default::default() }),
+        ("energy.kd", EnergyConfig { kd: f64::NAN, ..Default::default() }),
+        ("energy.alpha", EnergyConfig { alpha: f64::INFINITY, ..Default::default() }),
+        ("energy.ke", EnergyConfig { ke: f64::NAN, ..Default::default() }),
+        ("energy.lookahead", EnergyConfig { lookahead: -0.1, ..Default::default() }),
+        ("energy.handover", EnergyConfig { handover: 0.0, ..Default::default() }),
+        ("energy.release", EnergyConfig { release: 1.0, ..Default::default() }),
+    ];
+    for (key, cfg) in bad {
+        let err = cfg.validate().expect_err(key);
+        assert!(err.contains(key), "{key}: {err}");
+    }
+    // Through the configuration file / --set path, unknown keys and types included.
+    let err = Config::load(None, &["energy.kd=-2".into()]).unwrap_err();
+    assert!(err.to_string().contains("energy.kd = -2"), "{err}");
+    let err = Config::load(None, &["energy.gain=2".into()]).unwrap_err();
+    assert!(err.to_string().contains("gain"), "{err}");
+    let err = Config::load(None, &["energy.kp=fast".into()]).unwrap_err();
+    assert!(err.to_string().contains("energy.kp"), "{err}");
+    let ok = Config::load(None, &["energy.kp=5".into()]).expect("valid");
+    assert_eq!(ok.energy.kp, 5.0);
+}
+
+#[test]
+fn bad_values_do_not_panic_the_controller() {
+    let (env, lqr) = setup();
+    let cfg = EnergyConfig {
+        kp: f64::NAN,
+        lookahead: f64::INFINITY,
+        ..EnergyConfig::default()
+    };
+    let mut policy = EnergySwingUp::new(&lqr, &env, &cfg);
+    let mut cmd = [Command::Hold(0.0)];
+    policy.reset(1);
+    policy.act(&[[0.0, 0.0, 0.0, 0.0]], &mut cmd);
+}
+
+#[test]
+fn tuning_is_deterministic_and_never_worse_than_its_start() {
+    let (env, lqr) = setup();
+    // A small problem: a coarse map and few evaluation states.
+    let eval_cfg = EvalConfig {
+        episodes: 10,
+        map_points: 9,
+        ..EvalConfig::default()
+    };
     let crit = Criterion::default();
-    let samples: usize = std::env::var("SAMPLES").unwrap().parse().unwrap();
-    let refine: usize = std::env::var("REFINE").unwrap().parse().unwrap();
-    let seed: u64 = std::env::var("SEED")
-        .map(|s| s.parse().unwrap())
-        .unwrap_or(1995);
-    let t = energy::TuneConfig {
-        seed,
-        samples,
-        refine,
+    let tune_cfg = TuneConfig {
+        seed: 7,
+        samples: 6,
+        refine: 6,
+        spread: 1.0,
         start: EnergyConfig::default(),
     };
-    let r = energy::tune(&lqr, &env, &eval, &crit, &t, |i, c, s, best| {
-        if best {
-            println!("{i}: {s:?}\n    {c:?}");
-        }
+    let start = energy::score(&lqr, &env, &eval_cfg, &crit, &tune_cfg.start);
+    let mut seen = 0;
+    let a = energy::tune(&lqr, &env, &eval_cfg, &crit, &tune_cfg, |_, c, _, _| {
+        seen += 1;
+        assert_eq!(c.validate(), Ok(()));
     });
-    println!("BEST {:?}\n{:?}", r.best, r.score);
+    let b = energy::tune(&lqr, &env, &eval_cfg, &crit, &tune_cfg, |_, _, _, _| {});
+    assert_eq!(a, b);
+    assert_eq!(a.evaluated, 13);
+    assert_eq!(seen, 13);
+    assert!(a.score.map_fraction >= start.map_fraction);
+    assert_eq!(a.best.validate(), Ok(()));
+}
+
+#[test]
+fn cli_balance_map_and_trajectory_run_the_energy_controller() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let map_dir = dir.path().join("map");
+    let cli = ssac::cli::Cli::parse_from([
+        "ssac",
+        "--set",
+        "eval.map_points=5",
+        "balance-map",
+        "--controller",
+        "energy",
+        "--out",
+        map_dir.to_str().expect("utf-8 path"),
+    ]);
+    ssac::cli::run(cli).expect("balance-map runs");
+    let map: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(map_dir.join("balance_map.json")).expect("written"),
+    )
+    .expect("JSON");
+    assert_eq!(map["policy"], "energy");
+    assert_eq!(map["balanced"].as_array().map(Vec::len), Some(5));
+    assert!(map_dir.join("balance_map.png").exists());
+    let config = std::fs::read_to_string(map_dir.join("config.toml")).expect("written");
+    assert!(config.contains("[energy]"), "{config}");
+
+    let traj_dir = dir.path().join("traj");
+    let cli = ssac::cli::Cli::parse_from([
+        "ssac",
+        "trajectory",
+        "--controller",
+        "energy",
+        "--out",
+        traj_dir.to_str().expect("utf-8 path"),
+    ]);
+    ssac::cli::run(cli).expect("trajectory runs");
+    let csv = std::fs::read_to_string(traj_dir.join("trajectory.csv")).expect("written");
+    // 50 agent steps of 20 substeps, plus the header; the last row is under the LQR.
+    assert_eq!(csv.lines().count(), 1001);
+    assert!(csv.lines().last().expect("rows").ends_with(",1"));
+    assert!(traj_dir.join("trajectory.png").exists());
+}
+
+/// Runs the tuner that produced [`EnergyConfig::default`] and prints the best configuration:
+/// `SAMPLES`, `REFINE`, `SPREAD` and `SEED` environment variables override the budget (the
+/// defaults were found with a 1000 + 1000 search from seed 1995, then refined).
+#[test]
+#[ignore = "the tuning run itself (minutes); see the module docs"]
+fn tune_defaults() {
+    let (env, lqr) = setup();
+    let var = |name: &str, default: f64| -> f64 {
+        std::env::var(name)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let tune_cfg = TuneConfig {
+        seed: var("SEED", 1995.0) as u64,
+        samples: var("SAMPLES", 1000.0) as usize,
+        refine: var("REFINE", 1000.0) as usize,
+        spread: var("SPREAD", 1.0),
+        start: EnergyConfig::default(),
+    };
+    let r = energy::tune(
+        &lqr,
+        &env,
+        &EvalConfig::default(),
+        &Criterion::default(),
+        &tune_cfg,
+        |i, c, s, improved| {
+            if improved {
+                println!("{i}: {s:?}\n    {c:?}");
+            }
+        },
+    );
+    println!("best after {} candidates: {:?}\n{:?}", r.evaluated, r.best, r.score);
+}
+
+#[test]
+#[ignore]
+fn diagnose_failures() {
+    let (env, lqr) = setup();
+    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
+    let th1 = eval::linspace(0.0, 2.0 * PI, 41);
+    let th2 = eval::linspace(-PI, PI, 41);
+    let inits: Vec<[f64; 4]> = th1.iter().flat_map(|&a| th2.iter().map(move |&b| [a, b, 0.0, 0.0])).collect();
+    let eps = eval::run_episodes(&mut policy, &env, &inits, 50);
+    let crit = Criterion::default();
+    for e in &eps {
+        if crit.is_balanced(&e.observations) { continue; }
+        let first = e.balance_on.iter().position(|&b| b);
+        let switches = e.balance_on.windows(2).filter(|w| w[0] != w[1]).count();
+        let last = e.observations[49];
+        let d: Vec<String> = e.observations.iter().map(|o| format!("{:.0}", policy.cost_to_go(o).log10())).collect();
+        println!("{:?} first {:?} switches {} final dist {:.3} V {}", e.init_state.map(|x| (x*100.0).round()/100.0), first, switches, crit.distance(&last), d.join(" "));
+    }
+}
+
+#[test]
+#[ignore]
+fn print_unsat() {
+    let (_, lqr) = setup();
+    let k = nalgebra::Vector4::from(lqr.k);
+    let kpk = (k.transpose() * lqr.p.try_inverse().unwrap() * k)[(0, 0)];
+    println!("kpk {kpk} unsat {}", 625.0 / kpk);
+    let b = lqr.b;
+    println!("bpb/r2 {}", (b.transpose() * lqr.p * b)[(0, 0)] / (lqr.r * lqr.r));
 }

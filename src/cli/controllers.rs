@@ -4,7 +4,7 @@ use anyhow::Result;
 use clap::ValueEnum;
 
 use crate::config::Config;
-use crate::control::Lqr;
+use crate::control::{EnergySwingUp, Lqr};
 use crate::eval::{FeedbackOnly, Policy, ZeroTorque};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -13,6 +13,8 @@ pub enum ControllerKind {
     Lqr,
     /// Zero torque (the unactuated acrobot).
     Zero,
+    /// Spong's energy-pumping swing-up, handing over to the LQR near the top (`[energy]`).
+    Energy,
 }
 
 impl ControllerKind {
@@ -24,6 +26,10 @@ impl ControllerKind {
                 Box::new(FeedbackOnly(lqr.feedback()))
             }
             ControllerKind::Zero => Box::new(ZeroTorque),
+            ControllerKind::Energy => {
+                let lqr = Lqr::design(&config.env, &config.lqr)?;
+                Box::new(EnergySwingUp::new(&lqr, &config.env, &config.energy))
+            }
         })
     }
 }

@@ -26,7 +26,7 @@ use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use super::{Command, LinearFeedback, Lqr};
-use crate::env::acrobot::{AcrobotConfig, Coeffs, Integrator, substep, wrap};
+use crate::env::acrobot::{AcrobotConfig, Coeffs, Integrator, observe, substep, wrap};
 use crate::eval::{self, Criterion, EvalConfig, Policy};
 use crate::rng;
 
@@ -50,24 +50,42 @@ pub struct EnergyConfig {
     /// observation; larger values at the model's prediction of the state that far into the
     /// step, compensating for the torque being held for 0.2 s (SPEC §1 "Timing").
     pub lookahead: f64,
+    /// The torque held to start the swing from rest at the bottom [N m]: the hanging
+    /// equilibrium is an equilibrium of the pumping law too (there is no motion to amplify).
+    pub kick: f64,
+    /// The kick is given while the total energy is within this of the hanging equilibrium's
+    /// [J] (0.05 J is a swing of link 1 of about 0.07 rad).
+    pub kick_energy: f64,
     /// The LQR takes over when its cost-to-go `(s - g)' P (s - g)` (P from SPEC §2, angles
     /// wrapped about the goal) falls below this.
     pub handover: f64,
     /// The LQR hands back to the swing-up when its cost-to-go exceeds this (>= `handover`;
     /// the gap is the hysteresis).
     pub release: f64,
+    /// With a horizon > 0 [s], a state below `handover` is handed over only if the model
+    /// predicts that the LQR, in charge from now on (every substep, clipped, SPEC §1), brings
+    /// the cost-to-go below `capture_cost` within this horizon without exceeding `release`.
+    /// 0: the ellipsoid test `cost-to-go < handover` alone.
+    pub capture_horizon: f64,
+    /// The cost-to-go at which the predicted LQR rollout counts as caught (see
+    /// `capture_horizon`); a state already below it is handed over at once.
+    pub capture_cost: f64,
 }
 
 impl Default for EnergyConfig {
     fn default() -> Self {
         Self {
-            kp: 20.0,
-            kd: 4.0,
-            alpha: 0.5,
-            ke: 0.0,
-            lookahead: 0.0,
-            handover: 2000.0,
-            release: 4000.0,
+            kp: 2.81,
+            kd: 3.85,
+            alpha: 0.0655,
+            ke: 0.598,
+            lookahead: 0.02,
+            kick: 5.0,
+            kick_energy: 0.05,
+            handover: 35_700.0,
+            release: 376_000.0,
+            capture_horizon: 2.0,
+            capture_cost: 1000.0,
         }
     }
 }
@@ -81,17 +99,27 @@ impl EnergyConfig {
             ("kd", self.kd),
             ("alpha", self.alpha),
             ("ke", self.ke),
-            ("lookahead", self.lookahead),
+            ("kick", self.kick),
+            ("kick_energy", self.kick_energy),
+            ("capture_horizon", self.capture_horizon),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("energy.{name} = {v}, expected a finite value >= 0"));
             }
         }
-        if !(self.handover.is_finite() && self.handover > 0.0) {
+        if !(self.lookahead.is_finite() && (0.0..=1.0).contains(&self.lookahead)) {
             return Err(format!(
-                "energy.handover = {}, expected a finite value > 0",
-                self.handover
+                "energy.lookahead = {}, expected a value in [0, 1] s",
+                self.lookahead
             ));
+        }
+        for (name, v) in [
+            ("handover", self.handover),
+            ("capture_cost", self.capture_cost),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("energy.{name} = {v}, expected a finite value > 0"));
+            }
         }
         if !(self.release.is_finite() && self.release >= self.handover) {
             return Err(format!(
@@ -112,11 +140,15 @@ pub struct EnergySwingUp {
     integrator: Integrator,
     /// Substeps of the model prediction (`lookahead / dt`, rounded).
     lookahead_substeps: usize,
+    /// Substeps of the capture prediction (`capture_horizon / dt`, rounded).
+    capture_substeps: usize,
     balance_controller: LinearFeedback,
     p: Matrix4<f64>,
     goal: [f64; 4],
     /// Total energy at the goal (the upright: `g1 + g2`).
     e_top: f64,
+    /// Total energy hanging at rest (`-(g1 + g2)`).
+    e_bottom: f64,
     /// `balancing[j]`: the LQR is in charge of environment `j`.
     balancing: Vec<bool>,
 }
@@ -125,20 +157,26 @@ impl EnergySwingUp {
     /// The controller for the model `env`, handing over to `lqr` (designed for the same model).
     pub fn new(lqr: &Lqr, env: &AcrobotConfig, cfg: &EnergyConfig) -> Self {
         let coeffs = env.coeffs();
-        let lookahead_substeps = if env.dt > 0.0 {
-            (cfg.lookahead / env.dt).round().min(1e6) as usize
-        } else {
-            0
+        // Saturating casts: NaN and negative durations give 0 substeps (validation rejects them).
+        let substeps = |t: f64| {
+            if env.dt > 0.0 {
+                (t / env.dt).round().min(1e6) as usize
+            } else {
+                0
+            }
         };
+
         let mut controller = Self {
             cfg: cfg.clone(),
             coeffs,
             integrator: env.integrator,
-            lookahead_substeps,
+            lookahead_substeps: substeps(cfg.lookahead),
+            capture_substeps: substeps(cfg.capture_horizon),
             balance_controller: lqr.feedback(),
             p: lqr.p,
             goal: lqr.goal,
             e_top: 0.0,
+            e_bottom: -(coeffs.g1.abs() + coeffs.g2.abs()),
             balancing: Vec::new(),
         };
         controller.e_top = controller.energy(&lqr.goal);
@@ -197,9 +235,13 @@ impl EnergySwingUp {
 
     /// The swing-up torque to hold for the next agent step (clipped to the torque limit):
     /// Spong's law evaluated at the model's prediction of the state `lookahead` into the step,
-    /// the prediction made with the torque the law gives at the observation.
+    /// the prediction made with the torque the law gives at the observation; the `kick` at
+    /// rest at the bottom.
     pub fn swingup_torque(&self, obs: &[f64; 4]) -> f64 {
         let limit = self.coeffs.max_torque;
+        if self.energy(obs) - self.e_bottom < self.cfg.kick_energy {
+            return self.cfg.kick.clamp(-limit, limit);
+        }
         let law = |s: &[f64; 4]| {
             self.pfl_torque(s, self.elbow_acceleration(s))
                 .clamp(-limit, limit)
@@ -232,6 +274,38 @@ impl EnergySwingUp {
     }
 }
 
+impl EnergySwingUp {
+    /// The hand-over test on an observation: the cost-to-go is below `handover`, and, with a
+    /// capture horizon, the model predicts that the LQR from here gets it below
+    /// `capture_cost` within the horizon (the model is the controller's own, so this is the
+    /// LQR's basin under the torque limit, up to the horizon).
+    pub fn lqr_captures(&self, obs: &[f64; 4]) -> bool {
+        let v = self.cost_to_go(obs);
+        if !(v < self.cfg.handover) {
+            return false;
+        }
+        if self.capture_substeps == 0 || v < self.cfg.capture_cost {
+            return true;
+        }
+        // The environment's feedback loop, on the model: the law on the wrapped observation at
+        // every substep, clipped (SPEC §1 "Timing").
+        let limit = self.coeffs.max_torque;
+        let mut s = *obs;
+        for _ in 0..self.capture_substeps {
+            let tau = self.balance_controller.torque(&observe(&s)).clamp(-limit, limit);
+            substep(&self.coeffs, self.integrator, &mut s, tau);
+            let v = self.cost_to_go(&observe(&s));
+            if v < self.cfg.capture_cost {
+                return true;
+            }
+            if !(v <= self.cfg.release) {
+                return false;
+            }
+        }
+        false
+    }
+}
+
 impl Policy for EnergySwingUp {
     fn name(&self) -> String {
         "energy".into()
@@ -248,12 +322,11 @@ impl Policy for EnergySwingUp {
             self.reset(obs.len());
         }
         for (j, (o, cmd)) in obs.iter().zip(commands).enumerate() {
-            let v = self.cost_to_go(o);
-            // Hysteresis: take over below `handover`, hand back above `release`.
+            // Hysteresis: take over when the LQR captures, hand back above `release`.
             let balancing = if self.balancing[j] {
-                v <= self.cfg.release
+                self.cost_to_go(o) <= self.cfg.release
             } else {
-                v < self.cfg.handover
+                self.lqr_captures(o)
             };
             self.balancing[j] = balancing;
             *cmd = if balancing {
@@ -280,12 +353,26 @@ pub struct EnergyScore {
     pub std_return: f64,
     /// Fraction of the evaluation states that satisfy T(s).
     pub balanced_fraction: f64,
+    /// Cells of the balance map.
+    pub map_cells: usize,
+    /// Evaluation states.
+    pub episodes: usize,
 }
 
 impl EnergyScore {
-    /// Ranking: the balance-map fraction first, then the mean return.
+    /// The fraction of all the initial states of both evaluations that satisfy T(s) (both sets
+    /// are zero-velocity starts: the map's grid and draws of the reset distribution, SPEC §1
+    /// and §6, so each counts as one more sample of the same success rate).
+    pub fn pooled_fraction(&self) -> f64 {
+        let cells = self.map_cells as f64;
+        let episodes = self.episodes as f64;
+        (self.map_fraction * cells + self.balanced_fraction * episodes)
+            / (cells + episodes).max(1.0)
+    }
+
+    /// Ranking: the pooled balanced fraction first, then the mean return.
     fn key(&self) -> (f64, f64) {
-        (self.map_fraction, self.mean_return)
+        (self.pooled_fraction(), self.mean_return)
     }
 
     fn beats(&self, other: &EnergyScore) -> bool {
@@ -309,6 +396,8 @@ pub fn score(
         mean_return: reward.mean_return,
         std_return: reward.std_return,
         balanced_fraction: reward.balanced_fraction,
+        map_cells: map.th1.len() * map.th2.len(),
+        episodes: reward.episodes,
     }
 }
 
@@ -321,6 +410,9 @@ pub struct TuneConfig {
     pub samples: usize,
     /// Local perturbations of the incumbent after the global phase.
     pub refine: usize,
+    /// Half-width, in log space, of the first refinement moves (a factor `e^spread`); it
+    /// shrinks geometrically to 5% of that over the refinement phase.
+    pub spread: f64,
     /// Start the search from this configuration (scored first).
     pub start: EnergyConfig,
 }
@@ -331,6 +423,7 @@ impl Default for TuneConfig {
             seed: 1995,
             samples: 2000,
             refine: 1000,
+            spread: 1.0,
             start: EnergyConfig::default(),
         }
     }
@@ -379,6 +472,16 @@ const LOOKAHEAD: Range = Range {
     zero_below: 0.01,
 };
 const HANDOVER: Range = Range {
+    lo: 100.0,
+    hi: 1e6,
+    zero_below: 0.0,
+};
+const CAPTURE_HORIZON: Range = Range {
+    lo: 0.05,
+    hi: 3.0,
+    zero_below: 0.1,
+};
+const CAPTURE_COST: Range = Range {
     lo: 10.0,
     hi: 1e5,
     zero_below: 0.0,
@@ -395,15 +498,21 @@ fn log_uniform(rng: &mut rng::Rng, r: &Range) -> f64 {
     if x < r.zero_below { 0.0 } else { x }
 }
 
-/// `x * exp(spread * N(0,1))`-style move in log space, kept inside the box (0 stays possible).
+/// With probability 1/2, `x * exp(U(-spread, spread))` kept inside the box (a term that is
+/// off, 0, is switched on at a fresh draw from the box); otherwise `x` unchanged.
 fn perturb(rng: &mut rng::Rng, x: f64, r: &Range, spread: f64) -> f64 {
-    let base = if x < r.lo { r.lo } else { x };
+    if rng.random_bool(0.5) {
+        return x;
+    }
+    if x < r.lo {
+        return log_uniform(rng, r);
+    }
     let step: f64 = rng.random_range(-1.0..=1.0) * spread;
-    let y = (base.ln() + step).exp().clamp(r.lo, r.hi);
+    let y = (x.ln() + step).exp().clamp(r.lo, r.hi);
     if y < r.zero_below { 0.0 } else { y }
 }
 
-fn sample(rng: &mut rng::Rng) -> EnergyConfig {
+fn sample(rng: &mut rng::Rng, base: &EnergyConfig) -> EnergyConfig {
     let handover = log_uniform(rng, &HANDOVER);
     EnergyConfig {
         kp: log_uniform(rng, &KP),
@@ -413,6 +522,9 @@ fn sample(rng: &mut rng::Rng) -> EnergyConfig {
         lookahead: log_uniform(rng, &LOOKAHEAD),
         handover,
         release: handover * log_uniform(rng, &RELEASE_RATIO),
+        capture_horizon: log_uniform(rng, &CAPTURE_HORIZON),
+        capture_cost: log_uniform(rng, &CAPTURE_COST),
+        ..base.clone()
     }
 }
 
@@ -427,11 +539,14 @@ fn neighbour(rng: &mut rng::Rng, c: &EnergyConfig, spread: f64) -> EnergyConfig 
         lookahead: perturb(rng, c.lookahead, &LOOKAHEAD, spread),
         handover,
         release: handover * ratio,
+        capture_horizon: perturb(rng, c.capture_horizon, &CAPTURE_HORIZON, spread),
+        capture_cost: perturb(rng, c.capture_cost, &CAPTURE_COST, spread),
+        ..c.clone()
     }
 }
 
-/// Seeded random search over the gains and thresholds, scored by [`score`] (balance-map
-/// fraction first, mean return second). `progress(i, candidate, score, is_new_best)` is called
+/// Seeded random search over the gains and thresholds, scored by [`score`] (the pooled
+/// balanced fraction first, the mean return second). `progress(i, candidate, score, is_new_best)` is called
 /// after every candidate. Deterministic for a given `tune.seed`.
 pub fn tune(
     lqr: &Lqr,
@@ -448,11 +563,10 @@ pub fn tune(
     let total = tune.samples + tune.refine;
     for i in 0..total {
         let candidate = if i < tune.samples {
-            sample(&mut rng)
+            sample(&mut rng, &tune.start)
         } else {
-            // Spread shrinks from a factor e^1 to e^0.05 over the refinement phase.
             let t = (i - tune.samples) as f64 / tune.refine.max(1) as f64;
-            neighbour(&mut rng, &best, (0.05f64.ln() * t).exp())
+            neighbour(&mut rng, &best, tune.spread * (0.05f64.ln() * t).exp())
         };
         if candidate.validate().is_err() {
             continue;
