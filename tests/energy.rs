@@ -21,9 +21,13 @@ use ssac::rng::seeded;
 /// Measured with the defaults on the default environment, LQR, evaluation and criterion
 /// (L2 < 0.1 over the last 10 steps); the runs are deterministic, so the tests below allow
 /// only a small margin for platform rounding.
-const MAP_FRACTION: f64 = 0.9756;
-const EVAL_MEAN_RETURN: f64 = 71.35;
-const EVAL_BALANCED_FRACTION: f64 = 0.99;
+const MAP_FRACTION: f64 = 1.0;
+const EVAL_MEAN_RETURN: f64 = 78.61;
+const EVAL_BALANCED_FRACTION: f64 = 1.0;
+/// Off the tuning sets: 5000 fresh draws of the reset distribution (seed 12345) and a
+/// 101 x 101 balance map.
+const HELD_OUT_BALANCED_FRACTION: f64 = 0.9982;
+const FINE_MAP_FRACTION: f64 = 0.9962;
 const MARGIN: f64 = 0.01;
 
 fn setup() -> (AcrobotConfig, Lqr) {
@@ -83,7 +87,10 @@ fn partial_feedback_linearisation_gives_the_asked_elbow_acceleration() {
         let v = rng.random_range(-50.0..50.0);
         let tau = c.pfl_torque(&s, v);
         let th2dd = derivative(&k, &s, tau)[3];
-        assert!((th2dd - v).abs() < 1e-9 * (1.0 + v.abs()), "{s:?}: {th2dd} vs {v}");
+        assert!(
+            (th2dd - v).abs() < 1e-9 * (1.0 + v.abs()),
+            "{s:?}: {th2dd} vs {v}"
+        );
     }
 }
 
@@ -148,6 +155,34 @@ fn final_reward_evaluation_of_the_defaults() {
 }
 
 #[test]
+fn generalises_off_the_tuning_sets() {
+    let (env, lqr) = setup();
+    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
+    let crit = Criterion::default();
+    let fresh = EvalConfig {
+        seed: 12345,
+        episodes: 5000,
+        ..EvalConfig::default()
+    };
+    let r = eval::evaluate_reward(&mut policy, &env, &fresh, &crit);
+    assert!(
+        r.balanced_fraction >= HELD_OUT_BALANCED_FRACTION - MARGIN,
+        "{:.4} of 5000 fresh states",
+        r.balanced_fraction
+    );
+    let fine = EvalConfig {
+        map_points: 101,
+        ..EvalConfig::default()
+    };
+    let map = eval::balance_map(&mut policy, &env, &fine, &crit);
+    assert!(
+        map.fraction >= FINE_MAP_FRACTION - MARGIN,
+        "{:.4} of the 101 x 101 map",
+        map.fraction
+    );
+}
+
+#[test]
 fn the_score_function_reports_both_evaluations() {
     let (env, lqr) = setup();
     let s = energy::score(
@@ -158,7 +193,13 @@ fn the_score_function_reports_both_evaluations() {
         &EnergyConfig::default(),
     );
     assert!(s.map_fraction >= MAP_FRACTION - MARGIN, "{s:?}");
-    assert!(s.balanced_fraction >= EVAL_BALANCED_FRACTION - MARGIN, "{s:?}");
+    assert!(
+        s.balanced_fraction >= EVAL_BALANCED_FRACTION - MARGIN,
+        "{s:?}"
+    );
+    assert_eq!((s.map_cells, s.episodes), (1681, 100));
+    let pooled = (s.map_fraction * 1681.0 + s.balanced_fraction * 100.0) / 1781.0;
+    assert!((s.pooled_fraction() - pooled).abs() < 1e-12);
 }
 
 #[test]
@@ -205,15 +246,55 @@ fn hands_over_with_feedback_near_the_top_and_holds_when_hanging() {
     let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
     let hanging = [3.0 * PI / 2.0, 0.0, 0.0, 0.0];
     let near_top = [GOAL[0] + 0.02, -0.01, 0.05, -0.05];
-    let mut commands = [Command::Hold(0.0); 2];
-    policy.reset(2);
-    policy.act(&[hanging, near_top], &mut commands);
-    assert!(matches!(commands[0], Command::Hold(t) if t.abs() <= 25.0));
+    let swinging = [PI, 0.5, 2.0, -1.0];
+    let mut commands = [Command::Hold(0.0); 3];
+    policy.reset(3);
+    policy.act(&[hanging, near_top, swinging], &mut commands);
+    // At rest at the bottom there is no swing to pump: the kick.
+    assert_eq!(commands[0], Command::Hold(EnergyConfig::default().kick));
     assert_eq!(commands[1], Command::Feedback(lqr.feedback()));
-    // Hanging at rest has no energy to pump from (th1dot = 0) and the elbow is straight:
-    // exactly zero torque beyond gravity's share.
-    assert!(policy.cost_to_go(&hanging) > EnergyConfig::default().release);
-    assert!(policy.cost_to_go(&near_top) < EnergyConfig::default().handover);
+    match commands[2] {
+        Command::Hold(t) => assert!(t.abs() <= 25.0 && t == policy.swingup_torque(&swinging)),
+        other => panic!("swinging far from the top: {other:?}"),
+    }
+    assert!(policy.cost_to_go(&hanging) > EnergyConfig::default().handover);
+}
+
+#[test]
+fn capture_prediction_agrees_with_the_lqr_alone() {
+    let (env, lqr) = setup();
+    let policy = controller();
+    let cfg = EnergyConfig::default();
+    // Zero-velocity starts around the top, all inside the `handover` ellipsoid.
+    let mut inits = Vec::new();
+    for i in -10..=10 {
+        for j in -10..=10 {
+            let s = [GOAL[0] + 0.08 * i as f64, 0.08 * j as f64, 0.0, 0.0];
+            if policy.cost_to_go(&s) < cfg.handover {
+                inits.push(s);
+            }
+        }
+    }
+    let mut lqr_alone = eval::FeedbackOnly(lqr.feedback());
+    let episodes = eval::run_episodes(&mut lqr_alone, &env, &inits, env.episode_steps);
+    let crit = Criterion::default();
+    let (mut captured, mut refused) = (0, 0);
+    for (s, e) in inits.iter().zip(&episodes) {
+        if policy.lqr_captures(s) {
+            captured += 1;
+            assert!(
+                crit.is_balanced(&e.observations),
+                "predicted capture from {s:?}"
+            );
+        } else {
+            refused += 1;
+        }
+    }
+    // The prediction is what makes the hand-over: the ellipsoid alone would accept them all.
+    assert!(
+        captured > 10 && refused > 10,
+        "{captured} captured, {refused} refused"
+    );
 }
 
 #[test]
@@ -262,16 +343,25 @@ fn cost_to_go_wraps_the_angles_about_the_goal() {
 #[test]
 fn validation_names_the_key() {
     assert_eq!(EnergyConfig::default().validate(), Ok(()));
-    let bad = [
-        ("energy.kp", EnergyConfig { kp: -1.0, ..Default::default() }),
-        ("energy.kd", EnergyConfig { kd: f64::NAN, ..Default::default() }),
-        ("energy.alpha", EnergyConfig { alpha: f64::INFINITY, ..Default::default() }),
-        ("energy.ke", EnergyConfig { ke: f64::NAN, ..Default::default() }),
-        ("energy.lookahead", EnergyConfig { lookahead: -0.1, ..Default::default() }),
-        ("energy.handover", EnergyConfig { handover: 0.0, ..Default::default() }),
-        ("energy.release", EnergyConfig { release: 1.0, ..Default::default() }),
+    type Break = fn(&mut EnergyConfig);
+    let cases: [(&str, Break); 13] = [
+        ("energy.kp", |c| c.kp = -1.0),
+        ("energy.kd", |c| c.kd = f64::NAN),
+        ("energy.alpha", |c| c.alpha = f64::INFINITY),
+        ("energy.ke", |c| c.ke = f64::NAN),
+        ("energy.lookahead", |c| c.lookahead = -0.1),
+        ("energy.lookahead", |c| c.lookahead = 2.0),
+        ("energy.kick", |c| c.kick = f64::NAN),
+        ("energy.kick_energy", |c| c.kick_energy = -1.0),
+        ("energy.handover", |c| c.handover = 0.0),
+        ("energy.release", |c| c.release = 1.0),
+        ("energy.capture_horizon", |c| c.capture_horizon = 100.0),
+        ("energy.capture_horizon", |c| c.capture_horizon = f64::NAN),
+        ("energy.capture_cost", |c| c.capture_cost = -5.0),
     ];
-    for (key, cfg) in bad {
+    for (key, break_it) in cases {
+        let mut cfg = EnergyConfig::default();
+        break_it(&mut cfg);
         let err = cfg.validate().expect_err(key);
         assert!(err.contains(key), "{key}: {err}");
     }
@@ -291,13 +381,23 @@ fn bad_values_do_not_panic_the_controller() {
     let (env, lqr) = setup();
     let cfg = EnergyConfig {
         kp: f64::NAN,
-        lookahead: f64::INFINITY,
+        lookahead: -1.0,
+        capture_horizon: f64::NAN,
+        handover: f64::INFINITY,
         ..EnergyConfig::default()
     };
     let mut policy = EnergySwingUp::new(&lqr, &env, &cfg);
-    let mut cmd = [Command::Hold(0.0)];
-    policy.reset(1);
-    policy.act(&[[0.0, 0.0, 0.0, 0.0]], &mut cmd);
+    let mut cmd = [Command::Hold(0.0); 2];
+    policy.reset(2);
+    policy.act(
+        &[[0.0, 0.0, 0.0, 0.0], [GOAL[0] + 0.3, 0.0, 0.0, 0.0]],
+        &mut cmd,
+    );
+    // A batch of another size than the last reset is started afresh, not indexed out of
+    // bounds.
+    let mut cmd = [Command::Hold(0.0); 3];
+    policy.act(&[GOAL; 3], &mut cmd);
+    assert!(cmd.iter().all(Command::is_feedback));
 }
 
 #[test]
@@ -405,36 +505,8 @@ fn tune_defaults() {
             }
         },
     );
-    println!("best after {} candidates: {:?}\n{:?}", r.evaluated, r.best, r.score);
-}
-
-#[test]
-#[ignore]
-fn diagnose_failures() {
-    let (env, lqr) = setup();
-    let mut policy = EnergySwingUp::new(&lqr, &env, &EnergyConfig::default());
-    let th1 = eval::linspace(0.0, 2.0 * PI, 41);
-    let th2 = eval::linspace(-PI, PI, 41);
-    let inits: Vec<[f64; 4]> = th1.iter().flat_map(|&a| th2.iter().map(move |&b| [a, b, 0.0, 0.0])).collect();
-    let eps = eval::run_episodes(&mut policy, &env, &inits, 50);
-    let crit = Criterion::default();
-    for e in &eps {
-        if crit.is_balanced(&e.observations) { continue; }
-        let first = e.balance_on.iter().position(|&b| b);
-        let switches = e.balance_on.windows(2).filter(|w| w[0] != w[1]).count();
-        let last = e.observations[49];
-        let d: Vec<String> = e.observations.iter().map(|o| format!("{:.0}", policy.cost_to_go(o).log10())).collect();
-        println!("{:?} first {:?} switches {} final dist {:.3} V {}", e.init_state.map(|x| (x*100.0).round()/100.0), first, switches, crit.distance(&last), d.join(" "));
-    }
-}
-
-#[test]
-#[ignore]
-fn print_unsat() {
-    let (_, lqr) = setup();
-    let k = nalgebra::Vector4::from(lqr.k);
-    let kpk = (k.transpose() * lqr.p.try_inverse().unwrap() * k)[(0, 0)];
-    println!("kpk {kpk} unsat {}", 625.0 / kpk);
-    let b = lqr.b;
-    println!("bpb/r2 {}", (b.transpose() * lqr.p * b)[(0, 0)] / (lqr.r * lqr.r));
+    println!(
+        "best after {} candidates: {:?}\n{:?}",
+        r.evaluated, r.best, r.score
+    );
 }

@@ -1,21 +1,25 @@
 //! The model-based reference controller: Spong's energy-pumping swing-up with partial feedback
 //! linearisation of the elbow (M. W. Spong, "The swing up control problem for the acrobot",
-//! IEEE Control Systems 15(1), 1995), handing over to the LQR balance controller of SPEC §2
-//! near the top.
+//! IEEE Control Systems 15(1), 1995; the energy term as in X. Xin and M. Kaneda, "Analysis of
+//! the energy-based swing-up control of the Acrobot", 2007), handing over to the LQR balance
+//! controller of SPEC §2 near the top.
 //!
 //! The controller reads top to bottom:
 //!
-//! 1. [`EnergySwingUp::elbow_acceleration`]: the outer loop, the elbow acceleration `v` we ask
-//!    for: a PD law on the elbow about Spong's reference `alpha * atan(th1dot)` plus an
-//!    energy-pumping term `ke * (E_top - E) * th1dot`.
-//! 2. [`EnergySwingUp::pfl_torque`]: the inner loop, collocated partial feedback linearisation
-//!    (Spong 1995, eqs. 10-12): the torque that makes `th2dd = v` under the model.
-//! 3. [`EnergySwingUp::swingup_torque`]: SPEC §1 timing: the torque is decided once per agent
-//!    step (0.2 s) and held for its 20 substeps, so the law is evaluated at the model's
-//!    prediction of the state `lookahead` seconds into the step rather than at its start.
-//! 4. [`EnergySwingUp::cost_to_go`] and the hysteresis in [`Policy::act`]: the LQR takes over
-//!    (as a [`Command::Feedback`], evaluated every substep) when the LQR's cost-to-go
-//!    `(s - g)' P (s - g)` falls below `handover`, and hands back when it exceeds `release`.
+//! 1. [`EnergySwingUp::elbow_acceleration`], the outer loop: the elbow acceleration `v` to ask
+//!    for, a PD law about Spong's elbow reference `q2d = -alpha atan(th1dot)` plus the
+//!    energy-pumping term `ke (E - E_top) th1dot`.
+//! 2. [`EnergySwingUp::pfl_torque`], the inner loop: Spong's collocated partial feedback
+//!    linearisation, the torque that makes `th2dd = v` under the model.
+//! 3. [`EnergySwingUp::swingup_torque`]: under SPEC §1 timing the torque is decided once per
+//!    agent step (0.2 s) and held for its 20 substeps ([`Command::Hold`]), so the law is
+//!    evaluated at the model's prediction of the state `lookahead` seconds into the step; a
+//!    `kick` starts the swing from rest at the bottom.
+//! 4. [`EnergySwingUp::lqr_captures`], the hand-over: the LQR's cost-to-go `(s - g)' P (s - g)`
+//!    is below `handover` and the model predicts that the LQR, in charge from now on, brings
+//!    it below `capture_cost` within `capture_horizon` (its basin under the torque limit).
+//!    Then the LQR runs every substep ([`Command::Feedback`]) until the cost-to-go exceeds
+//!    `release` (the hysteresis, one state per environment of the batch).
 //!
 //! [`tune`] is the seeded random search that produced [`EnergyConfig::default`].
 
@@ -35,16 +39,19 @@ use crate::rng;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnergyConfig {
-    /// Proportional gain of the elbow's outer loop `v = kp (q2d - th2) - kd th2dot + ...`
-    /// [1/s^2] (Spong 1995, eq. 13).
+    /// Proportional gain of the elbow's outer loop
+    /// `v = kp (q2d - th2) - kd th2dot + ke (E - E_top) th1dot` [1/s^2] (Spong 1995).
     pub kp: f64,
     /// Derivative gain of the elbow's outer loop [1/s].
     pub kd: f64,
-    /// Amplitude of Spong's elbow reference `q2d = alpha * atan(th1dot)` [rad] (Spong 1995,
-    /// eq. 14): bending the elbow in the direction the shoulder swings pumps energy.
+    /// Amplitude of Spong's elbow reference `q2d = -alpha atan(th1dot)` [rad]. The sign is the
+    /// one that pumps in this model's conventions (the search tried both): the elbow bends
+    /// against the shoulder's swing, and the reaction `th1dd = -(m12 v + ...) / m11` pushes
+    /// link 1 along its motion.
     pub alpha: f64,
-    /// Energy-pumping gain of the term `ke * (E_top - E) * th1dot` in `v` [1/(J s)]: pumps
-    /// while the total energy E is short of the upright's E_top and brakes when above it.
+    /// Gain of the energy-pumping term `ke (E - E_top) th1dot` of `v` [1/(J s)]: pumps
+    /// (as `alpha` does) while the total energy E is short of the upright's E_top, brakes
+    /// when above it, and vanishes at E_top (Xin & Kaneda).
     pub ke: f64,
     /// How far into the held agent step the law is evaluated [s]: 0 evaluates it at the
     /// observation; larger values at the model's prediction of the state that far into the
@@ -53,11 +60,12 @@ pub struct EnergyConfig {
     /// The torque held to start the swing from rest at the bottom [N m]: the hanging
     /// equilibrium is an equilibrium of the pumping law too (there is no motion to amplify).
     pub kick: f64,
-    /// The kick is given while the total energy is within this of the hanging equilibrium's
-    /// [J] (0.05 J is a swing of link 1 of about 0.07 rad).
+    /// The kick is held while the total energy is within this of the hanging equilibrium's
+    /// [J] (0.05 J is a swing of the straight acrobot of about 0.07 rad).
     pub kick_energy: f64,
-    /// The LQR takes over when its cost-to-go `(s - g)' P (s - g)` (P from SPEC §2, angles
-    /// wrapped about the goal) falls below this.
+    /// The LQR may take over only below this cost-to-go `(s - g)' P (s - g)` (P from SPEC §2,
+    /// angles wrapped about the goal); with `capture_horizon = 0` this ellipsoid is the whole
+    /// hand-over test.
     pub handover: f64,
     /// The LQR hands back to the swing-up when its cost-to-go exceeds this (>= `handover`;
     /// the gap is the hysteresis).
@@ -74,18 +82,20 @@ pub struct EnergyConfig {
 
 impl Default for EnergyConfig {
     fn default() -> Self {
+        // The best of the seeded searches recorded in `tests/energy.rs` (`tune_defaults`),
+        // rounded to three digits and re-measured.
         Self {
-            kp: 2.81,
-            kd: 3.85,
-            alpha: 0.0655,
-            ke: 0.598,
+            kp: 3.06,
+            kd: 3.67,
+            alpha: 0.428,
+            ke: 0.66,
             lookahead: 0.02,
             kick: 5.0,
             kick_energy: 0.05,
-            handover: 35_700.0,
-            release: 376_000.0,
-            capture_horizon: 2.0,
-            capture_cost: 1000.0,
+            handover: 1.0e6,
+            release: 6.2e6,
+            capture_horizon: 2.05,
+            capture_cost: 1530.0,
         }
     }
 }
@@ -99,19 +109,28 @@ impl EnergyConfig {
             ("kd", self.kd),
             ("alpha", self.alpha),
             ("ke", self.ke),
-            ("kick", self.kick),
             ("kick_energy", self.kick_energy),
-            ("capture_horizon", self.capture_horizon),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("energy.{name} = {v}, expected a finite value >= 0"));
             }
         }
-        if !(self.lookahead.is_finite() && (0.0..=1.0).contains(&self.lookahead)) {
+        if !self.kick.is_finite() {
             return Err(format!(
-                "energy.lookahead = {}, expected a value in [0, 1] s",
-                self.lookahead
+                "energy.kick = {}, expected a finite value",
+                self.kick
             ));
+        }
+        // Upper bounds keep the per-step model predictions affordable.
+        for (name, v, max) in [
+            ("lookahead", self.lookahead, 1.0),
+            ("capture_horizon", self.capture_horizon, 60.0),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(format!(
+                    "energy.{name} = {v}, expected a value in [0, {max}] s"
+                ));
+            }
         }
         for (name, v) in [
             ("handover", self.handover),
@@ -154,7 +173,8 @@ pub struct EnergySwingUp {
 }
 
 impl EnergySwingUp {
-    /// The controller for the model `env`, handing over to `lqr` (designed for the same model).
+    /// The controller for the model `env`, handing over to `lqr` (designed for the same
+    /// model). Does not validate `cfg` (see [`EnergyConfig::validate`]); no value panics.
     pub fn new(lqr: &Lqr, env: &AcrobotConfig, cfg: &EnergyConfig) -> Self {
         let coeffs = env.coeffs();
         // Saturating casts: NaN and negative durations give 0 substeps (validation rejects them).
@@ -204,22 +224,20 @@ impl EnergySwingUp {
         self.e_top
     }
 
-    /// The outer loop: the elbow acceleration to ask for (Spong 1995, eqs. 13-14, plus an
-    /// energy-pumping term as in Xin & Kaneda).
+    /// The outer loop: `v = kp (q2d - th2) - kd th2dot + ke (E - E_top) th1dot` with Spong's
+    /// elbow reference `q2d = -alpha atan(th1dot)` (signs: see [`EnergyConfig::alpha`]).
     pub fn elbow_acceleration(&self, s: &[f64; 4]) -> f64 {
         let cfg = &self.cfg;
         let th2 = wrap(s[1], -PI, PI);
         let (th1d, th2d) = (s[2], s[3]);
-        // Positive gains pump: the elbow bends against the shoulder's swing, and the reaction
-        // `th1dd = -(m12 v + ...) / m11` pushes link 1 along its motion.
         let q2d = -cfg.alpha * th1d.atan();
-        cfg.kp * (q2d - th2) - cfg.kd * th2d - cfg.ke * (self.e_top - self.energy(s)) * th1d
+        cfg.kp * (q2d - th2) - cfg.kd * th2d + cfg.ke * (self.energy(s) - self.e_top) * th1d
     }
 
-    /// The inner loop: collocated partial feedback linearisation (Spong 1995, eqs. 10-12).
-    /// From the first row of `M qdd + H + PHI = [0, tau]`, `th1dd = -(m12 v + h1 + phi1) /
-    /// m11`; the second row then gives `tau = (m22 - m12^2/m11) v + h2 + phi2 - m12 (h1 +
-    /// phi1) / m11` (unclipped).
+    /// The inner loop: Spong's collocated partial feedback linearisation. From the first row
+    /// of `M qdd + H + PHI = [0, tau]`, `th1dd = -(m12 v + h1 + phi1) / m11`; the second row
+    /// then gives `tau = (m22 - m12^2 / m11) v + h2 + phi2 - m12 (h1 + phi1) / m11`
+    /// (unclipped), which makes `th2dd = v` exactly under the model.
     pub fn pfl_torque(&self, s: &[f64; 4], v: f64) -> f64 {
         let c = &self.coeffs;
         let [th1, th2, th1d, th2d] = *s;
@@ -233,10 +251,10 @@ impl EnergySwingUp {
         (c.m22 - m12 * m12 / m11) * v + h2 + phi2 - m12 * (h1 + phi1) / m11
     }
 
-    /// The swing-up torque to hold for the next agent step (clipped to the torque limit):
-    /// Spong's law evaluated at the model's prediction of the state `lookahead` into the step,
-    /// the prediction made with the torque the law gives at the observation; the `kick` at
-    /// rest at the bottom.
+    /// The swing-up torque to hold for the next agent step (clipped to the torque limit).
+    /// SPEC §1: it is held for 0.2 s, over which the state moves far, so the law is evaluated
+    /// at the model's prediction of the state `lookahead` into the step (made with the torque
+    /// the law gives at the observation). At rest at the bottom, the `kick`.
     pub fn swingup_torque(&self, obs: &[f64; 4]) -> f64 {
         let limit = self.coeffs.max_torque;
         if self.energy(obs) - self.e_bottom < self.cfg.kick_energy {
@@ -272,9 +290,7 @@ impl EnergySwingUp {
         );
         (e.transpose() * self.p * e)[(0, 0)]
     }
-}
 
-impl EnergySwingUp {
     /// The hand-over test on an observation: the cost-to-go is below `handover`, and, with a
     /// capture horizon, the model predicts that the LQR from here gets it below
     /// `capture_cost` within the horizon (the model is the controller's own, so this is the
@@ -292,7 +308,10 @@ impl EnergySwingUp {
         let limit = self.coeffs.max_torque;
         let mut s = *obs;
         for _ in 0..self.capture_substeps {
-            let tau = self.balance_controller.torque(&observe(&s)).clamp(-limit, limit);
+            let tau = self
+                .balance_controller
+                .torque(&observe(&s))
+                .clamp(-limit, limit);
             substep(&self.coeffs, self.integrator, &mut s, tau);
             let v = self.cost_to_go(&observe(&s));
             if v < self.cfg.capture_cost {
