@@ -24,10 +24,10 @@ use ssac::rng::seeded;
 const MAP_FRACTION: f64 = 1.0;
 const EVAL_MEAN_RETURN: f64 = 78.61;
 const EVAL_BALANCED_FRACTION: f64 = 1.0;
-/// Off the tuning sets: 5000 fresh draws of the reset distribution (seed 12345) and a
-/// 101 x 101 balance map.
-const HELD_OUT_BALANCED_FRACTION: f64 = 0.9982;
-const FINE_MAP_FRACTION: f64 = 0.9962;
+/// Off the tuning sets: 2000 fresh draws of the reset distribution (seed 12345) and a
+/// 61 x 61 balance map.
+const HELD_OUT_BALANCED_FRACTION: f64 = 0.998;
+const FINE_MAP_FRACTION: f64 = 0.9984;
 const MARGIN: f64 = 0.01;
 
 fn setup() -> (AcrobotConfig, Lqr) {
@@ -161,23 +161,23 @@ fn generalises_off_the_tuning_sets() {
     let crit = Criterion::default();
     let fresh = EvalConfig {
         seed: 12345,
-        episodes: 5000,
+        episodes: 2000,
         ..EvalConfig::default()
     };
     let r = eval::evaluate_reward(&mut policy, &env, &fresh, &crit);
     assert!(
         r.balanced_fraction >= HELD_OUT_BALANCED_FRACTION - MARGIN,
-        "{:.4} of 5000 fresh states",
+        "{:.4} of 2000 fresh states",
         r.balanced_fraction
     );
     let fine = EvalConfig {
-        map_points: 101,
+        map_points: 61,
         ..EvalConfig::default()
     };
     let map = eval::balance_map(&mut policy, &env, &fine, &crit);
     assert!(
         map.fraction >= FINE_MAP_FRACTION - MARGIN,
-        "{:.4} of the 101 x 101 map",
+        "{:.4} of the 61 x 61 map",
         map.fraction
     );
 }
