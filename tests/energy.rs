@@ -22,12 +22,12 @@ use ssac::rng::seeded;
 /// (L2 < 0.1 over the last 10 steps); the runs are deterministic, so the tests below allow
 /// only a small margin for platform rounding.
 const MAP_FRACTION: f64 = 1.0;
-const EVAL_MEAN_RETURN: f64 = 78.61;
+const EVAL_MEAN_RETURN: f64 = 79.80;
 const EVAL_BALANCED_FRACTION: f64 = 1.0;
 /// Off the tuning sets: 2000 fresh draws of the reset distribution (seed 12345) and a
 /// 61 x 61 balance map.
-const HELD_OUT_BALANCED_FRACTION: f64 = 0.998;
-const FINE_MAP_FRACTION: f64 = 0.9984;
+const HELD_OUT_BALANCED_FRACTION: f64 = 0.9965;
+const FINE_MAP_FRACTION: f64 = 0.9981;
 const MARGIN: f64 = 0.01;
 
 fn setup() -> (AcrobotConfig, Lqr) {
@@ -473,26 +473,31 @@ fn cli_balance_map_and_trajectory_run_the_energy_controller() {
     assert!(traj_dir.join("trajectory.png").exists());
 }
 
-/// Runs the tuner that produced [`EnergyConfig::default`] and prints the best configuration:
-/// `SAMPLES`, `REFINE`, `SPREAD` and `SEED` environment variables override the budget (the
-/// defaults were found with a 1000 + 1000 search from seed 1995, then refined).
+/// Runs the search that produced [`EnergyConfig::default`] ([`TuneConfig::default`]: seed
+/// 1995, 1500 draws and 1500 refinements from hand-picked gains, about 4-5 minutes) and
+/// prints every improvement; `SEED`, `SAMPLES`, `REFINE`, `SPREAD` override it, and
+/// `FROM_DEFAULTS=1` starts from the current defaults instead.
 #[test]
 #[ignore = "the tuning run itself (minutes); see the module docs"]
 fn tune_defaults() {
     let (env, lqr) = setup();
-    let var = |name: &str, default: f64| -> f64 {
-        std::env::var(name)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
-    let tune_cfg = TuneConfig {
-        seed: var("SEED", 1995.0) as u64,
-        samples: var("SAMPLES", 1000.0) as usize,
-        refine: var("REFINE", 1000.0) as usize,
-        spread: var("SPREAD", 1.0),
-        start: EnergyConfig::default(),
-    };
+    let var = |name: &str| std::env::var(name).ok().and_then(|v| v.parse::<f64>().ok());
+    let mut tune_cfg = TuneConfig::default();
+    if let Some(x) = var("SEED") {
+        tune_cfg.seed = x as u64;
+    }
+    if let Some(x) = var("SAMPLES") {
+        tune_cfg.samples = x as usize;
+    }
+    if let Some(x) = var("REFINE") {
+        tune_cfg.refine = x as usize;
+    }
+    if let Some(x) = var("SPREAD") {
+        tune_cfg.spread = x;
+    }
+    if var("FROM_DEFAULTS") == Some(1.0) {
+        tune_cfg.start = EnergyConfig::default();
+    }
     let r = energy::tune(
         &lqr,
         &env,

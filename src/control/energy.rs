@@ -82,20 +82,20 @@ pub struct EnergyConfig {
 
 impl Default for EnergyConfig {
     fn default() -> Self {
-        // The best of the seeded searches recorded in `tests/energy.rs` (`tune_defaults`),
-        // rounded to three digits and re-measured.
+        // The best of `tune(.., &TuneConfig::default(), ..)` on the SPEC defaults, rounded to
+        // four digits and re-measured: 100% of the balance map, 100% of the evaluation states.
         Self {
-            kp: 3.06,
-            kd: 3.67,
-            alpha: 0.428,
-            ke: 0.66,
-            lookahead: 0.02,
+            kp: 2.879,
+            kd: 3.387,
+            alpha: 0.9291,
+            ke: 0.7689,
+            lookahead: 0.03,
             kick: 5.0,
             kick_energy: 0.05,
             handover: 1.0e6,
-            release: 6.2e6,
-            capture_horizon: 2.05,
-            capture_cost: 1530.0,
+            release: 9.82e6,
+            capture_horizon: 2.45,
+            capture_cost: 1285.0,
         }
     }
 }
@@ -420,8 +420,8 @@ pub fn score(
     }
 }
 
-/// The seeded random search of [`tune`]: `samples` draws from the whole box, then `refine`
-/// perturbations of the best so far whose spread shrinks geometrically.
+/// The seeded random search of [`tune`]: `samples` draws from the whole search box, then
+/// `refine` perturbations of the best so far, their spread shrinking geometrically.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TuneConfig {
     pub seed: u64,
@@ -437,13 +437,28 @@ pub struct TuneConfig {
 }
 
 impl Default for TuneConfig {
+    /// The run that produced [`EnergyConfig::default`] (its best, rounded to four digits):
+    /// from hand-picked gains with the ellipsoid hand-over alone (82% of the balance map),
+    /// the global phase reached 95%, the refinement 100% and then a higher mean return.
     fn default() -> Self {
         Self {
             seed: 1995,
-            samples: 2000,
-            refine: 1000,
+            samples: 1500,
+            refine: 1500,
             spread: 1.0,
-            start: EnergyConfig::default(),
+            start: EnergyConfig {
+                kp: 10.0,
+                kd: 2.0,
+                alpha: 0.5,
+                ke: 0.5,
+                lookahead: 0.0,
+                kick: 5.0,
+                kick_energy: 0.05,
+                handover: 1.0e4,
+                release: 1.0e5,
+                capture_horizon: 0.0,
+                capture_cost: 1530.0,
+            },
         }
     }
 }
