@@ -297,7 +297,7 @@ impl EnergySwingUp {
     /// LQR's basin under the torque limit, up to the horizon).
     pub fn lqr_captures(&self, obs: &[f64; 4]) -> bool {
         let v = self.cost_to_go(obs);
-        if !(v < self.cfg.handover) {
+        if v.is_nan() || v >= self.cfg.handover {
             return false;
         }
         if self.capture_substeps == 0 || v < self.cfg.capture_cost {
@@ -317,7 +317,7 @@ impl EnergySwingUp {
             if v < self.cfg.capture_cost {
                 return true;
             }
-            if !(v <= self.cfg.release) {
+            if v.is_nan() || v > self.cfg.release {
                 return false;
             }
         }
