@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::algo::sac::SacConfig;
 use crate::algo::ssac::SsacConfig;
-use crate::control::LqrConfig;
+use crate::control::{EnergyConfig, LqrConfig};
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
 
@@ -25,6 +25,8 @@ pub struct Config {
     pub env: AcrobotConfig,
     /// The LQR balance controller's design (SPEC §2).
     pub lqr: LqrConfig,
+    /// The energy-pumping swing-up (model-based reference).
+    pub energy: EnergyConfig,
     /// The success criterion T(s) (SPEC §3).
     pub criterion: Criterion,
     /// The evaluation protocol (SPEC §6).
@@ -44,6 +46,7 @@ impl Default for Config {
         Self {
             env: AcrobotConfig::default(),
             lqr: LqrConfig::default(),
+            energy: EnergyConfig::default(),
             criterion: Criterion::default(),
             eval: EvalConfig::default(),
             ssac: SsacConfig::default(),
@@ -92,6 +95,7 @@ impl Config {
     pub fn validate(&self) -> Result<(), String> {
         self.env.validate()?;
         self.lqr.validate().map_err(|e| e.to_string())?;
+        self.energy.validate()?;
         self.criterion.validate()?;
         self.eval.validate()?;
         self.ssac.validate("ssac")?;

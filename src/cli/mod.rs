@@ -68,6 +68,25 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Tune the energy swing-up's gains by seeded random search (the run that produced the
+    /// defaults); prints each improvement and writes the best `[energy]` section as TOML.
+    TuneEnergy {
+        /// Search seed (1995 reproduces the defaults).
+        #[arg(long, default_value_t = 1995)]
+        seed: u64,
+        /// Candidates drawn from the search box.
+        #[arg(long, default_value_t = 1500)]
+        samples: usize,
+        /// Local refinements of the best candidate.
+        #[arg(long, default_value_t = 1500)]
+        refine: usize,
+        /// Start from the current `[energy]` values instead of the hand-picked gains.
+        #[arg(long)]
+        from_config: bool,
+        /// Write the best `[energy]` section here (TOML, usable with --config).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Train an agent; its run directory gets metrics, checkpoints, the evaluation and figures.
     Train(TrainArgs),
     /// The paper's Table I: every algorithm x seeds, in parallel, resumable; table.md,
@@ -147,6 +166,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Simulate(args) => simulate(&config, &args),
         Command::BalanceMap { source, out } => balance_map(&config, &source, &out),
         Command::Trajectory { source, out } => trajectory(&config, &source, &out),
+        Command::TuneEnergy {
+            seed,
+            samples,
+            refine,
+            from_config,
+            out,
+        } => tune_energy(&config, seed, samples, refine, from_config, out.as_deref()),
         Command::Train(args) => train::train(config, overrides, &args),
         Command::Reproduce(args) => {
             reproduce::reproduce(cli.global.config.as_deref(), &cli.global.set, &args)
@@ -454,5 +480,62 @@ fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<
         report.criterion.description,
         out.display()
     );
+    Ok(())
+}
+
+fn tune_energy(
+    config: &Config,
+    seed: u64,
+    samples: usize,
+    refine: usize,
+    from_config: bool,
+    out: Option<&Path>,
+) -> Result<()> {
+    use crate::control::energy::{self, TuneConfig};
+    let lqr = Lqr::design(&config.env, &config.lqr)?;
+    let mut tune = TuneConfig {
+        seed,
+        samples,
+        refine,
+        ..TuneConfig::default()
+    };
+    if from_config {
+        tune.start = config.energy.clone();
+    }
+    let result = energy::tune(
+        &lqr,
+        &config.env,
+        &config.eval,
+        &config.criterion,
+        &tune,
+        |i, _, s, improved| {
+            if improved {
+                eprintln!(
+                    "candidate {i}: map {:.2}%, 100 states {:.1}% balanced, return {:.2}",
+                    100.0 * s.map_fraction,
+                    100.0 * s.balanced_fraction,
+                    s.mean_return
+                );
+            }
+        },
+    );
+    #[derive(Serialize)]
+    struct Section<'a> {
+        energy: &'a crate::control::EnergyConfig,
+    }
+    let text = toml::to_string(&Section {
+        energy: &result.best,
+    })?;
+    println!("{text}");
+    eprintln!(
+        "best of {} candidates: map {:.2}% ({}), 100 states {:.1}% balanced",
+        result.evaluated,
+        100.0 * result.score.map_fraction,
+        config.criterion.describe(),
+        100.0 * result.score.balanced_fraction
+    );
+    if let Some(path) = out {
+        crate::io::write_atomic(path, text.as_bytes())?;
+    }
     Ok(())
 }

@@ -48,8 +48,8 @@ pub fn write_trajectory(dir: &Path, rec: &TrajectoryRecord) -> Result<()> {
     write_atomic(&dir.join("trajectory.csv"), csv.as_bytes())?;
 
     let obs: Vec<[f64; 4]> = rec.trace.states.iter().map(observe).collect();
-    let th1: Vec<f64> = obs.iter().map(|o| o[0]).collect();
-    let th2: Vec<f64> = obs.iter().map(|o| o[1]).collect();
+    let th1 = break_at_wraps(obs.iter().map(|o| o[0]).collect());
+    let th2 = break_at_wraps(obs.iter().map(|o| o[1]).collect());
     let t_step: Vec<f64> = (0..rec.episode.torques.len())
         .map(|k| k as f64 * rec.agent_dt)
         .collect();
@@ -86,4 +86,15 @@ pub fn write_trajectory(dir: &Path, rec: &TrajectoryRecord) -> Result<()> {
         },
         &title,
     )
+}
+
+/// The observed angles jump by 2 pi where they wrap; a NaN there breaks the plotted line
+/// instead of drawing a vertical stroke across the panel.
+fn break_at_wraps(mut angles: Vec<f64>) -> Vec<f64> {
+    for i in (1..angles.len()).rev() {
+        if (angles[i] - angles[i - 1]).abs() > std::f64::consts::PI {
+            angles[i] = f64::NAN;
+        }
+    }
+    angles
 }
