@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::algo::sac::SacConfig;
 use crate::algo::ssac::SsacConfig;
+use crate::algo::td3::Td3Config;
 use crate::control::LqrConfig;
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
@@ -37,6 +38,10 @@ pub struct Config {
     pub sac_paper: SacConfig,
     /// `--algo sac --env pendulum`: rl-baselines3-zoo's Pendulum-v1 SAC (SPEC §5).
     pub sac_pendulum: SacConfig,
+    /// `--algo td3`: Table I's TD3, Stable-Baselines 2 with the authors' zoo entry (SPEC §5).
+    pub td3: Td3Config,
+    /// `--algo td3 --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TD3 (SPEC §5).
+    pub td3_pendulum: Td3Config,
 }
 
 impl Default for Config {
@@ -50,6 +55,8 @@ impl Default for Config {
             sac: SacConfig::table1(),
             sac_paper: SacConfig::paper(),
             sac_pendulum: SacConfig::pendulum(),
+            td3: Td3Config::table1(),
+            td3_pendulum: Td3Config::pendulum(),
         }
     }
 }
@@ -98,6 +105,8 @@ impl Config {
         self.sac.validate("sac")?;
         self.sac_paper.validate("sac_paper")?;
         self.sac_pendulum.validate("sac_pendulum")?;
+        self.td3.validate("td3")?;
+        self.td3_pendulum.validate("td3_pendulum")?;
         Ok(())
     }
 

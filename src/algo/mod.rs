@@ -2,7 +2,8 @@
 //!
 //! - [`buffer`]: the replay buffer; [`run`]: run directory, metrics, progress, checkpoints;
 //! - [`sac`]: SAC's learner (V network or twin targets, fixed or tuned α, per-step or batched
-//!   updates); [`offpolicy`]: the off-policy training loop SAC (and TD3) run in;
+//!   updates); [`td3`]: TD3's learner; [`offpolicy`]: the off-policy training loop SAC and
+//!   TD3 run in;
 //! - [`task`]: the environments the CLI trains on.
 
 pub mod buffer;
@@ -13,6 +14,7 @@ pub mod run;
 pub mod sac;
 pub mod ssac;
 pub mod task;
+pub mod td3;
 
 pub use registry::Algo;
 

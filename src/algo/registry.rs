@@ -8,6 +8,7 @@ use clap::ValueEnum;
 use super::run::{Metrics, RunOptions};
 use super::sac::{self, SacConfig, SacLearner};
 use super::task::{AcrobotTask, EnvKind};
+use super::td3::{Td3Config, Td3Learner};
 use super::{Actor, ActorPolicy, offpolicy, ssac};
 use crate::config::Config;
 use crate::env::{Pendulum, PendulumConfig};
@@ -24,6 +25,8 @@ pub enum Algo {
     Sac,
     /// The SAC inside SSAC without gate and LQR (SPEC §4), `[sac_paper]`.
     SacPaper,
+    /// Table I's TD3 (Stable-Baselines 2 TD3 with the authors' zoo settings), `[td3]`.
+    Td3,
 }
 
 impl Algo {
@@ -32,6 +35,7 @@ impl Algo {
             Algo::Ssac => "ssac",
             Algo::Sac => "sac",
             Algo::SacPaper => "sac-paper",
+            Algo::Td3 => "td3",
         }
     }
 
@@ -50,6 +54,7 @@ impl Algo {
                 config.ssac.total_steps
             }
             Algo::Sac | Algo::SacPaper => sac_preset(config, self, env)?.total_steps,
+            Algo::Td3 => td3_preset(config, env).total_steps,
         })
     }
 }
@@ -75,7 +80,16 @@ pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfi
             &config.sac_paper
         }
         (Algo::Ssac, _) => &config.ssac.sac,
+        (Algo::Td3, _) => bail!("--algo td3 has a TD3 preset, not a SAC one"),
     })
+}
+
+/// The TD3 preset of an environment.
+pub fn td3_preset(config: &Config, env: EnvKind) -> &Td3Config {
+    match env {
+        EnvKind::Acrobot => &config.td3,
+        EnvKind::Pendulum => &config.td3_pendulum,
+    }
 }
 
 /// Trains one run; returns its per-episode metrics. The checkpoint in `opts.out` holds the
@@ -129,6 +143,20 @@ pub fn train(
                 }
             }
         }
+        Algo::Td3 => {
+            let cfg = td3_preset(config, env);
+            let mut learner = Td3Learner::new(env.obs_dim(), 1, cfg, &mut init);
+            match env {
+                EnvKind::Acrobot => {
+                    let mut task = AcrobotTask::new(config);
+                    offpolicy::train(&mut task, &mut learner, cfg.schedule(), opts, resume)
+                }
+                EnvKind::Pendulum => {
+                    let mut pendulum = Pendulum::new(PendulumConfig::default());
+                    offpolicy::train(&mut pendulum, &mut learner, cfg.schedule(), opts, resume)
+                }
+            }
+        }
     }
 }
 
@@ -146,6 +174,12 @@ pub fn actor_from_checkpoint(
             let mut learner = SacLearner::new(obs_dim, 1, cfg, &mut rng::seeded(0));
             learner.load_from(store, "sac")?;
             Ok(Box::new(learner.deterministic_policy()))
+        }
+        Algo::Td3 => {
+            let cfg = td3_preset(config, env);
+            let mut learner = Td3Learner::new(obs_dim, 1, cfg, &mut rng::seeded(0));
+            learner.load_from(store, "td3")?;
+            Ok(Box::new(learner.deterministic_actor()))
         }
         Algo::Ssac => bail!("ssac's policy is switched: use acrobot_policy_from_checkpoint"),
     }
@@ -182,7 +216,7 @@ pub fn export_model(
             policy.gate.mlp.save_to(policy_store, "gate");
             policy_store.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
         }
-        Algo::Sac | Algo::SacPaper => {
+        Algo::Sac | Algo::SacPaper | Algo::Td3 => {
             let actor = actor_from_checkpoint(algo, env, config, store)?;
             actor.save_model(policy_store, "policy");
         }

@@ -194,33 +194,33 @@ pub struct SacStats {
     pub updates: usize,
 }
 
-/// A network with its optimiser and workspace.
+/// A network with its optimiser and workspace (shared with TD3's learner).
 #[derive(Clone, Debug)]
-struct Net {
-    mlp: Mlp,
-    opt: Adam,
-    ws: MlpWorkspace,
+pub(super) struct Net {
+    pub(super) mlp: Mlp,
+    pub(super) opt: Adam,
+    pub(super) ws: MlpWorkspace,
 }
 
 impl Net {
-    fn new(sizes: &[usize], lr: f64, max_batch: usize, rng: &mut Rng) -> Self {
+    pub(super) fn new(sizes: &[usize], lr: f64, max_batch: usize, rng: &mut Rng) -> Self {
         let mlp = Mlp::new(sizes, Activation::Relu, rng);
         let opt = Adam::new(mlp.n_params(), lr);
         let ws = mlp.workspace(max_batch);
         Self { mlp, opt, ws }
     }
 
-    fn step(&mut self) {
+    pub(super) fn step(&mut self) {
         let (params, grads) = self.mlp.params_and_grads_mut();
         self.opt.step(params, grads);
     }
 
-    fn save(&self, store: &mut TensorStore, name: &str) {
+    pub(super) fn save(&self, store: &mut TensorStore, name: &str) {
         self.mlp.save_to(store, name);
         self.opt.save_to(store, &format!("{name}.adam"));
     }
 
-    fn load(&mut self, store: &TensorStore, name: &str) -> Result<(), StoreError> {
+    pub(super) fn load(&mut self, store: &TensorStore, name: &str) -> Result<(), StoreError> {
         self.mlp.load_from(store, name)?;
         self.opt.load_from(store, &format!("{name}.adam"))
     }
@@ -613,7 +613,7 @@ impl SacLearner {
 }
 
 /// `[obs_k, action_k]` rows.
-fn fill_q_input(q_in: &mut [f32], obs: &[f32], actions: &[f32], o: usize, d: usize) {
+pub(super) fn fill_q_input(q_in: &mut [f32], obs: &[f32], actions: &[f32], o: usize, d: usize) {
     let n = obs.len() / o;
     for k in 0..n {
         let row = &mut q_in[k * (o + d)..(k + 1) * (o + d)];
