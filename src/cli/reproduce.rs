@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use crate::algo::Algo;
 use crate::algo::run::{RunInfo, checkpoint_path};
+use crate::algo::task::EnvKind;
 use crate::config::Config;
 use crate::eval::mean_std;
 use crate::io::{create_dir, read_json, write_atomic, write_json};
@@ -47,6 +48,10 @@ pub struct ReproduceArgs {
     /// rows are always added.
     #[arg(long, value_delimiter = ',')]
     pub algos: Option<Vec<String>>,
+    /// Environment: `pendulum` runs the validation protocol (SPEC §5: each algorithm's
+    /// Pendulum-v1 preset; no controller rows).
+    #[arg(long, value_enum, default_value = "acrobot")]
+    pub env: EnvKind,
     /// Runs in parallel (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -113,9 +118,10 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
         .clone()
         .unwrap_or_else(|| TABLE1.iter().map(|s| s.to_string()).collect());
     for a in &algos {
-        if Algo::from_name(a).is_none() {
+        let Some(algo) = Algo::from_name(a) else {
             bail!("--algos: unknown algorithm `{a}`");
-        }
+        };
+        algo.default_steps(args.env, &config)?;
     }
     if seeds == 0 {
         bail!("--seeds 0: expected at least one seed");
@@ -180,7 +186,7 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
         }
     });
     // The model-free rows are trained; the controller rows are evaluated once.
-    if args.shard.as_deref().is_none_or(|s| s.starts_with("0/")) {
+    if args.env == EnvKind::Acrobot && args.shard.as_deref().is_none_or(|s| s.starts_with("0/")) {
         for controller in ["lqr", "energy"] {
             let dir = args.out.join("runs").join(controller).join("seed0");
             if dir.join("eval.json").exists() {
