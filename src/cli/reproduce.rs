@@ -116,7 +116,13 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
     let algos: Vec<String> = args
         .algos
         .clone()
-        .unwrap_or_else(|| TABLE1.iter().map(|s| s.to_string()).collect());
+        .unwrap_or_else(|| {
+            TABLE1
+                .iter()
+                .filter(|a| args.env == EnvKind::Acrobot || **a != "ssac")
+                .map(|s| s.to_string())
+                .collect()
+        });
     for a in &algos {
         let Some(algo) = Algo::from_name(a) else {
             bail!("--algos: unknown algorithm `{a}`");
