@@ -18,6 +18,13 @@ use crate::control::{EnergyConfig, LqrConfig};
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
 
+/// Named configurations built into the binary (`--preset NAME`), applied on top of the
+/// defaults and below `--config` and `--set`. `paper` is the defaults themselves.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("paper", ""),
+    ("authors", include_str!("../configs/ssac-authors.toml")),
+];
+
 /// Everything a command may need. Each section is documented field by field in its own type.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -67,6 +74,26 @@ impl Default for Config {
 impl Config {
     /// Defaults, then `file` (if any), then the `key=value` overrides, then validation.
     pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Self> {
+        Self::load_preset(None, file, overrides)
+    }
+
+    /// Defaults, then a built-in preset (see [`PRESETS`]), then `file`, then the overrides.
+    pub fn load_preset(
+        preset: Option<&str>,
+        file: Option<&Path>,
+        overrides: &[String],
+    ) -> Result<Self> {
+        let preset_table = match preset {
+            None => toml::Table::new(),
+            Some(name) => {
+                let Some((_, text)) = PRESETS.iter().find(|(n, _)| *n == name) else {
+                    let names: Vec<&str> = PRESETS.iter().map(|(n, _)| *n).collect();
+                    bail!("--preset {name}: unknown preset, expected one of {names:?}");
+                };
+                text.parse::<toml::Table>()
+                    .with_context(|| format!("the built-in preset `{name}` is not valid TOML"))?
+            }
+        };
         let mut table = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
@@ -87,6 +114,7 @@ impl Config {
             Ok(toml::Value::Table(t)) => t,
             _ => bail!("the default configuration does not serialise to a TOML table"),
         };
+        merge(&mut merged, preset_table);
         merge(&mut merged, table);
         let table = merged;
         // serde_path_to_error names the offending key ("env.max_torque: invalid type ...").
@@ -229,6 +257,23 @@ mod tests {
             "not the [sac] default"
         );
         assert_eq!(c.sac, SacConfig::table1());
+    }
+
+    #[test]
+    fn presets_apply_below_the_overrides() {
+        let c = Config::load_preset(Some("authors"), None, &["ssac.sac.gamma=0.9".into()])
+            .expect("loads");
+        assert_eq!(c.ssac.needle_lookup_prob, 0.8);
+        assert_eq!(c.ssac.sac.gradient_steps, 16);
+        assert_eq!(c.ssac.sac.gamma, 0.9, "--set wins over the preset");
+        assert_eq!(c.ssac.train_criterion.threshold, 0.25);
+        assert_eq!(c.criterion, Criterion::default(), "evaluation keeps T(s)");
+        assert_eq!(
+            Config::load_preset(Some("paper"), None, &[]).expect("loads"),
+            Config::default()
+        );
+        let err = Config::load_preset(Some("nope"), None, &[]).unwrap_err();
+        assert!(err.to_string().contains("authors"), "{err}");
     }
 
     #[test]

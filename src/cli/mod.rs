@@ -36,6 +36,10 @@ pub struct GlobalArgs {
     /// TOML configuration file (see configs/paper.toml); defaults are SPEC's values.
     #[arg(long, global = true, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// A built-in configuration: `paper` (the defaults) or `authors` (SSAC with the authors'
+    /// run-script settings, configs/ssac-authors.toml). Applied below --config and --set.
+    #[arg(long, global = true, value_name = "NAME")]
+    pub preset: Option<String>,
     /// Override one configuration value, e.g. --set env.max_torque=20 (repeatable).
     #[arg(long = "set", global = true, value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -159,8 +163,9 @@ pub struct SimulateArgs {
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
-    let config = Config::load(cli.global.config.as_deref(), &cli.global.set)?;
-    let overrides = cli.global.config.is_some() || !cli.global.set.is_empty();
+    let g = &cli.global;
+    let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &g.set)?;
+    let overrides = g.config.is_some() || !g.set.is_empty() || g.preset.is_some();
     match cli.command {
         Command::Lqr { json } => lqr(&config, json),
         Command::Simulate(args) => simulate(&config, &args),
@@ -174,9 +179,7 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => tune_energy(&config, seed, samples, refine, from_config, out.as_deref()),
         Command::Train(args) => train::train(config, overrides, &args),
-        Command::Reproduce(args) => {
-            reproduce::reproduce(cli.global.config.as_deref(), &cli.global.set, &args)
-        }
+        Command::Reproduce(args) => reproduce::reproduce(&cli.global, &args),
         Command::Eval {
             run_dir,
             controller,

@@ -100,11 +100,13 @@ const QUICK_SETS: &[&str] = &[
     "sac.learning_starts=1000",
 ];
 
-pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceArgs) -> Result<()> {
+pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()> {
+    let config_file = global.config.as_deref();
+    let preset = global.preset.as_deref();
     if let Some(dirs) = &args.collect {
         return collect(dirs, &args.out);
     }
-    let mut sets = sets.to_vec();
+    let mut sets = global.set.clone();
     let (seeds, steps) = if args.quick {
         sets.extend(QUICK_SETS.iter().map(|s| s.to_string()));
         (args.seeds.min(2), Some(args.steps.unwrap_or(30_000.0)))
@@ -112,17 +114,14 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
         (args.seeds, args.steps)
     };
     // Validate the configuration and the algorithms once, before anything runs.
-    let config = Config::load(config_file, &sets)?;
-    let algos: Vec<String> = args
-        .algos
-        .clone()
-        .unwrap_or_else(|| {
-            TABLE1
-                .iter()
-                .filter(|a| args.env == EnvKind::Acrobot || **a != "ssac")
-                .map(|s| s.to_string())
-                .collect()
-        });
+    let config = Config::load_preset(preset, config_file, &sets)?;
+    let algos: Vec<String> = args.algos.clone().unwrap_or_else(|| {
+        TABLE1
+            .iter()
+            .filter(|a| args.env == EnvKind::Acrobot || **a != "ssac")
+            .map(|s| s.to_string())
+            .collect()
+    });
     for a in &algos {
         let Some(algo) = Algo::from_name(a) else {
             bail!("--algos: unknown algorithm `{a}`");
@@ -181,7 +180,7 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
                         Err(_) => None,
                     };
                     let Some(job) = job else { break };
-                    if let Err(e) = run_job(&exe, &job, config_file, &sets, steps, args) {
+                    if let Err(e) = run_job(&exe, &job, (preset, config_file), &sets, steps, args) {
                         eprintln!("reproduce: {} seed {} failed: {e:#}", job.algo, job.seed);
                         if let Ok(mut f) = failures.lock() {
                             f.push(format!("{} seed {}: {e:#}", job.algo, job.seed));
@@ -199,7 +198,7 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
                 continue;
             }
             let mut cmd = Process::new(&exe);
-            add_config_args(&mut cmd, config_file, &sets);
+            add_config_args(&mut cmd, preset, config_file, &sets);
             let status = cmd
                 .args(["eval", "--controller", controller, "--out"])
                 .arg(&dir)
@@ -224,7 +223,15 @@ pub fn reproduce(config_file: Option<&Path>, sets: &[String], args: &ReproduceAr
     Ok(())
 }
 
-fn add_config_args(cmd: &mut Process, config_file: Option<&Path>, sets: &[String]) {
+fn add_config_args(
+    cmd: &mut Process,
+    preset: Option<&str>,
+    config_file: Option<&Path>,
+    sets: &[String],
+) {
+    if let Some(p) = preset {
+        cmd.arg("--preset").arg(p);
+    }
     if let Some(f) = config_file {
         cmd.arg("--config").arg(f);
     }
@@ -237,7 +244,7 @@ fn add_config_args(cmd: &mut Process, config_file: Option<&Path>, sets: &[String
 fn run_job(
     exe: &Path,
     job: &Job,
-    config_file: Option<&Path>,
+    (preset, config_file): (Option<&str>, Option<&Path>),
     sets: &[String],
     steps: Option<usize>,
     args: &ReproduceArgs,
@@ -257,7 +264,7 @@ fn run_job(
                 .with_context(|| format!("clearing {}", job.dir.display()))?;
         }
         eprintln!("reproduce: {} seed {} started", job.algo, job.seed);
-        add_config_args(&mut cmd, config_file, sets);
+        add_config_args(&mut cmd, preset, config_file, sets);
         cmd.args([
             "train",
             "--algo",
