@@ -11,8 +11,11 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::algo::a2c::A2cConfig;
+use crate::algo::ppo::PpoConfig;
 use crate::algo::sac::SacConfig;
 use crate::algo::ssac::SsacConfig;
+use crate::algo::trpo::TrpoConfig;
 use crate::control::LqrConfig;
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
@@ -37,6 +40,20 @@ pub struct Config {
     pub sac_paper: SacConfig,
     /// `--algo sac --env pendulum`: rl-baselines3-zoo's Pendulum-v1 SAC (SPEC §5).
     pub sac_pendulum: SacConfig,
+    /// `--algo ppo`: Table I's PPO, Stable-Baselines 2 PPO2 with the authors' zoo entry (SPEC §5).
+    pub ppo: PpoConfig,
+    /// `--algo ppo --env pendulum`: rl-baselines3-zoo's Pendulum-v1 PPO, without gSDE.
+    pub ppo_pendulum: PpoConfig,
+    /// `--algo a2c`: Table I's A2C, Stable-Baselines 2 A2C with the authors' zoo entry (SPEC §5).
+    pub a2c: A2cConfig,
+    /// `--algo a2c --env pendulum`: rl-baselines3-zoo's Pendulum-v1 A2C, without gSDE.
+    pub a2c_pendulum: A2cConfig,
+    /// `--algo trpo`: Table I's TRPO, Stable-Baselines 2 trpo_mpi with the authors' zoo entry
+    /// (SPEC §5).
+    pub trpo: TrpoConfig,
+    /// `--algo trpo --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TRPO (sb3-contrib),
+    /// without gSDE.
+    pub trpo_pendulum: TrpoConfig,
 }
 
 impl Default for Config {
@@ -50,6 +67,12 @@ impl Default for Config {
             sac: SacConfig::table1(),
             sac_paper: SacConfig::paper(),
             sac_pendulum: SacConfig::pendulum(),
+            ppo: PpoConfig::table1(),
+            ppo_pendulum: PpoConfig::pendulum(),
+            a2c: A2cConfig::table1(),
+            a2c_pendulum: A2cConfig::pendulum(),
+            trpo: TrpoConfig::table1(),
+            trpo_pendulum: TrpoConfig::pendulum(),
         }
     }
 }
@@ -98,6 +121,12 @@ impl Config {
         self.sac.validate("sac")?;
         self.sac_paper.validate("sac_paper")?;
         self.sac_pendulum.validate("sac_pendulum")?;
+        self.ppo.validate("ppo")?;
+        self.ppo_pendulum.validate("ppo_pendulum")?;
+        self.a2c.validate("a2c")?;
+        self.a2c_pendulum.validate("a2c_pendulum")?;
+        self.trpo.validate("trpo")?;
+        self.trpo_pendulum.validate("trpo_pendulum")?;
         Ok(())
     }
 

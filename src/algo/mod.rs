@@ -4,15 +4,21 @@
 //! - [`sac`]: SAC's learner (V network or twin targets, fixed or tuned α, per-step or batched
 //!   updates); [`offpolicy`]: the off-policy training loop SAC (and TD3) run in;
 //! - [`task`]: the environments the CLI trains on.
+//! - [`onpolicy`]: the on-policy machinery (vectorised environments, VecNormalize, the
+//!   Gaussian actor-critic, rollouts, GAE, the loop) that [`ppo`], [`a2c`] and [`trpo`] share.
 
+pub mod a2c;
 pub mod buffer;
 pub mod gate;
 pub mod offpolicy;
+pub mod onpolicy;
+pub mod ppo;
 pub mod registry;
 pub mod run;
 pub mod sac;
 pub mod ssac;
 pub mod task;
+pub mod trpo;
 
 pub use registry::Algo;
 

@@ -8,7 +8,8 @@ use clap::ValueEnum;
 use super::run::{Metrics, RunOptions};
 use super::sac::{self, SacConfig, SacLearner};
 use super::task::{AcrobotTask, EnvKind};
-use super::{Actor, ActorPolicy, offpolicy, ssac};
+use super::onpolicy::OnPolicyActor;
+use super::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
 use crate::config::Config;
 use crate::env::{Pendulum, PendulumConfig};
 use crate::eval::Policy;
@@ -24,6 +25,12 @@ pub enum Algo {
     Sac,
     /// The SAC inside SSAC without gate and LQR (SPEC §4), `[sac_paper]`.
     SacPaper,
+    /// Table I's PPO (SB2 PPO2 with the authors' zoo settings), `[ppo]`.
+    Ppo,
+    /// Table I's A2C (SB2 A2C with the authors' zoo settings), `[a2c]`.
+    A2c,
+    /// Table I's TRPO (SB2 trpo_mpi with the authors' zoo settings), `[trpo]`.
+    Trpo,
 }
 
 impl Algo {
@@ -32,6 +39,9 @@ impl Algo {
             Algo::Ssac => "ssac",
             Algo::Sac => "sac",
             Algo::SacPaper => "sac-paper",
+            Algo::Ppo => "ppo",
+            Algo::A2c => "a2c",
+            Algo::Trpo => "trpo",
         }
     }
 
@@ -50,6 +60,9 @@ impl Algo {
                 config.ssac.total_steps
             }
             Algo::Sac | Algo::SacPaper => sac_preset(config, self, env)?.total_steps,
+            Algo::Ppo => ppo::preset(config, env).total_steps,
+            Algo::A2c => a2c::preset(config, env).total_steps,
+            Algo::Trpo => trpo::preset(config, env).total_steps,
         })
     }
 }
@@ -75,6 +88,7 @@ pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfi
             &config.sac_paper
         }
         (Algo::Ssac, _) => &config.ssac.sac,
+        (Algo::Ppo | Algo::A2c | Algo::Trpo, _) => bail!("--algo {} is not SAC", algo.name()),
     })
 }
 
@@ -129,6 +143,9 @@ pub fn train(
                 }
             }
         }
+        Algo::Ppo => ppo::train(env, config, opts, resume),
+        Algo::A2c => a2c::train(env, config, opts, resume),
+        Algo::Trpo => trpo::train(env, config, opts, resume),
     }
 }
 
@@ -148,6 +165,9 @@ pub fn actor_from_checkpoint(
             Ok(Box::new(learner.deterministic_policy()))
         }
         Algo::Ssac => bail!("ssac's policy is switched: use acrobot_policy_from_checkpoint"),
+        Algo::Ppo | Algo::A2c | Algo::Trpo => {
+            Ok(Box::new(OnPolicyActor::from_store(store, algo.name())?))
+        }
     }
 }
 
@@ -182,7 +202,7 @@ pub fn export_model(
             policy.gate.mlp.save_to(policy_store, "gate");
             policy_store.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
         }
-        Algo::Sac | Algo::SacPaper => {
+        Algo::Sac | Algo::SacPaper | Algo::Ppo | Algo::A2c | Algo::Trpo => {
             let actor = actor_from_checkpoint(algo, env, config, store)?;
             actor.save_model(policy_store, "policy");
         }

@@ -86,6 +86,12 @@ impl Env for AcrobotTask {
             .collect();
         Some(self.criterion.is_balanced(&obs))
     }
+    fn save_state(&self) -> Option<Vec<f64>> {
+        Env::save_state(&self.env)
+    }
+    fn load_state(&mut self, state: &[f64]) -> bool {
+        Env::load_state(&mut self.env, state)
+    }
 }
 
 /// `eval.json` of a trained acrobot agent. Key names are a contract (`mean_return`,

@@ -347,6 +347,13 @@ impl Acrobot {
         self.steps
     }
 
+    /// Puts the acrobot back mid-episode: `steps` agent steps into an episode at `state`
+    /// (resuming a checkpoint).
+    pub fn restore(&mut self, state: [f64; 4], steps: usize) {
+        self.state = state;
+        self.steps = steps;
+    }
+
     /// One agent step.
     pub fn step(&mut self, command: Command) -> StepResult {
         self.step_recorded(command, |_, _| {})

@@ -39,6 +39,16 @@ pub trait Env: Send {
     fn judge_episode(&self, _observations: &[f32]) -> Option<bool> {
         None
     }
+    /// The internal state (physical state and the step count of the episode) as numbers, so
+    /// that a run checkpointed mid-episode (the on-policy loops, at rollout boundaries) resumes
+    /// it exactly; `None` where the environment cannot do that.
+    fn save_state(&self) -> Option<Vec<f64>> {
+        None
+    }
+    /// Restores a state written by [`Env::save_state`]; false if it does not fit.
+    fn load_state(&mut self, _state: &[f64]) -> bool {
+        false
+    }
 }
 
 impl Env for Acrobot {
@@ -62,6 +72,19 @@ impl Env for Acrobot {
             reward: r.reward,
             terminated: false,
             truncated: r.truncated,
+        }
+    }
+    fn save_state(&self) -> Option<Vec<f64>> {
+        let s = self.state();
+        Some(vec![s[0], s[1], s[2], s[3], self.steps() as f64])
+    }
+    fn load_state(&mut self, state: &[f64]) -> bool {
+        match state {
+            &[a, b, c, d, steps] if steps >= 0.0 && steps.fract() == 0.0 => {
+                self.restore([a, b, c, d], steps as usize);
+                true
+            }
+            _ => false,
         }
     }
 }

@@ -112,6 +112,18 @@ impl Env for Pendulum {
             truncated: self.steps >= c.episode_steps,
         }
     }
+    fn save_state(&self) -> Option<Vec<f64>> {
+        Some(vec![self.th, self.thdot, self.steps as f64])
+    }
+    fn load_state(&mut self, state: &[f64]) -> bool {
+        match state {
+            &[th, thdot, steps] if steps >= 0.0 && steps.fract() == 0.0 => {
+                (self.th, self.thdot, self.steps) = (th, thdot, steps as usize);
+                true
+            }
+            _ => false,
+        }
+    }
 }
 
 #[cfg(test)]
