@@ -15,8 +15,8 @@ use super::onpolicy::{
 use super::run::{Metrics, RunOptions};
 use super::task::EnvKind;
 use crate::config::Config;
-use crate::nn::{GradMode, MlpWorkspace, RmsProp, RmsPropVariant, StoreError, TensorStore};
 use crate::nn::clip_grad_norm;
+use crate::nn::{GradMode, MlpWorkspace, RmsProp, RmsPropVariant, StoreError, TensorStore};
 use crate::rng::{self, Rng};
 
 /// Which RMSprop A2C uses, as a config value.
@@ -218,7 +218,8 @@ impl A2c {
     pub fn new(obs_dim: usize, act_dim: usize, cfg: &A2cConfig, rng: &mut Rng) -> Self {
         let ac = ActorCritic::new(obs_dim, act_dim, &cfg.net(), cfg.n_envs, rng);
         let batch = cfg.n_envs * cfg.n_steps;
-        let rms = |n: usize| RmsProp::new(n, cfg.lr, cfg.rms_alpha, cfg.rms_eps, cfg.rmsprop.variant());
+        let rms =
+            |n: usize| RmsProp::new(n, cfg.lr, cfg.rms_alpha, cfg.rms_eps, cfg.rmsprop.variant());
         Self {
             pi_ws: ac.pi.workspace(batch),
             vf_ws: ac.vf.workspace(batch),
@@ -241,7 +242,13 @@ impl OnPolicyAgent for A2c {
     }
 
     fn stat_columns(&self) -> Vec<&'static str> {
-        vec!["policy_loss", "value_loss", "entropy", "explained_variance", "lr"]
+        vec![
+            "policy_loss",
+            "value_loss",
+            "entropy",
+            "explained_variance",
+            "lr",
+        ]
     }
 
     fn actor_critic(&mut self) -> &mut ActorCritic {
@@ -264,7 +271,8 @@ impl OnPolicyAgent for A2c {
 
         // Policy gradient: L_pi = -mean(A log pi(a|s)) (Mnih et al. 2016, Algorithm S3).
         let mean = ac.pi.forward(&mut self.pi_ws, &r.obs);
-        ac.dist.log_prob(mean, &ac.log_std, &r.actions, &mut self.log_probs);
+        ac.dist
+            .log_prob(mean, &ac.log_std, &r.actions, &mut self.log_probs);
         let mut policy_loss = 0.0;
         for k in 0..n {
             let a = self.advantages[k] as f64;
@@ -294,8 +302,12 @@ impl OnPolicyAgent for A2c {
             value_loss += diff * diff * inv_n;
             self.grad_values[k] = (self.cfg.vf_coef * 2.0 * diff * inv_n) as f32;
         }
-        ac.vf
-            .backward(&mut self.vf_ws, &self.grad_values, GradMode::Overwrite, None);
+        ac.vf.backward(
+            &mut self.vf_ws,
+            &self.grad_values,
+            GradMode::Overwrite,
+            None,
+        );
 
         clip_grad_norm(
             &mut [ac.pi.grads_mut(), &mut ac.log_std_grad, ac.vf.grads_mut()],

@@ -15,8 +15,8 @@ use super::onpolicy::{
 use super::run::{Metrics, RunOptions};
 use super::task::EnvKind;
 use crate::config::Config;
-use crate::nn::{Adam, DiagGaussian, GradMode, MlpWorkspace, Real, StoreError, TensorStore};
 use crate::nn::clip_grad_norm;
+use crate::nn::{Adam, DiagGaussian, GradMode, MlpWorkspace, Real, StoreError, TensorStore};
 use crate::rng::{self, Rng};
 
 /// Adam's epsilon in SB2's PPO2 (`tf.train.AdamOptimizer(epsilon=1e-5)`) and in SB3's
@@ -283,7 +283,11 @@ pub fn ppo_loss<T: Real>(
         }
 
         // Value loss, clipped around the rollout's prediction as in SB2/baselines PPO2.
-        let (v, ret, v_old) = (values[k].to_f64(), b.returns[k].to_f64(), b.old_values[k].to_f64());
+        let (v, ret, v_old) = (
+            values[k].to_f64(),
+            b.returns[k].to_f64(),
+            b.old_values[k].to_f64(),
+        );
         let l1 = (v - ret).powi(2);
         let (l, grad_v) = if c.clip_range_vf > 0.0 {
             let v_clipped = v_old + (v - v_old).clamp(-c.clip_range_vf, c.clip_range_vf);
@@ -296,7 +300,12 @@ pub fn ppo_loss<T: Real>(
         grad_values[k] = T::from_f64(c.vf_coef * grad_v * inv_n);
     }
     grad_log_std.fill(T::ZERO);
-    dist.log_prob_backward((mean, log_std, b.actions), &log_probs[..n], grad_mean, grad_log_std);
+    dist.log_prob_backward(
+        (mean, log_std, b.actions),
+        &log_probs[..n],
+        grad_mean,
+        grad_log_std,
+    );
     // The entropy bonus: d(-ent_coef H)/d log_std_i = -ent_coef.
     let entropy = dist.entropy(log_std).to_f64();
     for gl in grad_log_std.iter_mut() {
@@ -423,10 +432,18 @@ impl Ppo {
             log_probs: &mut s.log_probs[..mb],
         };
         let loss = ppo_loss(&c, &ac.dist, (mean, &ac.log_std, values), &targets, grads);
-        ac.pi
-            .backward(&mut self.pi_ws, &s.grad_mean[..mb * d], GradMode::Overwrite, None);
-        ac.vf
-            .backward(&mut self.vf_ws, &s.grad_values[..mb], GradMode::Overwrite, None);
+        ac.pi.backward(
+            &mut self.pi_ws,
+            &s.grad_mean[..mb * d],
+            GradMode::Overwrite,
+            None,
+        );
+        ac.vf.backward(
+            &mut self.vf_ws,
+            &s.grad_values[..mb],
+            GradMode::Overwrite,
+            None,
+        );
         clip_grad_norm(
             &mut [ac.pi.grads_mut(), &mut ac.log_std_grad, ac.vf.grads_mut()],
             self.cfg.max_grad_norm as f32,
@@ -437,6 +454,13 @@ impl Ppo {
         let (p, g) = ac.vf.params_and_grads_mut();
         self.vf_opt.step(p, g);
         loss
+    }
+}
+
+/// `indices = [0, 1, 2, ...]`.
+pub fn reset_permutation(indices: &mut [usize]) {
+    for (i, x) in indices.iter_mut().enumerate() {
+        *x = i;
     }
 }
 
@@ -483,6 +507,9 @@ impl OnPolicyAgent for Ppo {
         let mut sum = PpoLoss::default();
         let mut steps = 0.0;
         for _ in 0..self.cfg.n_epochs {
+            // A fresh permutation per epoch (SB3's `np.random.permutation` in `get`), so that
+            // the order depends on the RNG alone and a resumed run shuffles alike.
+            reset_permutation(&mut self.s.indices);
             self.s.indices.shuffle(rng);
             for start in (0..r.len()).step_by(mb) {
                 self.gather(r, start, mb);
@@ -518,5 +545,161 @@ impl OnPolicyAgent for Ppo {
         self.pi_opt.load_from(store, "ppo.policy.adam")?;
         self.log_std_opt.load_from(store, "ppo.log_std.adam")?;
         self.vf_opt.load_from(store, "ppo.value.adam")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct Case {
+        mean: Vec<f64>,
+        log_std: Vec<f64>,
+        values: Vec<f64>,
+        actions: Vec<f64>,
+        old_log_probs: Vec<f64>,
+        advantages: Vec<f64>,
+        returns: Vec<f64>,
+        old_values: Vec<f64>,
+    }
+
+    const COEFS: PpoCoefs = PpoCoefs {
+        clip_range: 0.2,
+        clip_range_vf: 0.2,
+        ent_coef: 0.01,
+        vf_coef: 0.5,
+    };
+    const RATIOS: [f64; 4] = [1.05, 1.5, 0.6, 1.4];
+
+    /// Four rows, two action dims, ratios chosen inside and on both sides of the clip range.
+    fn case() -> Case {
+        let dist = DiagGaussian::new(2);
+        let mean = vec![0.1, -0.4, 0.7, 0.2, -0.3, 0.0, 0.5, 0.9];
+        let log_std = vec![-0.3, 0.2];
+        let actions = vec![0.3, -0.1, 0.2, 0.6, -1.0, 0.4, 0.5, 0.1];
+        let mut lp = vec![0.0; 4];
+        dist.log_prob(&mean, &log_std, &actions, &mut lp);
+        let old_log_probs = lp.iter().zip(RATIOS).map(|(l, r)| l - r.ln()).collect();
+        Case {
+            mean,
+            log_std,
+            // Row 0: inside the value clip; row 1: clipped and the clipped loss is larger
+            // (zero gradient); row 2: clipped, unclipped loss larger; row 3: inside.
+            values: vec![1.0, 2.0, -1.0, 0.3],
+            old_values: vec![0.9, 1.5, -0.5, 0.35],
+            returns: vec![1.5, 2.1, 0.0, 0.0],
+            actions,
+            old_log_probs,
+            advantages: vec![1.0, 1.0, -0.5, -1.0],
+        }
+    }
+
+    fn loss_and_grads(
+        c: &Case,
+        mean: &[f64],
+        log_std: &[f64],
+        values: &[f64],
+    ) -> (PpoLoss, Vec<f64>, Vec<f64>, Vec<f64>) {
+        let dist = DiagGaussian::new(2);
+        let (mut gm, mut gl, mut gv, mut lp) =
+            (vec![0.0; 8], vec![0.0; 2], vec![0.0; 4], vec![0.0; 4]);
+        let targets = PpoTargets {
+            actions: &c.actions,
+            old_log_probs: &c.old_log_probs,
+            advantages: &c.advantages,
+            returns: &c.returns,
+            old_values: &c.old_values,
+        };
+        let grads = PpoGrads {
+            mean: &mut gm,
+            log_std: &mut gl,
+            values: &mut gv,
+            log_probs: &mut lp,
+        };
+        let loss = ppo_loss(&COEFS, &dist, (mean, log_std, values), &targets, grads);
+        (loss, gm, gl, gv)
+    }
+
+    #[test]
+    fn clipped_loss_matches_a_hand_computation() {
+        let c = case();
+        let (l, ..) = loss_and_grads(&c, &c.mean, &c.log_std, &c.values);
+        // min(r A, clip(r) A): 1.05; 1.2 (clipped); 0.8 * -0.5 = -0.4 (clipped); -1.4.
+        let policy = -(1.05 + 1.2 - 0.4 - 1.4) / 4.0;
+        assert!(
+            (l.policy - policy).abs() < 1e-12,
+            "{} vs {policy}",
+            l.policy
+        );
+        // max((V - R)^2, (V_clip - R)^2): 0.25; (1.7 - 2.1)^2 = 0.16 vs 0.01; 1 vs 0.09; 0.09.
+        let value = 0.5 * (0.25 + 0.16 + 1.0 + 0.09) / 4.0;
+        assert!((l.value - value).abs() < 1e-12, "{} vs {value}", l.value);
+        let entropy = 2.0 * (0.5 + 0.5 * (2.0 * std::f64::consts::PI).ln()) + (-0.3 + 0.2);
+        assert!((l.entropy - entropy).abs() < 1e-12);
+        assert!((l.total - (policy + 0.5 * value - 0.01 * entropy)).abs() < 1e-12);
+        assert_eq!(l.clip_fraction, 0.75);
+        let kl: f64 = RATIOS.iter().map(|r| r - 1.0 - r.ln()).sum::<f64>() / 4.0;
+        assert!((l.approx_kl - kl).abs() < 1e-12);
+    }
+
+    #[test]
+    fn clipped_loss_gradient_matches_finite_differences() {
+        let c = case();
+        let (_, gm, gl, gv) = loss_and_grads(&c, &c.mean, &c.log_std, &c.values);
+        let h = 1e-6;
+        let total = |m: &[f64], l: &[f64], v: &[f64]| loss_and_grads(&c, m, l, v).0.total;
+        let fd = |f: &dyn Fn(f64) -> f64| (f(h) - f(-h)) / (2.0 * h);
+        for k in 0..8 {
+            let num = fd(&|e| {
+                let mut m = c.mean.clone();
+                m[k] += e;
+                total(&m, &c.log_std, &c.values)
+            });
+            assert!(
+                (num - gm[k]).abs() < 1e-7,
+                "d/dmean[{k}]: {num} vs {}",
+                gm[k]
+            );
+        }
+        for i in 0..2 {
+            let num = fd(&|e| {
+                let mut l = c.log_std.clone();
+                l[i] += e;
+                total(&c.mean, &l, &c.values)
+            });
+            assert!(
+                (num - gl[i]).abs() < 1e-7,
+                "d/dlog_std[{i}]: {num} vs {}",
+                gl[i]
+            );
+        }
+        for k in 0..4 {
+            let num = fd(&|e| {
+                let mut v = c.values.clone();
+                v[k] += e;
+                total(&c.mean, &c.log_std, &v)
+            });
+            assert!((num - gv[k]).abs() < 1e-7, "d/dV[{k}]: {num} vs {}", gv[k]);
+        }
+        // The clipped rows carry no policy gradient: rows 1 and 2.
+        assert!(gm[2..6].iter().all(|&g| g == 0.0));
+        assert_eq!(
+            gv[1], 0.0,
+            "the clipped value loss is the larger: no gradient"
+        );
+    }
+
+    #[test]
+    fn presets_validate() {
+        PpoConfig::table1().validate("ppo").expect("table 1");
+        PpoConfig::pendulum()
+            .validate("ppo_pendulum")
+            .expect("pendulum");
+        let bad = PpoConfig {
+            n_minibatches: 7,
+            ..PpoConfig::table1()
+        };
+        let err = bad.validate("ppo").expect_err("4096 rows in 7 minibatches");
+        assert!(err.contains("ppo.n_minibatches = 7"), "{err}");
     }
 }

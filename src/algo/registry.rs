@@ -5,10 +5,10 @@
 use anyhow::{Result, bail};
 use clap::ValueEnum;
 
+use super::onpolicy::OnPolicyActor;
 use super::run::{Metrics, RunOptions};
 use super::sac::{self, SacConfig, SacLearner};
 use super::task::{AcrobotTask, EnvKind};
-use super::onpolicy::OnPolicyActor;
 use super::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
 use crate::config::Config;
 use crate::env::{Pendulum, PendulumConfig};

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use super::onpolicy::{
     self, ActorCritic, Check, NetSettings, OnPolicyAgent, RolloutBuffer, RolloutSettings,
 };
-use super::ppo::normalize_advantages;
+use super::ppo::{normalize_advantages, reset_permutation};
 use super::run::{Metrics, RunOptions};
 use super::task::EnvKind;
 use crate::config::Config;
@@ -264,7 +264,10 @@ pub fn fisher_vector_product<T: Real>(
 }
 
 fn dot<T: Real>(a: &[T], b: &[T]) -> f64 {
-    a.iter().zip(b).map(|(&x, &y)| x.to_f64() * y.to_f64()).sum()
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| x.to_f64() * y.to_f64())
+        .sum()
 }
 
 /// Solves `A x = b` for a symmetric positive-definite `A` given as `fvp(v, A v)`, by at most
@@ -406,10 +409,23 @@ impl Trpo {
     fn set_policy(&mut self, scale: f32) {
         let np = self.ac.pi.n_params();
         let s = &self.s;
-        for ((p, &t), &f) in self.ac.pi.params_mut().iter_mut().zip(&s.theta_old[..np]).zip(&s.full_step[..np]) {
+        for ((p, &t), &f) in self
+            .ac
+            .pi
+            .params_mut()
+            .iter_mut()
+            .zip(&s.theta_old[..np])
+            .zip(&s.full_step[..np])
+        {
             *p = t + scale * f;
         }
-        for ((p, &t), &f) in self.ac.log_std.iter_mut().zip(&s.theta_old[np..]).zip(&s.full_step[np..]) {
+        for ((p, &t), &f) in self
+            .ac
+            .log_std
+            .iter_mut()
+            .zip(&s.theta_old[np..])
+            .zip(&s.full_step[np..])
+        {
             *p = t + scale * f;
         }
     }
@@ -421,14 +437,22 @@ impl Trpo {
         let s = &mut self.s;
         let n = r.len();
         let mean = ac.pi.forward(&mut self.pi_ws, &r.obs);
-        ac.dist.log_prob(mean, &ac.log_std, &r.actions, &mut s.log_probs);
-        ac.dist.kl((&s.old_mean, &s.old_log_std), (mean, &ac.log_std), &mut s.kl);
+        ac.dist
+            .log_prob(mean, &ac.log_std, &r.actions, &mut s.log_probs);
+        ac.dist.kl(
+            (&s.old_mean, &s.old_log_std),
+            (mean, &ac.log_std),
+            &mut s.kl,
+        );
         let surr = (0..n)
             .map(|k| s.advantages[k] as f64 * ((s.log_probs[k] - s.old_log_probs[k]) as f64).exp())
             .sum::<f64>()
             / n as f64;
         let kl = s.kl.iter().map(|&k| k as f64).sum::<f64>() / n as f64;
-        (surr + self.cfg.ent_coef * ac.dist.entropy(&ac.log_std) as f64, kl)
+        (
+            surr + self.cfg.ent_coef * ac.dist.entropy(&ac.log_std) as f64,
+            kl,
+        )
     }
 
     /// The policy step: natural gradient and line search (steps 2-4 of the module docs).
@@ -446,7 +470,8 @@ impl Trpo {
             let mean = ac.pi.forward(&mut self.pi_ws, &r.obs);
             s.old_mean.copy_from_slice(mean);
             s.old_log_std.copy_from_slice(&ac.log_std);
-            ac.dist.log_prob(mean, &ac.log_std, &r.actions, &mut s.old_log_probs);
+            ac.dist
+                .log_prob(mean, &ac.log_std, &r.actions, &mut s.old_log_probs);
             // g = d/dtheta [mean(A pi/pi_old) + ent_coef H] at pi_old, where d ratio/d log pi = 1.
             let inv_n = 1.0 / n as f64;
             for k in 0..n {
@@ -462,7 +487,8 @@ impl Trpo {
             for g in ac.log_std_grad.iter_mut() {
                 *g += self.cfg.ent_coef as f32;
             }
-            ac.pi.backward(&mut self.pi_ws, &s.grad_mean, GradMode::Overwrite, None);
+            ac.pi
+                .backward(&mut self.pi_ws, &s.grad_mean, GradMode::Overwrite, None);
             s.g[..np].copy_from_slice(ac.pi.grads());
             s.g[np..].copy_from_slice(&ac.log_std_grad);
             s.theta_old[..np].copy_from_slice(ac.pi.params());
@@ -550,6 +576,7 @@ impl Trpo {
         let s = &mut self.s;
         let (mut sum, mut count) = (0.0, 0.0);
         for _ in 0..self.cfg.vf_iters {
+            reset_permutation(&mut s.indices);
             s.indices.shuffle(rng);
             for chunk in s.indices.chunks_exact(b) {
                 for (row, &k) in chunk.iter().enumerate() {
@@ -619,5 +646,210 @@ impl OnPolicyAgent for Trpo {
     fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError> {
         self.ac.load_from(store, "trpo")?;
         self.vf_opt.load_from(store, "trpo.value.adam")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{Activation, DiagGaussian};
+    use nalgebra::{DMatrix, DVector};
+    use rand_distr::{Distribution, StandardNormal};
+
+    fn normals(rng: &mut Rng, n: usize) -> Vec<f64> {
+        (0..n).map(|_| StandardNormal.sample(rng)).collect()
+    }
+
+    /// A tiny policy in f64: 3 inputs, 4 tanh units, 2 action dims, and 5 states.
+    fn tiny() -> (Mlp<f64>, Vec<f64>, Vec<f64>) {
+        let mut rng = rng::seeded(11);
+        let pi = Mlp::<f64>::new(&[3, 4, 2], Activation::Tanh, &mut rng);
+        let obs = normals(&mut rng, 5 * 3);
+        (pi, vec![0.1, -0.4], obs)
+    }
+
+    /// `d/dtheta mean_k KL(old_k || pi_theta(s_k))` with `old` fixed.
+    fn kl_gradient(
+        pi: &mut Mlp<f64>,
+        theta: &[f64],
+        old: (&[f64], &[f64]),
+        obs: &[f64],
+    ) -> Vec<f64> {
+        let np = pi.n_params();
+        pi.params_mut().copy_from_slice(&theta[..np]);
+        let log_std = &theta[np..];
+        let mut ws = pi.workspace(5);
+        let mean = pi.forward(&mut ws, obs).to_vec();
+        let dist = DiagGaussian::new(2);
+        let (mut gm, mut gl) = (vec![0.0; mean.len()], vec![0.0; 2]);
+        dist.kl_backward(old, (&mean, log_std), &[0.2; 5], &mut gm, &mut gl);
+        pi.backward(&mut ws, &gm, GradMode::Overwrite, None);
+        let mut g = pi.grads().to_vec();
+        g.extend(gl);
+        g
+    }
+
+    #[test]
+    fn the_fisher_vector_product_is_the_hessian_of_the_mean_kl() {
+        let (mut pi, log_std, obs) = tiny();
+        let np = pi.n_params();
+        let mut ws = pi.workspace(5);
+        let old_mean = pi.forward(&mut ws, &obs).to_vec();
+        let mut theta = pi.params().to_vec();
+        theta.extend(&log_std);
+        let v = normals(&mut rng::seeded(2), np + 2);
+        let (mut jv, mut fv) = (vec![0.0; 10], vec![0.0; np + 2]);
+        fisher_vector_product(&mut pi, &mut ws, &obs, &log_std, &v, 0.0, &mut jv, &mut fv);
+        let h = 1e-5;
+        let at = |s: f64| {
+            let t: Vec<f64> = theta.iter().zip(&v).map(|(t, v)| t + s * v).collect();
+            kl_gradient(&mut pi.clone(), &t, (&old_mean, &log_std), &obs)
+        };
+        let (plus, minus) = (at(h), at(-h));
+        for j in 0..np + 2 {
+            let hv = (plus[j] - minus[j]) / (2.0 * h);
+            assert!(
+                (hv - fv[j]).abs() < 1e-7 * (1.0 + hv.abs()),
+                "component {j}: {hv} vs {}",
+                fv[j]
+            );
+        }
+    }
+
+    #[test]
+    fn conjugate_gradient_solves_the_dense_fisher_system() {
+        let (mut pi, log_std, obs) = tiny();
+        let n = pi.n_params() + 2;
+        let damping = 1e-2;
+        let mut ws = pi.workspace(5);
+        let mut jv = vec![0.0; 10];
+        let mut fvp = |v: &[f64], out: &mut [f64]| {
+            fisher_vector_product(&mut pi, &mut ws, &obs, &log_std, v, damping, &mut jv, out);
+        };
+        // F column by column.
+        let mut f = DMatrix::<f64>::zeros(n, n);
+        let (mut e, mut col) = (vec![0.0; n], vec![0.0; n]);
+        for j in 0..n {
+            e.fill(0.0);
+            e[j] = 1.0;
+            fvp(&e, &mut col);
+            f.set_column(j, &DVector::from_column_slice(&col));
+        }
+        assert!((&f - f.transpose()).abs().max() < 1e-12, "F is symmetric");
+        let g = normals(&mut rng::seeded(4), n);
+        let want = f
+            .clone()
+            .cholesky()
+            .expect("F + damping is positive definite")
+            .solve(&DVector::from_column_slice(&g));
+        let (mut x, mut r, mut p, mut z) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let iters = conjugate_gradient(&mut fvp, &g, 4 * n, &mut x, (&mut r, &mut p, &mut z));
+        assert!(iters < 4 * n, "converged to the residual tolerance");
+        let err = (DVector::from_column_slice(&x) - &want).norm() / want.norm();
+        assert!(err < 1e-4, "relative error {err}");
+        // With fewer iterations (10, as Table I) CG still descends the quadratic model.
+        let q = |x: &[f64]| {
+            let xv = DVector::from_column_slice(x);
+            0.5 * xv.dot(&(&f * &xv)) - xv.dot(&DVector::from_column_slice(&g))
+        };
+        conjugate_gradient(&mut fvp, &g, 10, &mut x, (&mut r, &mut p, &mut z));
+        assert!(q(&x) < 0.0 && q(&x) >= q(want.as_slice()) - 1e-12);
+    }
+
+    /// A Trpo learner and a synthetic rollout of 128 rows from its own policy.
+    fn learner_and_rollout(cfg: &TrpoConfig) -> (Trpo, RolloutBuffer) {
+        let mut rng = rng::seeded(8);
+        let mut t = Trpo::new(3, 1, cfg, &mut rng);
+        let mut r = RolloutBuffer::new(cfg.n_steps, cfg.n_envs, 3, 1);
+        for k in 0..r.len() {
+            let obs: Vec<f32> = normals(&mut rng, 3).iter().map(|&x| x as f32).collect();
+            r.obs[k * 3..k * 3 + 3].copy_from_slice(&obs);
+        }
+        for k in 0..r.len() {
+            let (mut a, mut v, mut lp) = ([0.0f32], [0.0f32], [0.0f32]);
+            t.ac.act(&r.obs[k * 3..k * 3 + 3], &mut rng, &mut a, &mut v, &mut lp);
+            r.actions[k] = a[0];
+            r.values[k] = v[0];
+            r.log_probs[k] = lp[0];
+            // Advantage: better where the action is larger (a learnable direction).
+            r.advantages[k] = a[0] + 0.1 * normals(&mut rng, 1)[0] as f32;
+            r.returns[k] = r.values[k] + r.advantages[k];
+        }
+        (t, r)
+    }
+
+    fn tiny_cfg() -> TrpoConfig {
+        TrpoConfig {
+            n_envs: 1,
+            n_steps: 128,
+            hidden: vec![8],
+            ..TrpoConfig::table1()
+        }
+    }
+
+    fn mean_kl(before: &ActorCritic, after: &ActorCritic, obs: &[f32]) -> f64 {
+        let n = obs.len() / 3;
+        let (mut ws0, mut ws1) = (before.pi.workspace(n), after.pi.workspace(n));
+        let m0 = before.pi.forward(&mut ws0, obs);
+        let m1 = after.pi.forward(&mut ws1, obs);
+        let mut kl = vec![0.0f32; n];
+        before
+            .dist
+            .kl((m0, &before.log_std), (m1, &after.log_std), &mut kl);
+        kl.iter().map(|&k| k as f64).sum::<f64>() / n as f64
+    }
+
+    #[test]
+    fn the_line_search_respects_max_kl() {
+        for max_kl in [1.93e-4, 1e-2, 0.5] {
+            let cfg = TrpoConfig {
+                max_kl,
+                ..tiny_cfg()
+            };
+            let (mut t, r) = learner_and_rollout(&cfg);
+            let before = t.actor_critic_ref().clone();
+            let step = t.policy_step(&r);
+            let kl = mean_kl(&before, t.actor_critic_ref(), &r.obs);
+            assert!(step.step_fraction > 0.0, "max_kl {max_kl}: a step is found");
+            assert!(
+                kl <= 1.5 * max_kl * (1.0 + 1e-4),
+                "max_kl {max_kl}: KL {kl}"
+            );
+            assert!(
+                (kl - step.kl).abs() <= 1e-3 * kl + 1e-9,
+                "{kl} vs reported {}",
+                step.kl
+            );
+            assert!(step.surrogate_gain >= 0.0);
+            if max_kl < 0.01 && step.step_fraction == 1.0 {
+                // The full natural step reaches the bound of the quadratic model.
+                assert!(
+                    kl > 0.5 * max_kl,
+                    "KL {kl} of a full step for max_kl {max_kl}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_failed_line_search_keeps_the_old_policy() {
+        let cfg = TrpoConfig {
+            kl_accept_factor: 1e-12,
+            ..tiny_cfg()
+        };
+        let (mut t, r) = learner_and_rollout(&cfg);
+        let before = t.actor_critic_ref().clone();
+        let step = t.policy_step(&r);
+        assert_eq!(step.step_fraction, 0.0);
+        assert_eq!(t.actor_critic_ref().pi.params(), before.pi.params());
+        assert_eq!(t.actor_critic_ref().log_std, before.log_std);
+    }
+
+    #[test]
+    fn presets_validate() {
+        TrpoConfig::table1().validate("trpo").expect("table 1");
+        TrpoConfig::pendulum()
+            .validate("trpo_pendulum")
+            .expect("pendulum");
     }
 }
