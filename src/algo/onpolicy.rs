@@ -892,7 +892,164 @@ struct LoopState {
     metrics: Metrics,
     /// The statistics of the last update (logged with every episode until the next).
     last_stats: Vec<f64>,
+    /// Every episode return so far (for the progress message).
+    returns: Vec<f64>,
     wall_before: f64,
+}
+
+/// The environment side of the loop: the environments, the normaliser, the rollout being
+/// filled, and the scratch of one step (preallocated: collecting allocates nothing but the
+/// metrics rows of finished episodes).
+struct Sampler<E> {
+    venv: VecEnv<E>,
+    normalizer: Normalizer,
+    rollout: RolloutBuffer,
+    gamma: f64,
+    /// The normalised observation of each environment: the policy's next input.
+    obs_norm: Vec<f32>,
+    scaled: Vec<f32>,
+    step_rewards: Vec<f32>,
+    boot_envs: Vec<usize>,
+    boot_obs: Vec<f32>,
+    boot_norm: Vec<f32>,
+    boot_values: Vec<f32>,
+}
+
+impl<E: Env> Sampler<E> {
+    fn new(envs: Vec<E>, settings: &RolloutSettings) -> Self {
+        let (n, o, d) = (envs.len(), envs[0].obs_dim(), envs[0].act_dim());
+        Self {
+            venv: VecEnv::new(envs),
+            normalizer: Normalizer::new(settings.normalize, settings.gamma, o, n),
+            rollout: RolloutBuffer::new(settings.n_steps, n, o, d),
+            gamma: settings.gamma,
+            obs_norm: vec![0.0; n * o],
+            scaled: vec![0.0; d],
+            step_rewards: vec![0.0; n],
+            boot_envs: Vec::with_capacity(n),
+            boot_obs: vec![0.0; n * o],
+            boot_norm: vec![0.0; n * o],
+            boot_values: vec![0.0; n],
+        }
+    }
+
+    /// Fresh episodes everywhere (VecNormalize.reset: the first observations update the
+    /// statistics too).
+    fn reset(&mut self, rng: &mut Rng) {
+        self.venv.reset_all(rng);
+        self.normalizer.observe(&self.venv.obs, &mut self.obs_norm);
+    }
+
+    /// Fills the rollout (SB3's `collect_rollouts`) and computes its advantages; every
+    /// episode that ends becomes a metrics row.
+    fn collect(
+        &mut self,
+        agent: &mut dyn OnPolicyAgent,
+        st: &mut LoopState,
+        elapsed: f64,
+        gae_lambda: f64,
+    ) {
+        let (n, o, d) = (self.venv.len(), self.venv.obs_dim, self.rollout.act_dim);
+        for t in 0..self.rollout.n_steps {
+            let rows = t * n..(t + 1) * n;
+            let r = &mut self.rollout;
+            r.obs[rows.start * o..rows.end * o].copy_from_slice(&self.obs_norm);
+            let actions = &mut r.actions[rows.start * d..rows.end * d];
+            agent.actor_critic().act(
+                &self.obs_norm,
+                &mut st.rng,
+                actions,
+                &mut r.values[rows.clone()],
+                &mut r.log_probs[rows.clone()],
+            );
+            let LoopState {
+                rng,
+                env_steps,
+                episodes,
+                metrics,
+                last_stats,
+                returns,
+                ..
+            } = st;
+            self.venv.step(
+                actions,
+                &mut self.scaled,
+                rng,
+                env_steps,
+                &mut |e: Episode| {
+                    *episodes += 1;
+                    let mut row = vec![
+                        e.env_steps as f64,
+                        *episodes as f64,
+                        e.ret,
+                        e.length as f64,
+                        e.balanced,
+                    ];
+                    row.extend_from_slice(last_stats);
+                    row.push(elapsed);
+                    metrics.push(row);
+                    returns.push(e.ret);
+                },
+            );
+            self.normalizer.observe(&self.venv.obs, &mut self.obs_norm);
+            self.normalizer.scale_rewards(
+                &self.venv.reward,
+                &self.venv.done,
+                &mut self.step_rewards,
+            );
+            self.bootstrap_truncations(agent);
+            let r = &mut self.rollout;
+            r.rewards[rows.clone()].copy_from_slice(&self.step_rewards);
+            r.terminated[rows.clone()].copy_from_slice(&self.venv.terminated);
+            r.truncated[rows].copy_from_slice(&self.venv.truncated);
+        }
+        agent
+            .actor_critic()
+            .values(&self.obs_norm, &mut self.rollout.last_values);
+        self.rollout.finish(self.gamma, gae_lambda);
+    }
+
+    /// Time limits are not terminal (SPEC §1): `r += gamma V(final obs)` where an episode was
+    /// truncated (SB3's "handle timeout by bootstrapping with value function"), the final
+    /// observation normalised with the statistics that include this step.
+    fn bootstrap_truncations(&mut self, agent: &mut dyn OnPolicyAgent) {
+        let (n, o) = (self.venv.len(), self.venv.obs_dim);
+        let v = &self.venv;
+        self.boot_envs.clear();
+        self.boot_envs
+            .extend((0..n).filter(|&i| v.truncated[i] && !v.terminated[i]));
+        let m = self.boot_envs.len();
+        if m == 0 {
+            return;
+        }
+        for (row, &i) in self.boot_envs.iter().enumerate() {
+            self.boot_obs[row * o..(row + 1) * o].copy_from_slice(&v.final_obs[i * o..(i + 1) * o]);
+        }
+        self.normalizer
+            .normalize_obs(&self.boot_obs[..m * o], &mut self.boot_norm[..m * o]);
+        agent
+            .actor_critic()
+            .values(&self.boot_norm[..m * o], &mut self.boot_values[..m]);
+        for (row, &i) in self.boot_envs.iter().enumerate() {
+            self.step_rewards[i] += (self.gamma * self.boot_values[row] as f64) as f32;
+        }
+    }
+
+    fn save_to(&self, store: &mut TensorStore) -> Result<()> {
+        self.normalizer.save_to(store);
+        self.venv.save_to(store)?;
+        let shape = [self.venv.len(), self.venv.obs_dim];
+        store.insert("loop.obs_norm", &shape, &self.obs_norm);
+        Ok(())
+    }
+
+    fn load_from(&mut self, store: &TensorStore) -> Result<()> {
+        self.normalizer.load_from(store)?;
+        self.venv.load_from(store)?;
+        let shape = [self.venv.len(), self.venv.obs_dim];
+        store.read_into("loop.obs_norm", &shape, &mut self.obs_norm)?;
+        Ok(())
+    }
 }
 
 /// Trains `agent` on the environments `envs` (one per `settings.n_envs`) for at least
@@ -913,12 +1070,8 @@ pub fn train<E: Env>(
             settings.n_envs
         );
     }
-    let (o, d) = (envs[0].obs_dim(), envs[0].act_dim());
-    let n = settings.n_envs;
-    let mut venv = VecEnv::new(envs);
-    let mut normalizer = Normalizer::new(settings.normalize, settings.gamma, o, n);
-    let mut rollout = RolloutBuffer::new(settings.n_steps, n, o, d);
-    let mut obs_norm = vec![0.0f32; n * o];
+    let mut sampler = Sampler::new(envs, settings);
+    let stat_columns = agent.stat_columns();
     let mut columns = vec![
         "env_steps",
         "episode",
@@ -926,7 +1079,6 @@ pub fn train<E: Env>(
         "episode_length",
         "balanced",
     ];
-    let stat_columns = agent.stat_columns();
     columns.extend(&stat_columns);
     columns.push(WALL_TIME);
 
@@ -935,17 +1087,17 @@ pub fn train<E: Env>(
         let store = TensorStore::load(&path)
             .with_context(|| format!("resuming from {}", path.display()))?;
         agent.load_from(&store)?;
-        normalizer.load_from(&store)?;
-        venv.load_from(&store)?;
-        store.read_into("loop.obs_norm", &[n, o], &mut obs_norm)?;
+        sampler.load_from(&store)?;
         let counters: Vec<u64> = store.get("loop.counters", &[3])?;
         let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
+        let metrics = Metrics::load_from(&store)?;
         LoopState {
             rng: load_rng(&store, "loop.rng")?,
             env_steps: counters[0] as usize,
             episodes: counters[1] as usize,
             updates: counters[2] as usize,
-            metrics: Metrics::load_from(&store)?,
+            returns: metrics.column("episode_return").unwrap_or_default(),
+            metrics,
             last_stats: store.get("loop.last_stats", &[stat_columns.len()])?,
             wall_before: wall[0],
         }
@@ -957,96 +1109,20 @@ pub fn train<E: Env>(
             updates: 0,
             metrics: Metrics::new(&columns),
             last_stats: vec![f64::NAN; stat_columns.len()],
+            returns: Vec::new(),
             wall_before: 0.0,
         };
-        venv.reset_all(&mut st.rng);
-        // VecNormalize.reset: the first observations update the statistics too.
-        normalizer.observe(&venv.obs, &mut obs_norm);
+        sampler.reset(&mut st.rng);
         st
     };
 
     let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
-    let mut returns: Vec<f64> = st.metrics.column("episode_return").unwrap_or_default();
-    let mut scaled = vec![0.0f32; d];
-    let mut step_rewards = vec![0.0f32; n];
-    let (mut boot_obs, mut boot_norm, mut boot_values) =
-        (vec![0.0f32; n * o], vec![0.0f32; n * o], vec![0.0f32; n]);
-    let mut boot_envs: Vec<usize> = Vec::with_capacity(n);
     let mut next_checkpoint = (st.env_steps / opts.checkpoint_every + 1) * opts.checkpoint_every;
-
     while st.env_steps < opts.total_steps {
-        // Collect one rollout (SB3's `collect_rollouts`).
-        for t in 0..settings.n_steps {
-            let rows = t * n..(t + 1) * n;
-            rollout.obs[rows.start * o..rows.end * o].copy_from_slice(&obs_norm);
-            agent.actor_critic().act(
-                &obs_norm,
-                &mut st.rng,
-                &mut rollout.actions[rows.start * d..rows.end * d],
-                &mut rollout.values[rows.clone()],
-                &mut rollout.log_probs[rows.clone()],
-            );
-            let LoopState {
-                rng,
-                env_steps,
-                episodes,
-                metrics,
-                last_stats,
-                ..
-            } = &mut st;
-            let elapsed = progress.elapsed();
-            venv.step(
-                &rollout.actions[rows.start * d..rows.end * d],
-                &mut scaled,
-                rng,
-                env_steps,
-                &mut |e: Episode| {
-                    *episodes += 1;
-                    let mut row = vec![
-                        e.env_steps as f64,
-                        *episodes as f64,
-                        e.ret,
-                        e.length as f64,
-                        e.balanced,
-                    ];
-                    row.extend_from_slice(last_stats);
-                    row.push(elapsed);
-                    metrics.push(row);
-                    returns.push(e.ret);
-                },
-            );
-            normalizer.observe(&venv.obs, &mut obs_norm);
-            normalizer.scale_rewards(&venv.reward, &venv.done, &mut step_rewards);
-            // Time limits are not terminal (SPEC §1): r += gamma V(final obs), SB3's
-            // "handle timeout by bootstrapping with value function".
-            boot_envs.clear();
-            boot_envs.extend((0..n).filter(|&i| venv.truncated[i] && !venv.terminated[i]));
-            if !boot_envs.is_empty() {
-                let m = boot_envs.len();
-                for (row, &i) in boot_envs.iter().enumerate() {
-                    boot_obs[row * o..(row + 1) * o]
-                        .copy_from_slice(&venv.final_obs[i * o..(i + 1) * o]);
-                }
-                normalizer.normalize_obs(&boot_obs[..m * o], &mut boot_norm[..m * o]);
-                agent
-                    .actor_critic()
-                    .values(&boot_norm[..m * o], &mut boot_values[..m]);
-                for (row, &i) in boot_envs.iter().enumerate() {
-                    step_rewards[i] += (settings.gamma * boot_values[row] as f64) as f32;
-                }
-            }
-            rollout.rewards[rows.clone()].copy_from_slice(&step_rewards);
-            rollout.terminated[rows.clone()].copy_from_slice(&venv.terminated);
-            rollout.truncated[rows].copy_from_slice(&venv.truncated);
-        }
-        let mut last_values = std::mem::take(&mut rollout.last_values);
-        agent.actor_critic().values(&obs_norm, &mut last_values);
-        rollout.last_values = last_values;
-        rollout.finish(settings.gamma, settings.gae_lambda);
+        sampler.collect(agent, &mut st, progress.elapsed(), settings.gae_lambda);
 
-        // Learn from it.
         let progress_remaining = 1.0 - st.env_steps as f64 / opts.total_steps as f64;
-        let stats = agent.update(&rollout, &mut st.rng, progress_remaining);
+        let stats = agent.update(&sampler.rollout, &mut st.rng, progress_remaining);
         for (name, &v) in stat_columns.iter().zip(&stats) {
             if !v.is_nan() {
                 check_finite(name, v, st.env_steps)?;
@@ -1060,51 +1136,31 @@ pub fn train<E: Env>(
                 "update {} | episodes {} | return (last 10) {:.2}",
                 st.updates,
                 st.episodes,
-                recent_mean(&returns, 10)
+                recent_mean(&st.returns, 10)
             ),
         );
         if st.env_steps >= next_checkpoint && st.env_steps < opts.total_steps {
-            save_checkpoint(
-                opts,
-                agent,
-                &normalizer,
-                &venv,
-                &obs_norm,
-                &st,
-                progress.elapsed(),
-            )?;
+            save_checkpoint(opts, agent, &sampler, &st, progress.elapsed())?;
             while next_checkpoint <= st.env_steps {
                 next_checkpoint += opts.checkpoint_every;
             }
         }
     }
     progress.finish();
-    save_checkpoint(
-        opts,
-        agent,
-        &normalizer,
-        &venv,
-        &obs_norm,
-        &st,
-        progress.elapsed(),
-    )?;
+    save_checkpoint(opts, agent, &sampler, &st, progress.elapsed())?;
     Ok(st.metrics)
 }
 
 fn save_checkpoint<E: Env>(
     opts: &RunOptions,
     agent: &dyn OnPolicyAgent,
-    normalizer: &Normalizer,
-    venv: &VecEnv<E>,
-    obs_norm: &[f32],
+    sampler: &Sampler<E>,
     st: &LoopState,
     wall: f64,
 ) -> Result<()> {
     let mut store = TensorStore::new();
     agent.save_to(&mut store);
-    normalizer.save_to(&mut store);
-    venv.save_to(&mut store)?;
-    store.insert("loop.obs_norm", &[venv.len(), venv.obs_dim], obs_norm);
+    sampler.save_to(&mut store)?;
     store.insert(
         "loop.counters",
         &[3],

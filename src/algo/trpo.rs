@@ -258,7 +258,7 @@ pub fn fisher_vector_product<T: Real>(
         *o = g + damping * vi;
     }
     let two = T::from_f64(2.0);
-    for ((o, &vi), _) in out[np..].iter_mut().zip(v_log_std).zip(0..d) {
+    for (o, &vi) in out[np..np + d].iter_mut().zip(v_log_std) {
         *o = two * vi + damping * vi;
     }
 }
