@@ -11,9 +11,12 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+use crate::algo::a2c::A2cConfig;
+use crate::algo::ppo::PpoConfig;
 use crate::algo::sac::SacConfig;
 use crate::algo::ssac::SsacConfig;
 use crate::algo::td3::Td3Config;
+use crate::algo::trpo::TrpoConfig;
 use crate::control::{EnergyConfig, LqrConfig};
 use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
@@ -51,6 +54,20 @@ pub struct Config {
     pub td3: Td3Config,
     /// `--algo td3 --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TD3 (SPEC §5).
     pub td3_pendulum: Td3Config,
+    /// `--algo ppo`: Table I's PPO, Stable-Baselines 2 PPO2 with the authors' zoo entry (SPEC §5).
+    pub ppo: PpoConfig,
+    /// `--algo ppo --env pendulum`: rl-baselines3-zoo's Pendulum-v1 PPO, without gSDE.
+    pub ppo_pendulum: PpoConfig,
+    /// `--algo a2c`: Table I's A2C, Stable-Baselines 2 A2C with the authors' zoo entry (SPEC §5).
+    pub a2c: A2cConfig,
+    /// `--algo a2c --env pendulum`: rl-baselines3-zoo's Pendulum-v1 A2C, without gSDE.
+    pub a2c_pendulum: A2cConfig,
+    /// `--algo trpo`: Table I's TRPO, Stable-Baselines 2 trpo_mpi with the authors' zoo entry
+    /// (SPEC §5).
+    pub trpo: TrpoConfig,
+    /// `--algo trpo --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TRPO (sb3-contrib),
+    /// without gSDE.
+    pub trpo_pendulum: TrpoConfig,
 }
 
 impl Default for Config {
@@ -67,6 +84,12 @@ impl Default for Config {
             sac_pendulum: SacConfig::pendulum(),
             td3: Td3Config::table1(),
             td3_pendulum: Td3Config::pendulum(),
+            ppo: PpoConfig::table1(),
+            ppo_pendulum: PpoConfig::pendulum(),
+            a2c: A2cConfig::table1(),
+            a2c_pendulum: A2cConfig::pendulum(),
+            trpo: TrpoConfig::table1(),
+            trpo_pendulum: TrpoConfig::pendulum(),
         }
     }
 }
@@ -139,6 +162,12 @@ impl Config {
         self.sac_pendulum.validate("sac_pendulum")?;
         self.td3.validate("td3")?;
         self.td3_pendulum.validate("td3_pendulum")?;
+        self.ppo.validate("ppo")?;
+        self.ppo_pendulum.validate("ppo_pendulum")?;
+        self.a2c.validate("a2c")?;
+        self.a2c_pendulum.validate("a2c_pendulum")?;
+        self.trpo.validate("trpo")?;
+        self.trpo_pendulum.validate("trpo_pendulum")?;
         Ok(())
     }
 

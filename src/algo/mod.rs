@@ -5,16 +5,22 @@
 //!   updates); [`td3`]: TD3's learner; [`offpolicy`]: the off-policy training loop SAC and
 //!   TD3 run in;
 //! - [`task`]: the environments the CLI trains on.
+//! - [`onpolicy`]: the on-policy machinery (vectorised environments, VecNormalize, the
+//!   Gaussian actor-critic, rollouts, GAE, the loop) that [`ppo`], [`a2c`] and [`trpo`] share.
 
+pub mod a2c;
 pub mod buffer;
 pub mod gate;
 pub mod offpolicy;
+pub mod onpolicy;
+pub mod ppo;
 pub mod registry;
 pub mod run;
 pub mod sac;
 pub mod ssac;
 pub mod task;
 pub mod td3;
+pub mod trpo;
 
 pub use registry::Algo;
 

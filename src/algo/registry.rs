@@ -5,11 +5,12 @@
 use anyhow::{Result, bail};
 use clap::ValueEnum;
 
+use super::onpolicy::OnPolicyActor;
 use super::run::{Metrics, RunOptions};
 use super::sac::{self, SacConfig, SacLearner};
 use super::task::{AcrobotTask, EnvKind};
 use super::td3::{Td3Config, Td3Learner};
-use super::{Actor, ActorPolicy, offpolicy, ssac};
+use super::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
 use crate::config::Config;
 use crate::env::{Pendulum, PendulumConfig};
 use crate::eval::Policy;
@@ -27,6 +28,12 @@ pub enum Algo {
     SacPaper,
     /// Table I's TD3 (Stable-Baselines 2 TD3 with the authors' zoo settings), `[td3]`.
     Td3,
+    /// Table I's PPO (SB2 PPO2 with the authors' zoo settings), `[ppo]`.
+    Ppo,
+    /// Table I's A2C (SB2 A2C with the authors' zoo settings), `[a2c]`.
+    A2c,
+    /// Table I's TRPO (SB2 trpo_mpi with the authors' zoo settings), `[trpo]`.
+    Trpo,
 }
 
 impl Algo {
@@ -36,6 +43,9 @@ impl Algo {
             Algo::Sac => "sac",
             Algo::SacPaper => "sac-paper",
             Algo::Td3 => "td3",
+            Algo::Ppo => "ppo",
+            Algo::A2c => "a2c",
+            Algo::Trpo => "trpo",
         }
     }
 
@@ -55,6 +65,9 @@ impl Algo {
             }
             Algo::Sac | Algo::SacPaper => sac_preset(config, self, env)?.total_steps,
             Algo::Td3 => td3_preset(config, env).total_steps,
+            Algo::Ppo => ppo::preset(config, env).total_steps,
+            Algo::A2c => a2c::preset(config, env).total_steps,
+            Algo::Trpo => trpo::preset(config, env).total_steps,
         })
     }
 }
@@ -81,6 +94,7 @@ pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfi
         }
         (Algo::Ssac, _) => &config.ssac.sac,
         (Algo::Td3, _) => bail!("--algo td3 has a TD3 preset, not a SAC one"),
+        (Algo::Ppo | Algo::A2c | Algo::Trpo, _) => bail!("--algo {} is not SAC", algo.name()),
     })
 }
 
@@ -157,6 +171,9 @@ pub fn train(
                 }
             }
         }
+        Algo::Ppo => ppo::train(env, config, opts, resume),
+        Algo::A2c => a2c::train(env, config, opts, resume),
+        Algo::Trpo => trpo::train(env, config, opts, resume),
     }
 }
 
@@ -182,6 +199,9 @@ pub fn actor_from_checkpoint(
             Ok(Box::new(learner.deterministic_actor()))
         }
         Algo::Ssac => bail!("ssac's policy is switched: use acrobot_policy_from_checkpoint"),
+        Algo::Ppo | Algo::A2c | Algo::Trpo => {
+            Ok(Box::new(OnPolicyActor::from_store(store, algo.name())?))
+        }
     }
 }
 
@@ -216,7 +236,7 @@ pub fn export_model(
             policy.gate.mlp.save_to(policy_store, "gate");
             policy_store.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
         }
-        Algo::Sac | Algo::SacPaper | Algo::Td3 => {
+        Algo::Sac | Algo::SacPaper | Algo::Td3 | Algo::Ppo | Algo::A2c | Algo::Trpo => {
             let actor = actor_from_checkpoint(algo, env, config, store)?;
             actor.save_model(policy_store, "policy");
         }
