@@ -1,17 +1,11 @@
 //! End-to-end tests of the `ssac` command line: run the real binary, assert on what it prints
 //! and the files it writes.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
+
+use common::{fails_with, read_json, ssac};
 
 use serde_json::Value;
-
-fn ssac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ssac"))
-        .args(args)
-        .output()
-        .expect("the ssac binary runs")
-}
 
 fn ok_json(args: &[&str]) -> Value {
     let out = ssac(args);
@@ -21,17 +15,6 @@ fn ok_json(args: &[&str]) -> Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).expect("stdout is JSON")
-}
-
-fn fails_with(args: &[&str], needle: &str) {
-    let out = ssac(args);
-    assert!(!out.status.success(), "ssac {args:?} should fail");
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        err.contains(needle),
-        "ssac {args:?}: `{needle}` not in: {err}"
-    );
-    assert!(!err.contains("panicked"), "ssac {args:?} panicked: {err}");
 }
 
 fn reference() -> Value {
@@ -197,10 +180,6 @@ fn simulate_rejects_bad_input_without_panicking() {
         ],
         "mass",
     );
-}
-
-fn read_json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("file exists")).expect("json")
 }
 
 #[test]

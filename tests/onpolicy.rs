@@ -2,31 +2,11 @@
 //! holds the metrics, the checkpoint, the deployable model and eval.json, and `--resume`
 //! continues a finished-early run.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-use serde_json::Value;
-
-fn ssac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ssac"))
-        .args(args)
-        .output()
-        .expect("the ssac binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = ssac(args);
-    assert!(
-        out.status.success(),
-        "ssac {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn read_json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).expect("file")).expect("json")
-}
+use common::{ok, read_json};
 
 /// Overrides that shrink each preset's rollout to a few hundred steps.
 fn tiny(algo: &str, section: &str) -> Vec<String> {

@@ -1,10 +1,11 @@
 //! TD3 end to end: determinism, exact resume, and the CLI on tiny budgets.
 
+mod common;
+
 use std::panic::AssertUnwindSafe;
 use std::path::Path;
-use std::process::Command;
 
-use serde_json::Value;
+use common::{read_json, ssac};
 use ssac::algo::offpolicy;
 use ssac::algo::run::{Metrics, RunOptions, WALL_TIME};
 use ssac::algo::td3::{Td3Config, Td3Learner};
@@ -140,18 +141,6 @@ fn resume_ends_where_an_uninterrupted_run_does() {
     assert!(killed.is_err(), "the run died");
     let resumed = run(d2.path(), true, 600, usize::MAX);
     assert_same(&straight, &resumed);
-}
-
-fn ssac(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_ssac"))
-        .args(args)
-        .output()
-        .expect("runs the ssac binary")
-}
-
-fn read_json(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).expect("valid JSON")
 }
 
 #[test]

@@ -1,60 +1,15 @@
 //! Training end to end on tiny budgets: the run directory's contract, determinism, and exact
 //! resume after SIGKILL, for SAC and SSAC.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
+
+use common::{eval_json, metrics_without_wall_time, ok, path, ssac};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-
-fn ssac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ssac"))
-        .args(args)
-        .output()
-        .expect("the ssac binary runs")
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = ssac(args);
-    assert!(
-        out.status.success(),
-        "ssac {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn path(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
-}
-
-/// metrics.csv without the wall-time column (the one column that differs between runs).
-fn metrics_without_wall_time(dir: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(dir.join("metrics.csv")).expect("metrics.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let wall = header
-        .iter()
-        .position(|c| *c == "wall_time_s")
-        .expect("wall_time_s column");
-    text.lines()
-        .map(|l| {
-            l.split(',')
-                .enumerate()
-                .filter(|(i, _)| *i != wall)
-                .map(|(_, c)| c)
-                .collect::<Vec<_>>()
-                .join(",")
-        })
-        .collect()
-}
-
-fn eval_json(dir: &Path) -> Value {
-    let text = std::fs::read_to_string(dir.join("eval.json")).expect("eval.json");
-    let mut v: Value = serde_json::from_str(&text).expect("json");
-    v.as_object_mut().expect("object").remove("wall_time_s");
-    v
-}
 
 const SAC_SMALL: &[&str] = &[
     "--algo",

@@ -1,0 +1,76 @@
+//! Helpers shared by the end-to-end tests: run the real `ssac` binary and read what it wrote.
+#![allow(dead_code)] // each test file uses its own subset
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+/// Runs `ssac` with `args`.
+pub fn ssac(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ssac"))
+        .args(args)
+        .output()
+        .expect("the ssac binary runs")
+}
+
+/// Runs `ssac`, asserts success, returns stdout.
+pub fn ok(args: &[&str]) -> String {
+    let out = ssac(args);
+    assert!(
+        out.status.success(),
+        "ssac {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Runs `ssac`, asserts it fails with `needle` in stderr and without a panic.
+pub fn fails_with(args: &[&str], needle: &str) {
+    let out = ssac(args);
+    assert!(!out.status.success(), "ssac {args:?} should fail");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(needle),
+        "ssac {args:?}: `{needle}` not in: {err}"
+    );
+    assert!(!err.contains("panicked"), "ssac {args:?} panicked: {err}");
+}
+
+pub fn read_json(path: &Path) -> Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+pub fn path(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// metrics.csv without the wall-time column (the one column that differs between runs).
+pub fn metrics_without_wall_time(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).expect("metrics.csv");
+    let header: Vec<&str> = text.lines().next().expect("header").split(',').collect();
+    let wall = header
+        .iter()
+        .position(|c| *c == "wall_time_s")
+        .expect("wall_time_s column");
+    text.lines()
+        .map(|l| {
+            l.split(',')
+                .enumerate()
+                .filter(|(i, _)| *i != wall)
+                .map(|(_, c)| c)
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+/// eval.json without `wall_time_s`.
+pub fn eval_json(dir: &Path) -> Value {
+    let mut v = read_json(&dir.join("eval.json"));
+    if let Some(o) = v.as_object_mut() {
+        o.remove("wall_time_s");
+    }
+    v
+}
