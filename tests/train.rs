@@ -290,3 +290,29 @@ fn bad_training_input_is_a_clear_error() {
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
     }
 }
+
+#[test]
+fn a_diverging_run_stops_with_a_clear_message_and_keeps_its_checkpoint() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("nan");
+    let out = ssac(&[
+        "train",
+        "--algo",
+        "sac",
+        "--steps",
+        "3000",
+        "--checkpoint-every",
+        "100",
+        "--set",
+        "sac.learning_starts=200",
+        "--set",
+        "sac.lr=1e12",
+        "--out",
+        path(&dir),
+    ]);
+    assert!(!out.status.success(), "a lr of 1e12 must diverge");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("became") && err.contains("checkpoint"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(dir.join("checkpoint.safetensors").exists());
+}
