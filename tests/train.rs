@@ -312,7 +312,10 @@ fn a_diverging_run_stops_with_a_clear_message_and_keeps_its_checkpoint() {
     ]);
     assert!(!out.status.success(), "a lr of 1e12 must diverge");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("became") && err.contains("checkpoint"), "{err}");
+    assert!(
+        err.contains("became") && err.contains("checkpoint"),
+        "{err}"
+    );
     assert!(!err.contains("panicked"), "{err}");
     assert!(dir.join("checkpoint.safetensors").exists());
 }

@@ -271,8 +271,8 @@ fn run_job(
             &job.algo,
             "--seed",
             &job.seed.to_string(),
-            "--out",
         ])
+        .args(["--env", args.env.name(), "--out"])
         .arg(&job.dir);
         if let Some(s) = steps {
             cmd.args(["--steps", &s.to_string()]);
