@@ -558,6 +558,20 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
 
 fn table_markdown(rows: &[TableRow]) -> String {
     let mut s = String::new();
+    if rows.iter().all(|r| !r.map_balanced_fraction.is_finite()) {
+        // A task without balance maps (Pendulum-v1): return and time only.
+        s.push_str(
+            "| algorithm | seeds | final return (10 deterministic episodes) | wall time |\n",
+        );
+        s.push_str("|---|---|---|---|\n");
+        for r in rows {
+            s.push_str(&format!(
+                "| {} | {} | {:.2} ± {:.2} | {:.0} s |\n",
+                r.algo, r.seeds, r.mean_return, r.std_return, r.wall_time_s
+            ));
+        }
+        return s;
+    }
     let criterion = rows.first().map_or("", |r| r.criterion.as_str());
     s.push_str(&format!(
         "| algorithm | seeds | final return (100 fixed states, 50 steps) | balance map ({criterion}) | balance map (L1 < 0.2) | last training episode | paper (51 steps) | wall time |\n"
