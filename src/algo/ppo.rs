@@ -110,7 +110,9 @@ impl PpoConfig {
     /// is the plain state-independent Gaussian.
     pub fn pendulum() -> Self {
         Self {
-            total_steps: 100_000,
+            // The zoo trains 1e5 steps (with gSDE); without gSDE the validation budget is
+            // 3e5 (SPEC §5, issue: >= -250 after 300k steps).
+            total_steps: 300_000,
             n_envs: 4,
             n_steps: 1024,
             n_minibatches: 64,

@@ -127,7 +127,9 @@ impl TrpoConfig {
     /// log_std_init 0 (sigma = 1 N m, ln(1/2) scaled to [-1, 1]). gSDE is not implemented.
     pub fn pendulum() -> Self {
         Self {
-            total_steps: 100_000,
+            // The zoo trains 1e5 steps (with gSDE); without gSDE the validation budget is
+            // 3e5 (SPEC §5, issue: >= -250 after 300k steps).
+            total_steps: 300_000,
             n_envs: 2,
             n_steps: 1024,
             gamma: 0.9,
