@@ -2,7 +2,7 @@
 //!
 //! Switched Soft Actor-Critic (Gillen, Molnar, Byl) for the acrobot swing-up and balance task.
 //!
-//! - [`env`]: the acrobot of SPEC §1 (scalar and SIMD-batched) and Pendulum-v1, behind [`env::Env`].
+//! - [`env`](mod@env): the acrobot of SPEC §1 (scalar and SIMD-batched) and Pendulum-v1, behind [`env::Env`].
 //! - [`control`]: the LQR balance controller (linearisation, Riccati solver) and the
 //!   energy-pumping swing-up; [`control::Command`] is what a controller hands the environment.
 //! - [`eval`]: the success criterion T(s), rollouts of any [`eval::Policy`], the balance map,

@@ -476,7 +476,7 @@ pub struct GateMap {
     pub y_name: String,
     pub x: Vec<f64>,
     pub y: Vec<f64>,
-    /// `g[i][j]` = G at (x[i], y[j]).
+    /// `g[i][j]` = G at `(x[i], y[j])`.
     pub g: Vec<Vec<f64>>,
 }
 

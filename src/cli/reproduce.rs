@@ -64,7 +64,7 @@ pub struct ReproduceArgs {
     /// Only build the table and figures from the run directories under these outputs.
     #[arg(long, num_args = 1.., value_name = "DIR")]
     pub collect: Option<Vec<PathBuf>>,
-    /// Output directory (runs/<algo>/seed<k>, table.md, table.json, figures).
+    /// Output directory (`runs/<algo>/seed<k>`, table.md, table.json, figures).
     #[arg(long)]
     pub out: PathBuf,
     /// Report each run's progress as JSON lines (the runs' own, prefixed with the run).

@@ -44,7 +44,7 @@ pub struct EnergyConfig {
     pub kp: f64,
     /// Derivative gain of the elbow's outer loop [1/s].
     pub kd: f64,
-    /// Amplitude of Spong's elbow reference `q2d = -alpha atan(th1dot)` [rad]. The sign is the
+    /// Amplitude of Spong's elbow reference `q2d = -alpha atan(th1dot)` (rad). The sign is the
     /// one that pumps in this model's conventions (the search tried both): the elbow bends
     /// against the shoulder's swing, and the reaction `th1dd = -(m12 v + ...) / m11` pushes
     /// link 1 along its motion.
@@ -53,15 +53,15 @@ pub struct EnergyConfig {
     /// (as `alpha` does) while the total energy E is short of the upright's E_top, brakes
     /// when above it, and vanishes at E_top (Xin & Kaneda).
     pub ke: f64,
-    /// How far into the held agent step the law is evaluated [s]: 0 evaluates it at the
+    /// How far into the held agent step the law is evaluated (s): 0 evaluates it at the
     /// observation; larger values at the model's prediction of the state that far into the
     /// step, compensating for the torque being held for 0.2 s (SPEC §1 "Timing").
     pub lookahead: f64,
-    /// The torque held to start the swing from rest at the bottom [N m]: the hanging
+    /// The torque held to start the swing from rest at the bottom (N m): the hanging
     /// equilibrium is an equilibrium of the pumping law too (there is no motion to amplify).
     pub kick: f64,
     /// The kick is held while the total energy is within this of the hanging equilibrium's
-    /// [J] (0.05 J is a swing of the straight acrobot of about 0.07 rad).
+    /// (J) (0.05 J is a swing of the straight acrobot of about 0.07 rad).
     pub kick_energy: f64,
     /// The LQR may take over only below this cost-to-go `(s - g)' P (s - g)` (P from SPEC §2,
     /// angles wrapped about the goal); with `capture_horizon = 0` this ellipsoid is the whole
@@ -70,7 +70,7 @@ pub struct EnergyConfig {
     /// The LQR hands back to the swing-up when its cost-to-go exceeds this (>= `handover`;
     /// the gap is the hysteresis).
     pub release: f64,
-    /// With a horizon > 0 [s], a state below `handover` is handed over only if the model
+    /// With a horizon > 0 (s), a state below `handover` is handed over only if the model
     /// predicts that the LQR, in charge from now on (every substep, clipped, SPEC §1), brings
     /// the cost-to-go below `capture_cost` within this horizon without exceeding `release`.
     /// 0: the ellipsoid test `cost-to-go < handover` alone.

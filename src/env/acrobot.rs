@@ -39,27 +39,27 @@ pub enum Integrator {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AcrobotConfig {
-    /// Mass of link 1 [kg].
+    /// Mass of link 1 (kg).
     pub m1: f64,
-    /// Mass of link 2 [kg].
+    /// Mass of link 2 (kg).
     pub m2: f64,
-    /// Length of link 1 [m].
+    /// Length of link 1 (m).
     pub l1: f64,
-    /// Length of link 2 [m].
+    /// Length of link 2 (m).
     pub l2: f64,
-    /// Distance from the shoulder to link 1's centre of mass [m].
+    /// Distance from the shoulder to link 1's centre of mass (m).
     pub lc1: f64,
-    /// Distance from the elbow to link 2's centre of mass [m].
+    /// Distance from the elbow to link 2's centre of mass (m).
     pub lc2: f64,
-    /// Moment of inertia of link 1 [kg m^2].
+    /// Moment of inertia of link 1 (kg m^2).
     pub i1: f64,
-    /// Moment of inertia of link 2 [kg m^2].
+    /// Moment of inertia of link 2 (kg m^2).
     pub i2: f64,
-    /// Gravity [m/s^2].
+    /// Gravity (m/s^2).
     pub g: f64,
-    /// Elbow torque limit [N m]; every applied torque is clipped to ±max_torque.
+    /// Elbow torque limit (N m); every applied torque is clipped to ±max_torque.
     pub max_torque: f64,
-    /// Integration substep [s].
+    /// Integration substep (s).
     pub dt: f64,
     /// Substeps per agent step (20 x 0.01 s = 0.2 s).
     pub substeps: usize,
@@ -146,7 +146,7 @@ impl AcrobotConfig {
         Ok(())
     }
 
-    /// Length of one agent step [s].
+    /// Length of one agent step (s).
     pub fn agent_dt(&self) -> f64 {
         self.dt * self.substeps as f64
     }
@@ -391,7 +391,7 @@ impl Acrobot {
     }
 }
 
-/// Many acrobots stepped together, [`LANES`] to a SIMD register (structure-of-arrays layout).
+/// Many acrobots stepped together, eight to a SIMD register (structure-of-arrays layout).
 ///
 /// Every environment may get a different [`Command`]: lanes that hold a torque and lanes under
 /// feedback share a register. Results agree with [`Acrobot`] to rounding (the vectorised

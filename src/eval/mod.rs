@@ -130,7 +130,7 @@ pub fn linspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
 }
 
 /// The balance map (SPEC §6): T(s) from every cell of a grid of initial angles, zero
-/// velocities. JSON keys are a contract: `th1`, `th2`, `balanced` ([th1][th2]), `fraction`,
+/// velocities. JSON keys are a contract: `th1`, `th2`, `balanced` (`[th1][th2]`), `fraction`,
 /// `criterion`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BalanceMap {
