@@ -19,6 +19,7 @@ use rand::Rng as _;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::config::Check;
 use crate::control::{Command, LinearFeedback};
 use crate::env::{AcrobotBatch, AcrobotConfig, StepResult, write_obs};
 use crate::eval::{Criterion, linspace};
@@ -105,40 +106,18 @@ impl Default for GateConfig {
 
 impl GateConfig {
     pub fn validate(&self, section: &str) -> Result<(), String> {
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(format!(
-                "{section}.hidden = {:?}, expected non-empty widths > 0",
-                self.hidden
-            ));
+        let c = Check(section);
+        c.widths("hidden", &self.hidden)?;
+        c.positive("positive_weight", self.positive_weight)?;
+        c.positive("pretrain_lr", self.pretrain_lr)?;
+        c.positive("lr", self.lr)?;
+        c.at_least_one("batch_size", self.batch_size)?;
+        c.at_least_one("update_every", self.update_every)?;
+        for (i, &w) in self.near_top.iter().enumerate() {
+            c.non_negative(&format!("near_top[{i}]"), w)?;
         }
-        for (key, v) in [
-            ("positive_weight", self.positive_weight),
-            ("pretrain_lr", self.pretrain_lr),
-            ("lr", self.lr),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!(
-                    "{section}.{key} = {v}, expected a finite value > 0"
-                ));
-            }
-        }
-        for (key, v) in [
-            ("batch_size", self.batch_size),
-            ("update_every", self.update_every),
-        ] {
-            if v == 0 {
-                return Err(format!("{section}.{key} = 0, expected at least 1"));
-            }
-        }
-        if self
-            .near_top
-            .iter()
-            .chain(&self.everywhere_velocity)
-            .any(|x| !(x.is_finite() && *x >= 0.0))
-        {
-            return Err(format!(
-                "{section}.near_top / everywhere_velocity: expected finite half-widths >= 0"
-            ));
+        for (i, &w) in self.everywhere_velocity.iter().enumerate() {
+            c.non_negative(&format!("everywhere_velocity[{i}]"), w)?;
         }
         Ok(())
     }

@@ -84,40 +84,9 @@ pub struct NetSettings {
     pub log_std_init: f64,
 }
 
-/// Range checks shared by the three presets; `section` names the config section in messages.
-pub struct Check<'a>(pub &'a str);
+pub use crate::config::Check;
 
 impl Check<'_> {
-    fn fail(&self, key: &str, value: String, want: &str) -> Result<(), String> {
-        Err(format!("{}.{key} = {value}, expected {want}", self.0))
-    }
-    pub fn at_least_one(&self, key: &str, v: usize) -> Result<(), String> {
-        if v == 0 {
-            return self.fail(key, "0".into(), "at least 1");
-        }
-        Ok(())
-    }
-    pub fn positive(&self, key: &str, v: f64) -> Result<(), String> {
-        if !(v.is_finite() && v > 0.0) {
-            return self.fail(key, v.to_string(), "a finite value > 0");
-        }
-        Ok(())
-    }
-    pub fn non_negative(&self, key: &str, v: f64) -> Result<(), String> {
-        if !(v.is_finite() && v >= 0.0) {
-            return self.fail(key, v.to_string(), "a finite value >= 0");
-        }
-        Ok(())
-    }
-    /// `v` in `[0, 1)` (`closed = false`) or `[0, 1]` (`closed = true`).
-    pub fn unit(&self, key: &str, v: f64, closed: bool) -> Result<(), String> {
-        let ok = v >= 0.0 && if closed { v <= 1.0 } else { v < 1.0 };
-        if !ok {
-            let want = if closed { "[0, 1]" } else { "[0, 1)" };
-            return self.fail(key, v.to_string(), &format!("a value in {want}"));
-        }
-        Ok(())
-    }
     /// The checks every on-policy preset needs.
     pub fn common(
         &self,
@@ -130,9 +99,7 @@ impl Check<'_> {
         self.at_least_one("n_steps", r.n_steps)?;
         self.unit("gamma", r.gamma, false)?;
         self.unit("gae_lambda", r.gae_lambda, true)?;
-        if n.hidden.is_empty() || n.hidden.contains(&0) {
-            return self.fail("hidden", format!("{:?}", n.hidden), "non-empty, widths > 0");
-        }
+        self.widths("hidden", &n.hidden)?;
         if !n.log_std_init.is_finite() {
             return self.fail("log_std_init", n.log_std_init.to_string(), "a finite value");
         }

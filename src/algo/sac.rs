@@ -14,6 +14,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::buffer::{Batch, BatchView};
+use crate::config::Check;
 use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
 use crate::nn::{TensorStore, mse};
 use crate::rng::Rng;
@@ -131,43 +132,18 @@ impl SacConfig {
 
     /// Range checks; `section` is the config section name used in messages.
     pub fn validate(&self, section: &str) -> Result<(), String> {
-        let err = |key: &str, v: String, want: &str| {
-            Err(format!("{section}.{key} = {v}, expected {want}"))
-        };
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return err(
-                "hidden",
-                format!("{:?}", self.hidden),
-                "non-empty, widths > 0",
-            );
-        }
-        for (key, v) in [
-            ("lr", self.lr),
-            ("tau", self.tau),
-            ("ent_coef", self.ent_coef),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return err(key, v.to_string(), "a finite value > 0");
-            }
-        }
-        if self.tau > 1.0 {
-            return err("tau", self.tau.to_string(), "a value in (0, 1]");
-        }
-        if !(0.0..1.0).contains(&self.gamma) {
-            return err("gamma", self.gamma.to_string(), "a value in [0, 1)");
-        }
-        for (key, v) in [
-            ("batch_size", self.batch_size),
-            ("buffer_size", self.buffer_size),
-            ("train_freq", self.train_freq),
-            ("gradient_steps", self.gradient_steps),
-        ] {
-            if v == 0 {
-                return err(key, "0".into(), "at least 1");
-            }
-        }
+        let c = Check(section);
+        c.widths("hidden", &self.hidden)?;
+        c.positive("lr", self.lr)?;
+        c.positive("ent_coef", self.ent_coef)?;
+        c.polyak("tau", self.tau)?;
+        c.unit("gamma", self.gamma, false)?;
+        c.at_least_one("batch_size", self.batch_size)?;
+        c.at_least_one("buffer_size", self.buffer_size)?;
+        c.at_least_one("train_freq", self.train_freq)?;
+        c.at_least_one("gradient_steps", self.gradient_steps)?;
         if self.replay_batch < self.batch_size {
-            return err(
+            return c.fail(
                 "replay_batch",
                 self.replay_batch.to_string(),
                 "at least batch_size",
@@ -176,7 +152,7 @@ impl SacConfig {
         if let Some(t) = self.target_entropy
             && !t.is_finite()
         {
-            return err("target_entropy", t.to_string(), "a finite value");
+            return c.fail("target_entropy", t.to_string(), "a finite value");
         }
         Ok(())
     }

@@ -18,6 +18,8 @@ use super::Actor;
 use super::buffer::{Batch, BatchView};
 use super::offpolicy::{OffPolicyAgent, Schedule};
 use super::sac::{Net, fill_normal, fill_q_input};
+use crate::config::Check;
+use crate::config::Check;
 use crate::nn::{Activation, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore, mse};
 use crate::rng::Rng;
 
@@ -127,47 +129,19 @@ impl Td3Config {
 
     /// Range checks; `section` is the config section name used in messages.
     pub fn validate(&self, section: &str) -> Result<(), String> {
-        let err = |key: &str, v: String, want: &str| {
-            Err(format!("{section}.{key} = {v}, expected {want}"))
-        };
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return err(
-                "hidden",
-                format!("{:?}", self.hidden),
-                "non-empty, widths > 0",
-            );
-        }
-        for (key, v) in [("lr", self.lr), ("tau", self.tau)] {
-            if !(v.is_finite() && v > 0.0) {
-                return err(key, v.to_string(), "a finite value > 0");
-            }
-        }
-        if self.tau > 1.0 {
-            return err("tau", self.tau.to_string(), "a value in (0, 1]");
-        }
-        if !(0.0..1.0).contains(&self.gamma) {
-            return err("gamma", self.gamma.to_string(), "a value in [0, 1)");
-        }
-        for (key, v) in [
-            ("action_noise", self.action_noise),
-            ("target_policy_noise", self.target_policy_noise),
-            ("target_noise_clip", self.target_noise_clip),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return err(key, v.to_string(), "a finite value >= 0");
-            }
-        }
-        for (key, v) in [
-            ("batch_size", self.batch_size),
-            ("buffer_size", self.buffer_size),
-            ("train_freq", self.train_freq),
-            ("gradient_steps", self.gradient_steps),
-            ("policy_delay", self.policy_delay),
-        ] {
-            if v == 0 {
-                return err(key, "0".into(), "at least 1");
-            }
-        }
+        let c = Check(section);
+        c.widths("hidden", &self.hidden)?;
+        c.positive("lr", self.lr)?;
+        c.polyak("tau", self.tau)?;
+        c.unit("gamma", self.gamma, false)?;
+        c.non_negative("action_noise", self.action_noise)?;
+        c.non_negative("target_policy_noise", self.target_policy_noise)?;
+        c.non_negative("target_noise_clip", self.target_noise_clip)?;
+        c.at_least_one("batch_size", self.batch_size)?;
+        c.at_least_one("buffer_size", self.buffer_size)?;
+        c.at_least_one("train_freq", self.train_freq)?;
+        c.at_least_one("gradient_steps", self.gradient_steps)?;
+        c.at_least_one("policy_delay", self.policy_delay)?;
         Ok(())
     }
 }
