@@ -19,7 +19,6 @@ use super::buffer::{Batch, BatchView};
 use super::offpolicy::{OffPolicyAgent, Schedule};
 use super::sac::{Net, fill_normal, fill_q_input};
 use crate::config::Check;
-use crate::config::Check;
 use crate::nn::{Activation, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore, mse};
 use crate::rng::Rng;
 
