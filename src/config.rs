@@ -26,6 +26,7 @@ use crate::eval::{Criterion, EvalConfig};
 pub const PRESETS: &[(&str, &str)] = &[
     ("paper", ""),
     ("authors", include_str!("../configs/ssac-authors.toml")),
+    ("sb2-std", include_str!("../configs/onpolicy-sb2-std.toml")),
 ];
 
 /// Everything a command may need. Each section is documented field by field in its own type.

@@ -36,8 +36,10 @@ pub struct GlobalArgs {
     /// TOML configuration file (see configs/paper.toml); defaults are SPEC's values.
     #[arg(long, global = true, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// A built-in configuration: `paper` (the defaults) or `authors` (SSAC with the authors'
-    /// run-script settings, configs/ssac-authors.toml). Applied below --config and --set.
+    /// A built-in configuration: `paper` (the defaults), `authors` (SSAC with the authors'
+    /// run-script settings, configs/ssac-authors.toml) or `sb2-std` (the on-policy baselines
+    /// with SB2's initial exploration std, configs/onpolicy-sb2-std.toml). Applied below
+    /// --config and --set.
     #[arg(long, global = true, value_name = "NAME")]
     pub preset: Option<String>,
     /// Override one configuration value, e.g. --set env.max_torque=20 (repeatable).
