@@ -194,9 +194,15 @@ impl Progress {
                 ProgressDrawTarget::stderr_with_hz(4),
             );
             let style = ProgressStyle::with_template(
-                "{bar:30} {human_pos}/{human_len} steps | {per_sec} | ETA {eta} | {msg}",
+                "{bar:30} {human_pos}/{human_len} steps | {rate} | ETA {eta} | {msg}",
             )
-            .unwrap_or_else(|_| ProgressStyle::default_bar());
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .with_key(
+                "rate",
+                |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = write!(w, "{:.0} steps/s", state.per_sec());
+                },
+            );
             bar.set_style(style);
             bar.set_position(done as u64);
             bar
