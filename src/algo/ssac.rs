@@ -262,7 +262,7 @@ pub fn train(
     let criterion = &cfg.train_criterion;
     let test = gate::test_set(&cfg.gate, env_cfg, lqr, criterion, opts.seed);
     let mut st = if resume {
-        load_state(config, cfg, opts)?
+        load_state(cfg, opts)?
     } else {
         pretrain(config, cfg, opts, lqr, &test)?
     };
@@ -590,8 +590,7 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     st.metrics.write(&opts.out, opts.jsonl)
 }
 
-fn load_state(config: &Config, cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
-    let _ = config;
+fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
     let path = checkpoint_path(&opts.out);
     let store =
         TensorStore::load(&path).with_context(|| format!("resuming from {}", path.display()))?;
