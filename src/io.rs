@@ -1,7 +1,9 @@
-//! Small file helpers: atomic writes (a kill never leaves a half-written file) and JSON/TOML
-//! reading with the path in every error.
+//! Small file helpers: atomic writes (a kill never leaves a half-written file), JSON/TOML
+//! reading with the path in every error, and printing that survives a closed stdout.
 
+use std::io::Write;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result};
 use serde::Serialize;
@@ -46,4 +48,36 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
 /// Creates a directory (and parents) with the path in the error.
 pub fn create_dir(path: &Path) -> Result<()> {
     std::fs::create_dir_all(path).with_context(|| format!("creating directory {}", path.display()))
+}
+
+/// Set once stdout has been closed by its reader (`ssac simulate ... | head -1`).
+static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
+
+/// Prints one line on stdout. A closed stdout (a broken pipe: the reader has gone) is not an
+/// error: this line and every later one are dropped and the command carries on, so that a
+/// training run never dies of its progress output. Other write errors (a full disk behind a
+/// redirection) are returned.
+pub fn stdout_line(line: &str) -> Result<()> {
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return Ok(());
+    }
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{line}").and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            STDOUT_CLOSED.store(true, Ordering::Relaxed);
+            Ok(())
+        }
+        r => r.context("writing to stdout"),
+    }
+}
+
+/// True once stdout has been closed by its reader: long outputs stop early.
+pub fn stdout_closed() -> bool {
+    STDOUT_CLOSED.load(Ordering::Relaxed)
+}
+
+/// Prints one line on stderr, ignoring any error (`eprintln!` panics when stderr is a closed
+/// pipe; a message nobody can read must not kill the command).
+pub fn stderr_line(line: &str) {
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
 }

@@ -3,7 +3,7 @@ use clap::Parser;
 fn main() {
     let cli = ssac::cli::Cli::parse();
     if let Err(e) = ssac::cli::run(cli) {
-        eprintln!("error: {e:#}");
+        ssac::io::stderr_line(&format!("error: {e:#}"));
         std::process::exit(1);
     }
 }

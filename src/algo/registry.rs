@@ -14,6 +14,7 @@ use super::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
 use crate::config::Config;
 use crate::env::{Pendulum, PendulumConfig};
 use crate::eval::Policy;
+use crate::io::stdout_line;
 use crate::nn::TensorStore;
 use crate::rng;
 
@@ -121,7 +122,7 @@ pub fn train(
             require_acrobot(algo, env)?;
             let outcome = ssac::train(config, &config.ssac, opts, resume)?;
             let g = &outcome.gate_report;
-            println!(
+            let _ = stdout_line(&format!(
                 "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
                  held-out precision {:.3} recall {:.3} before, {:.3} / {:.3} after",
                 g.rollouts,
@@ -132,7 +133,7 @@ pub fn train(
                 g.before.recall,
                 g.after.precision,
                 g.after.recall
-            );
+            ));
             Ok(outcome.metrics)
         }
         Algo::Sac | Algo::SacPaper => {

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
-use crate::io::{read_json, write_atomic, write_json};
+use crate::io::{read_json, stdout_line, write_atomic, write_json};
 use crate::nn::TensorStore;
 use crate::rng::Rng;
 
@@ -235,7 +235,7 @@ impl Progress {
                 "wall_time_s": self.elapsed(),
                 "status": message,
             });
-            println!("{line}");
+            let _ = stdout_line(&line.to_string());
         }
     }
 

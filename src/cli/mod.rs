@@ -14,7 +14,7 @@ use serde::Serialize;
 use crate::config::Config;
 use crate::control::Lqr;
 use crate::eval::{self, Policy, TorqueSequence};
-use crate::io::{create_dir, read_json, write_json};
+use crate::io::{create_dir, read_json, stderr_line, stdout_line, write_json};
 
 pub use controllers::ControllerKind;
 pub use reproduce::ReproduceArgs;
@@ -230,26 +230,26 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
         spectral_radius_held: lqr.discrete_spectral_radius(&config.env, false),
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        stdout_line(&serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
-    println!(
+    stdout_line(&format!(
         "LQR about the goal {:?}, u = -K (obs - goal)",
         config.lqr.goal
-    );
-    println!("K = [{}]", fmt_row(&report.k));
-    println!("P =");
+    ))?;
+    stdout_line(&format!("K = [{}]", fmt_row(&report.k)))?;
+    stdout_line(&format!("P ="))?;
     for row in &report.p {
-        println!("  [{}]", fmt_row(row));
+        stdout_line(&format!("  [{}]", fmt_row(row)))?;
     }
-    println!("closed-loop eigenvalues (continuous):");
+    stdout_line(&format!("closed-loop eigenvalues (continuous):"))?;
     for [re, im] in &report.closed_loop_eigenvalues {
-        println!("  {re:+.6} {im:+.6}i");
+        stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
     }
-    println!(
+    stdout_line(&format!(
         "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
         report.spectral_radius_per_substep, report.spectral_radius_held
-    );
+    ))?;
     Ok(())
 }
 
@@ -349,16 +349,19 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
         criterion: (&config.criterion).into(),
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        stdout_line(&serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
-    println!(
+    stdout_line(&format!(
         "{:>4} {:>10} {:>10} {:>10} {:>10} {:>9} {:>8} controller",
         "step", "th1", "th2", "th1dot", "th2dot", "torque", "reward"
-    );
+    ))?;
     for k in 0..e.rewards.len() {
+        if crate::io::stdout_closed() {
+            return Ok(()); // the reader has gone (`| head`): nothing left to say
+        }
         let o = e.observations[k];
-        println!(
+        stdout_line(&format!(
             "{:>4} {:>10.5} {:>10.5} {:>10.5} {:>10.5} {:>9.3} {:>8.4} {}",
             k + 1,
             o[0],
@@ -372,15 +375,15 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
             } else {
                 "swing-up"
             }
-        );
+        ))?;
     }
-    println!(
+    stdout_line(&format!(
         "return {:.4} over {} steps; balanced: {} ({})",
         report.episode_return,
         e.rewards.len(),
         balanced,
         config.criterion.describe()
-    );
+    ))?;
     Ok(())
 }
 
@@ -399,7 +402,7 @@ fn balance_map(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
         &config.criterion,
     );
     eval::write::write_balance_map(out, &map, "balance_map")?;
-    println!(
+    stdout_line(&format!(
         "{}: {:.1}% of the {}x{} balance map balanced ({}); wrote {}",
         map.policy,
         100.0 * map.fraction,
@@ -407,7 +410,7 @@ fn balance_map(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
         map.th2.len(),
         map.criterion.description,
         out.join("balance_map.json").display()
-    );
+    ))?;
     Ok(())
 }
 
@@ -421,13 +424,13 @@ fn trajectory(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
         &config.criterion,
     );
     eval::write::write_trajectory(out, &rec)?;
-    println!(
+    stdout_line(&format!(
         "{}: return {:.3}, balanced: {}; wrote {}",
         rec.policy,
         rec.episode.episode_return(),
         rec.balanced,
         out.join("trajectory.png").display()
-    );
+    ))?;
     Ok(())
 }
 
@@ -473,7 +476,7 @@ fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<
         returns: reward.returns,
     };
     write_json(&out.join("eval.json"), &report)?;
-    println!(
+    stdout_line(&format!(
         "{}: return {:.2} ± {:.2} over {} initial states ({:.1}% balanced); balance map {:.1}% \
          ({}); wrote {}",
         report.policy,
@@ -484,7 +487,7 @@ fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<
         100.0 * report.map_balanced_fraction,
         report.criterion.description,
         out.display()
-    );
+    ))?;
     Ok(())
 }
 
@@ -515,12 +518,12 @@ fn tune_energy(
         &tune,
         |i, _, s, improved| {
             if improved {
-                eprintln!(
+                stderr_line(&format!(
                     "candidate {i}: map {:.2}%, 100 states {:.1}% balanced, return {:.2}",
                     100.0 * s.map_fraction,
                     100.0 * s.balanced_fraction,
                     s.mean_return
-                );
+                ));
             }
         },
     );
@@ -531,14 +534,14 @@ fn tune_energy(
     let text = toml::to_string(&Section {
         energy: &result.best,
     })?;
-    println!("{text}");
-    eprintln!(
+    stdout_line(&text)?;
+    stderr_line(&format!(
         "best of {} candidates: map {:.2}% ({}), 100 states {:.1}% balanced",
         result.evaluated,
         100.0 * result.score.map_fraction,
         config.criterion.describe(),
         100.0 * result.score.balanced_fraction
-    );
+    ));
     if let Some(path) = out {
         crate::io::write_atomic(path, text.as_bytes())?;
     }

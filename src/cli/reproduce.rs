@@ -16,7 +16,7 @@ use crate::algo::run::{RunInfo, checkpoint_path};
 use crate::algo::task::EnvKind;
 use crate::config::Config;
 use crate::eval::mean_std;
-use crate::io::{create_dir, read_json, write_atomic, write_json};
+use crate::io::{create_dir, read_json, stderr_line, write_atomic, write_json};
 use crate::report::{aggregate_runs, heatmap, learning_curves};
 
 /// Table I's algorithms, in the paper's order.
@@ -157,7 +157,7 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1);
-    eprintln!(
+    stderr_line(&format!(
         "reproduce: {} runs ({} algorithms x {} seeds{}) on {} workers into {}",
         jobs.len(),
         algos.len(),
@@ -167,7 +167,7 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
             .map_or(String::new(), |s| format!(", shard {s}")),
         workers,
         args.out.display()
-    );
+    ));
     let exe = std::env::current_exe().context("locating the ssac executable")?;
     let queue = Mutex::new(jobs.into_iter());
     let failures = Mutex::new(Vec::new());
@@ -181,7 +181,10 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
                     };
                     let Some(job) = job else { break };
                     if let Err(e) = run_job(&exe, &job, (preset, config_file), &sets, steps, args) {
-                        eprintln!("reproduce: {} seed {} failed: {e:#}", job.algo, job.seed);
+                        stderr_line(&format!(
+                            "reproduce: {} seed {} failed: {e:#}",
+                            job.algo, job.seed
+                        ));
                         if let Ok(mut f) = failures.lock() {
                             f.push(format!("{} seed {}: {e:#}", job.algo, job.seed));
                         }
@@ -206,7 +209,7 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
                 .status()
                 .with_context(|| format!("running the {controller} evaluation"))?;
             if !status.success() {
-                eprintln!("reproduce: the {controller} evaluation failed");
+                stderr_line(&format!("reproduce: the {controller} evaluation failed"));
             }
         }
     }
@@ -250,12 +253,18 @@ fn run_job(
     args: &ReproduceArgs,
 ) -> Result<()> {
     if job.dir.join("eval.json").exists() {
-        eprintln!("reproduce: {} seed {} done, skipped", job.algo, job.seed);
+        stderr_line(&format!(
+            "reproduce: {} seed {} done, skipped",
+            job.algo, job.seed
+        ));
         return Ok(());
     }
     let mut cmd = Process::new(exe);
     if checkpoint_path(&job.dir).exists() && RunInfo::path(&job.dir).exists() {
-        eprintln!("reproduce: {} seed {} resumed", job.algo, job.seed);
+        stderr_line(&format!(
+            "reproduce: {} seed {} resumed",
+            job.algo, job.seed
+        ));
         cmd.args(["train", "--resume"]).arg(&job.dir);
     } else {
         if job.dir.exists() {
@@ -263,7 +272,10 @@ fn run_job(
             std::fs::remove_dir_all(&job.dir)
                 .with_context(|| format!("clearing {}", job.dir.display()))?;
         }
-        eprintln!("reproduce: {} seed {} started", job.algo, job.seed);
+        stderr_line(&format!(
+            "reproduce: {} seed {} started",
+            job.algo, job.seed
+        ));
         add_config_args(&mut cmd, preset, config_file, sets);
         cmd.args([
             "train",
@@ -295,7 +307,10 @@ fn run_job(
     if !status.success() {
         bail!("exit status {status}; see {}", log.display());
     }
-    eprintln!("reproduce: {} seed {} finished", job.algo, job.seed);
+    stderr_line(&format!(
+        "reproduce: {} seed {} finished",
+        job.algo, job.seed
+    ));
     Ok(())
 }
 

@@ -11,7 +11,7 @@ use crate::algo::registry;
 use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
 use crate::algo::task::{self, EnvKind};
 use crate::config::Config;
-use crate::io::create_dir;
+use crate::io::{create_dir, stdout_line};
 use crate::nn::TensorStore;
 
 #[derive(Args, Debug, Clone)]
@@ -146,7 +146,7 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
         EnvKind::Acrobot => {
             let mut policy = registry::acrobot_policy_from_checkpoint(algo, config, &store)?;
             let e = task::finish_acrobot(dir, config, policy.as_mut(), run_info, metrics, wall)?;
-            println!(
+            stdout_line(&format!(
                 "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map \
                  {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode {:.2}; {:.0} s; wrote {}",
                 e.algo,
@@ -160,14 +160,14 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
                 e.last_episode_return,
                 e.wall_time_s,
                 dir.display()
-            );
+            ))?;
         }
         EnvKind::Pendulum => {
             let mut actor = registry::actor_from_checkpoint(algo, env, config, &store)?;
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
             let e =
                 task::finish_pendulum(dir, &mut act, run_info, config.eval.seed, metrics, wall)?;
-            println!(
+            stdout_line(&format!(
                 "{} seed {} on pendulum: return {:.1} ± {:.1} over {} episodes; {:.0} s; wrote {}",
                 e.algo,
                 e.seed,
@@ -176,7 +176,7 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
                 e.episodes,
                 e.wall_time_s,
                 dir.display()
-            );
+            ))?;
         }
     }
     Ok(())
