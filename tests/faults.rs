@@ -100,3 +100,180 @@ fn a_closed_stdout_does_not_kill_or_change_a_training_run() {
     );
     assert_eq!(eval_json(&piped), eval_json(&whole));
 }
+
+/// Waits until `file` exists (at most two minutes).
+fn wait_for(file: &std::path::Path) {
+    let start = std::time::Instant::now();
+    while !file.exists() && start.elapsed() < std::time::Duration::from_secs(120) {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert!(file.exists(), "{} never appeared", file.display());
+}
+
+#[test]
+fn a_second_writer_is_refused_and_sigkill_releases_the_lock() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("run");
+    // Long enough to be still running while the second writers knock.
+    let mut first = Command::new(env!("CARGO_BIN_EXE_ssac"))
+        .args([
+            "train",
+            "--algo",
+            "sac",
+            "--steps",
+            "200000",
+            "--out",
+            path(&dir),
+        ])
+        .args([
+            "--checkpoint-every",
+            "500",
+            "--set",
+            "sac.learning_starts=100",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    wait_for(&dir.join("checkpoint.safetensors"));
+    for args in [
+        vec!["train", "--algo", "sac", "--out", path(&dir)],
+        vec!["train", "--resume", path(&dir)],
+        vec!["eval", path(&dir)],
+    ] {
+        common::fails_with(&args, "in use");
+    }
+    assert!(
+        first.try_wait().expect("try_wait").is_none(),
+        "the first run was still running"
+    );
+    first.kill().expect("SIGKILL");
+    let _ = first.wait();
+    // The lock went with the process: the run resumes at once (here: evaluated as it stands).
+    let out = common::ssac(&["eval", path(&dir)]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn commands_that_are_not_the_runs_own_never_write_into_a_run_directory() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("run");
+    let mut args = vec!["train", "--seed", "1", "--out", path(&dir)];
+    args.extend_from_slice(SAC_SMALL);
+    ok(&args);
+    let files = |d: &std::path::Path| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<_> = std::fs::read_dir(d)
+            .expect("read_dir")
+            .flatten()
+            .filter(|e| e.file_name() != ".lock")
+            .map(|e| {
+                let bytes = std::fs::read(e.path()).expect("read");
+                (e.file_name().to_string_lossy().into_owned(), bytes)
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let before = files(&dir);
+    let run = path(&dir);
+    let toml = dir.join("energy.toml");
+    for args in [
+        vec![
+            "--set",
+            "env.m2=1.1",
+            "balance-map",
+            "--controller",
+            "lqr",
+            "--out",
+            run,
+        ],
+        vec!["balance-map", "--run", run, "--out", run],
+        vec!["trajectory", "--controller", "energy", "--out", run],
+        vec!["eval", "--controller", "lqr", "--out", run],
+        vec!["reproduce", "--algos", "sac", "--seeds", "1", "--out", run],
+        vec![
+            "tune-energy",
+            "--samples",
+            "1",
+            "--refine",
+            "0",
+            "--out",
+            path(&toml),
+        ],
+    ] {
+        common::fails_with(&args, "training run directory");
+    }
+    assert!(
+        files(&dir) == before,
+        "a refused command changed the run directory"
+    );
+    // The run's own evaluation still works, and a resume finds its own settings.
+    ok(&["eval", run]);
+}
+
+#[test]
+fn reproduce_into_an_out_made_under_another_config_is_refused_naming_the_keys() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("t");
+    let base = [
+        "reproduce",
+        "--env",
+        "pendulum",
+        "--algos",
+        "sac",
+        "--seeds",
+        "1",
+        "--set",
+        "sac_pendulum.hidden=[16]",
+        "--set",
+        "sac_pendulum.learning_starts=50",
+    ];
+    let run = |extra: &[&str]| {
+        let mut args = base.to_vec();
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path(&out)]);
+        common::ssac(&args)
+    };
+    let first = run(&["--steps", "400"]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let table = std::fs::read(out.join("table.json")).expect("table.json");
+    let config = std::fs::read(out.join("config.toml")).expect("config.toml");
+
+    let changed = run(&[
+        "--steps",
+        "400",
+        "--set",
+        "sac_pendulum.gamma=0.9",
+        "--set",
+        "eval.seed=3",
+    ]);
+    let err = String::from_utf8_lossy(&changed.stderr);
+    assert!(!changed.status.success(), "{err}");
+    assert!(
+        err.contains("another configuration")
+            && err.contains("sac_pendulum.gamma = 0.9 now, 0.99 there")
+            && err.contains("eval.seed = 3 now"),
+        "{err}"
+    );
+    let steps = run(&["--steps", "600"]);
+    let err = String::from_utf8_lossy(&steps.stderr);
+    assert!(!steps.status.success(), "{err}");
+    assert!(err.contains("steps = 600 now, 400 there"), "{err}");
+    // Nothing was overwritten; the same command as before is still welcome.
+    assert!(std::fs::read(out.join("config.toml")).expect("config") == config);
+    assert!(std::fs::read(out.join("table.json")).expect("table") == table);
+    let again = run(&["--steps", "400"]);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+}

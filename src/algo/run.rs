@@ -53,6 +53,84 @@ impl RunInfo {
     }
 }
 
+/// The lock file of a directory a command writes into (it stays behind; the OS lock on it is
+/// what counts).
+pub const LOCK_FILE: &str = ".lock";
+
+/// An exclusive OS file lock on a directory, held for as long as a command writes into it
+/// (`train`, `eval RUN_DIR`, `reproduce`, and the commands with an `--out` directory). The OS
+/// releases it when the process ends however it ends, SIGKILL included, so a lock never
+/// outlives its holder and a killed run can be resumed at once.
+#[derive(Debug)]
+pub struct DirLock {
+    _file: std::fs::File,
+}
+
+impl DirLock {
+    /// Locks `dir` (created if needed), or says which process holds it.
+    pub fn acquire(dir: &Path) -> Result<Self> {
+        use std::fs::{File, OpenOptions, TryLockError};
+        use std::io::{Read, Seek, Write};
+        crate::io::create_dir(dir)?;
+        let path = dir.join(LOCK_FILE);
+        let mut file: File = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening the lock file {}", path.display()))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let holder = holder.trim();
+                let who = if holder.is_empty() {
+                    "another ssac process".to_string()
+                } else {
+                    format!("another ssac process (pid {holder})")
+                };
+                bail!(
+                    "{} is in use: {who} is writing into it (it holds the lock on {}). Wait                      for it to finish or stop it; a second writer would mix two runs",
+                    dir.display(),
+                    path.display()
+                );
+            }
+            Err(TryLockError::Error(e)) if e.kind() == std::io::ErrorKind::Unsupported => {
+                // Some network file systems have no locks: go on unprotected, but say so.
+                crate::io::stderr_line(&format!(
+                    "warning: cannot lock {} ({e}); make sure no other ssac process writes                      into {}",
+                    path.display(),
+                    dir.display()
+                ));
+            }
+            Err(TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("locking {}", path.display()));
+            }
+        }
+        // The holder's pid, for the message a second writer gets (best effort).
+        let _ = file.set_len(0);
+        let _ = file.rewind();
+        let _ = write!(file, "{}", std::process::id());
+        Ok(Self { _file: file })
+    }
+}
+
+/// Refuses to let a command that is not a training run's own (`balance-map`, `trajectory`,
+/// `eval --controller`, `reproduce`, `tune-energy`) write into a run directory: it would
+/// replace the run's `config.toml` or outputs, and a later `--resume` would train on with them.
+pub fn refuse_run_dir(dir: &Path, command: &str) -> Result<()> {
+    if RunInfo::path(dir).exists() {
+        bail!(
+            "{} is a training run directory (it holds run.json): `ssac {command}` would              overwrite the run's config.toml and outputs. Choose another --out; the run's own              evaluation is `ssac eval {}`",
+            dir.display(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 /// Per-episode rows of named numeric columns; NaN is written as an empty cell (CSV) or null
 /// (JSON). Kept in memory and in checkpoints, so a resumed run rewrites exactly the rows an
 /// uninterrupted run would have.

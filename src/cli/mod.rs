@@ -11,10 +11,11 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use serde::Serialize;
 
+use crate::algo::run::{DirLock, refuse_run_dir};
 use crate::config::Config;
 use crate::control::Lqr;
 use crate::eval::{self, Policy, TorqueSequence};
-use crate::io::{create_dir, read_json, stderr_line, stdout_line, write_json};
+use crate::io::{read_json, stderr_line, stdout_line, write_json};
 
 pub use controllers::ControllerKind;
 pub use reproduce::ReproduceArgs;
@@ -387,13 +388,18 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
-fn prepare_out(config: &Config, out: &Path) -> Result<()> {
-    create_dir(out)?;
-    config.write_to(out)
+/// Locks `out` and writes the resolved configuration into it; refuses a training run's
+/// directory (see [`refuse_run_dir`]).
+fn prepare_out(config: &Config, out: &Path, command: &str) -> Result<DirLock> {
+    refuse_run_dir(out, command)?;
+    let lock = DirLock::acquire(out)?;
+    refuse_run_dir(out, command)?;
+    config.write_to(out)?;
+    Ok(lock)
 }
 
 fn balance_map(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
-    prepare_out(config, out)?;
+    let _lock = prepare_out(config, out, "balance-map")?;
     let mut policy = source.build(config)?;
     let map = eval::balance_map(
         policy.as_mut(),
@@ -415,7 +421,7 @@ fn balance_map(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
 }
 
 fn trajectory(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
-    prepare_out(config, out)?;
+    let _lock = prepare_out(config, out, "trajectory")?;
     let mut policy = source.build(config)?;
     let rec = eval::trajectory(
         policy.as_mut(),
@@ -452,7 +458,7 @@ struct ControllerEval {
 }
 
 fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
-    prepare_out(config, out)?;
+    let _lock = prepare_out(config, out, "eval --controller")?;
     let mut policy = kind.build(config)?;
     let env = &config.env;
     let reward = eval::evaluate_reward(policy.as_mut(), env, &config.eval, &config.criterion);
@@ -500,6 +506,13 @@ fn tune_energy(
     out: Option<&Path>,
 ) -> Result<()> {
     use crate::control::energy::{self, TuneConfig};
+    // Refused before the search, not after it.
+    if let Some(dir) = out
+        .and_then(Path::parent)
+        .filter(|d| !d.as_os_str().is_empty())
+    {
+        refuse_run_dir(dir, "tune-energy --out")?;
+    }
     let lqr = Lqr::design(&config.env, &config.lqr)?;
     let mut tune = TuneConfig {
         seed,

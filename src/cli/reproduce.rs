@@ -12,7 +12,7 @@ use clap::Args;
 use serde::Serialize;
 
 use crate::algo::Algo;
-use crate::algo::run::{RunInfo, checkpoint_path};
+use crate::algo::run::{DirLock, RunInfo, checkpoint_path, refuse_run_dir};
 use crate::algo::task::EnvKind;
 use crate::config::Config;
 use crate::eval::mean_std;
@@ -103,7 +103,9 @@ const QUICK_SETS: &[&str] = &[
 pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()> {
     let config_file = global.config.as_deref();
     let preset = global.preset.as_deref();
+    refuse_run_dir(&args.out, "reproduce")?;
     if let Some(dirs) = &args.collect {
+        let _lock = DirLock::acquire(&args.out)?;
         return collect(dirs, &args.out);
     }
     let mut sets = global.set.clone();
@@ -132,8 +134,7 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
         bail!("--seeds 0: expected at least one seed");
     }
     let steps = steps.map(super::train::parse_steps).transpose()?;
-    create_dir(&args.out)?;
-    config.write_to(&args.out)?;
+    let _lock = DirLock::acquire(&args.out)?;
     let mut jobs: Vec<Job> = Vec::new();
     for a in &algos {
         for seed in 0..seeds {
@@ -144,6 +145,16 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
             });
         }
     }
+    // Runs already in --out are resumed or kept: only if they were made under this same
+    // configuration, or the table would silently mix two.
+    same_config_as_before(&args.out.join("config.toml"), &config)?;
+    for job in &jobs {
+        if RunInfo::path(&job.dir).exists() {
+            same_config_as_before(&job.dir.join("config.toml"), &config)?;
+            same_run_as_before(job, args.env, steps, &config)?;
+        }
+    }
+    config.write_to(&args.out)?;
     if let Some(shard) = &args.shard {
         let (i, n) = parse_shard(shard)?;
         jobs = jobs
@@ -224,6 +235,94 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
         );
     }
     Ok(())
+}
+
+/// Refuses when `path` (a `config.toml` an earlier `reproduce` wrote) differs from `config`,
+/// naming every differing key. A missing file is fine (nothing to mix with).
+fn same_config_as_before(path: &Path, config: &Config) -> Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let before = Config::load(Some(path), &[])
+        .with_context(|| format!("{} (written by an earlier run)", path.display()))?;
+    let (mut old, mut new) = (BTreeMap::new(), BTreeMap::new());
+    flatten("", &toml::Value::try_from(&before)?, &mut old);
+    flatten("", &toml::Value::try_from(config)?, &mut new);
+    let differing: Vec<String> = new
+        .iter()
+        .filter(|(k, v)| old.get(*k) != Some(*v))
+        .map(|(k, v)| {
+            let was = old.get(k).map_or("unset", String::as_str);
+            format!("{k} = {v} now, {was} there")
+        })
+        .collect();
+    if differing.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "{} was made under another configuration; reusing its runs would mix two. Differing \
+         keys: {}. Use another --out, or the same --preset/--config/--set (and --quick) as \
+         before",
+        path.display(),
+        differing.join("; ")
+    )
+}
+
+/// Refuses when an existing run of the grid was made with another algorithm, environment,
+/// seed or step budget.
+fn same_run_as_before(
+    job: &Job,
+    env: EnvKind,
+    steps: Option<usize>,
+    config: &Config,
+) -> Result<()> {
+    let info = RunInfo::read(&job.dir)?;
+    let algo = Algo::from_name(&job.algo).with_context(|| format!("unknown algo {}", job.algo))?;
+    let total = match steps {
+        Some(s) => s,
+        None => algo.default_steps(env, config)?,
+    };
+    let mut differing = Vec::new();
+    if info.algo != algo.name() {
+        differing.push(format!("algo = {} now, {} there", algo.name(), info.algo));
+    }
+    if info.env != env.name() {
+        differing.push(format!("env = {} now, {} there", env.name(), info.env));
+    }
+    if info.seed != job.seed {
+        differing.push(format!("seed = {} now, {} there", job.seed, info.seed));
+    }
+    if info.total_steps != total {
+        differing.push(format!("steps = {total} now, {} there", info.total_steps));
+    }
+    if differing.is_empty() {
+        return Ok(());
+    }
+    bail!(
+        "{} was made with other settings; reusing it would mix two. Differing: {}. Use \
+         another --out, or the same --steps/--env/--quick as before",
+        RunInfo::path(&job.dir).display(),
+        differing.join("; ")
+    )
+}
+
+/// `section.key` -> value text for every leaf of a TOML tree.
+fn flatten(prefix: &str, value: &toml::Value, out: &mut BTreeMap<String, String>) {
+    match value {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                let key = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
+                flatten(&key, v, out);
+            }
+        }
+        leaf => {
+            out.insert(prefix.to_string(), leaf.to_string());
+        }
+    }
 }
 
 fn add_config_args(

@@ -8,10 +8,10 @@ use clap::Args;
 
 use crate::algo::Algo;
 use crate::algo::registry;
-use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
+use crate::algo::run::{DirLock, Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
 use crate::algo::task::{self, EnvKind};
 use crate::config::Config;
-use crate::io::{create_dir, stdout_line};
+use crate::io::stdout_line;
 use crate::nn::TensorStore;
 
 #[derive(Args, Debug, Clone)]
@@ -53,11 +53,14 @@ pub fn parse_steps(steps: f64) -> Result<usize> {
 }
 
 pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result<()> {
-    let (dir, info, config, resume) = match &args.resume {
+    // The lock is held until the run is evaluated: one writer per run directory.
+    let (dir, info, config, resume, _lock) = match &args.resume {
         Some(dir) => {
             if global_overrides {
                 bail!("--resume continues with the run's own config.toml: drop --config/--set");
             }
+            RunInfo::read(dir)?;
+            let lock = DirLock::acquire(dir)?;
             let info = RunInfo::read(dir)?;
             let config = Config::load(Some(&dir.join("config.toml")), &[])?;
             if !checkpoint_path(dir).exists() {
@@ -66,12 +69,12 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
                     dir.display()
                 );
             }
-            (dir.clone(), info, config, true)
+            (dir.clone(), info, config, true, lock)
         }
         None => {
             let dir = args.out.clone().context("--out DIR is required")?;
-            let info = new_run(&config, args, &dir)?;
-            (dir, info, config, false)
+            let (info, lock) = new_run(&config, args, &dir)?;
+            (dir, info, config, false, lock)
         }
     };
     let opts = RunOptions {
@@ -88,15 +91,8 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
     evaluate(&dir, &config, &info, &metrics)
 }
 
-/// Creates the run directory with its `config.toml` and `run.json`.
-pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<RunInfo> {
-    if RunInfo::path(dir).exists() {
-        bail!(
-            "{} already holds a run: continue it with --resume {} or choose another --out",
-            dir.display(),
-            dir.display()
-        );
-    }
+/// Creates the run directory with its `config.toml` and `run.json`, and locks it.
+pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<(RunInfo, DirLock)> {
     let default_steps = args.algo.default_steps(args.env, config)?;
     let total = args.steps.map(parse_steps).transpose()?;
     let info = RunInfo {
@@ -108,10 +104,19 @@ pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<RunInfo>
         jsonl: args.jsonl,
         version: env!("CARGO_PKG_VERSION").into(),
     };
-    create_dir(dir)?;
+    // Locked before looking for run.json: of two `train --out DIR` started together, one
+    // creates the run and the other is refused.
+    let lock = DirLock::acquire(dir)?;
+    if RunInfo::path(dir).exists() {
+        bail!(
+            "{} already holds a run: continue it with --resume {} or choose another --out",
+            dir.display(),
+            dir.display()
+        );
+    }
     config.write_to(dir)?;
     info.write(dir)?;
-    Ok(info)
+    Ok((info, lock))
 }
 
 pub fn parse_info(info: &RunInfo) -> Result<(Algo, EnvKind)> {
@@ -184,6 +189,8 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
 
 /// `ssac eval RUN_DIR`: re-runs the evaluation from the run's checkpoint.
 pub fn eval_run(dir: &Path) -> Result<()> {
+    RunInfo::read(dir)?;
+    let _lock = DirLock::acquire(dir)?;
     let info = RunInfo::read(dir)?;
     let config = Config::load(Some(&dir.join("config.toml")), &[])?;
     let path = checkpoint_path(dir);
