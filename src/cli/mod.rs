@@ -239,11 +239,11 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
         config.lqr.goal
     ))?;
     stdout_line(&format!("K = [{}]", fmt_row(&report.k)))?;
-    stdout_line(&format!("P ="))?;
+    stdout_line("P =")?;
     for row in &report.p {
         stdout_line(&format!("  [{}]", fmt_row(row)))?;
     }
-    stdout_line(&format!("closed-loop eigenvalues (continuous):"))?;
+    stdout_line("closed-loop eigenvalues (continuous):")?;
     for [re, im] in &report.closed_loop_eigenvalues {
         stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
     }
