@@ -4,6 +4,11 @@
 //! Files load in Python with `safetensors.torch.load_file` (or `safetensors.numpy.load_file`).
 //! Writes are atomic: a temporary file in the same directory, synced, then renamed over the
 //! target, so a crash mid-write leaves the previous checkpoint intact.
+//!
+//! Every file carries a CRC-32 of each tensor's bytes and one of the metadata, in the
+//! metadata entry [`CHECKSUMS`]; [`TensorStore::load`] verifies them, so a flipped bit is an
+//! error naming the file and the tensor instead of a silently wrong network. (safetensors
+//! itself has no checksum. Files written elsewhere, without the entry, load unverified.)
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs;
@@ -85,6 +90,21 @@ pub enum StoreError {
         expected: Dtype,
         found: Dtype,
     },
+    #[error(
+        "{}: {what} is corrupted: its CRC-32 is {computed:08x}, the file recorded \
+         {stored:08x} when it was written (the file was damaged since: restore it from a copy \
+         or train again)",
+        path.display()
+    )]
+    Corrupted {
+        path: PathBuf,
+        /// "tensor 'name'" or "the metadata".
+        what: String,
+        stored: u32,
+        computed: u32,
+    },
+    #[error("{}: the checksum table ({CHECKSUMS}) {problem}", path.display())]
+    BadChecksums { path: PathBuf, problem: String },
     #[error("{origin}metadata '{key}' is missing")]
     MissingMetadata { origin: String, key: String },
     #[error("{origin}metadata '{key}' = {value:?}: {reason}")]
@@ -95,6 +115,12 @@ pub enum StoreError {
         reason: String,
     },
 }
+
+/// The metadata entry holding the checksums: a JSON object from tensor name to CRC-32 (hex),
+/// plus `"__metadata__"` for the CRC-32 of the other metadata entries.
+pub const CHECKSUMS: &str = "ssac.crc32";
+/// The checksum table's key for the metadata (safetensors reserves it, so no tensor has it).
+const METADATA_KEY: &str = "__metadata__";
 
 #[derive(Clone, Debug, PartialEq)]
 struct StoredTensor {
@@ -254,11 +280,12 @@ impl TensorStore {
             })
             .collect::<Result<Vec<_>, SafeTensorError>>()
             .map_err(serialize_err)?;
-        let metadata: HashMap<String, String> = self
+        let mut metadata: HashMap<String, String> = self
             .metadata
             .iter()
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
+        metadata.insert(CHECKSUMS.to_string(), self.checksum_table());
         let mut bytes = safetensors::serialize(views, Some(metadata)).map_err(serialize_err)?;
         canonical_header(&mut bytes);
         write_atomic(path, &bytes)
@@ -289,16 +316,86 @@ impl TensorStore {
                 (name.to_string(), t)
             })
             .collect();
-        let metadata = header
+        let mut metadata: BTreeMap<String, String> = header
             .metadata()
             .as_ref()
             .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
             .unwrap_or_default();
-        Ok(Self {
+        let checksums = metadata.remove(CHECKSUMS);
+        let store = Self {
             tensors,
             metadata,
             origin: Some(path.to_path_buf()),
-        })
+        };
+        if let Some(table) = checksums {
+            store.verify(path, &table)?;
+        }
+        Ok(store)
+    }
+
+    /// CRC-32 of every tensor's bytes and of the metadata, as the JSON of [`CHECKSUMS`].
+    fn checksum_table(&self) -> String {
+        let mut table: BTreeMap<&str, String> = self
+            .tensors
+            .iter()
+            .map(|(name, t)| (name.as_str(), format!("{:08x}", crc32fast::hash(&t.bytes))))
+            .collect();
+        table.insert(METADATA_KEY, format!("{:08x}", self.metadata_crc()));
+        serde_json::to_string(&table).unwrap_or_default()
+    }
+
+    /// CRC-32 over the metadata entries in key order (each key and value NUL-terminated).
+    fn metadata_crc(&self) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        for (k, v) in &self.metadata {
+            h.update(k.as_bytes());
+            h.update(&[0]);
+            h.update(v.as_bytes());
+            h.update(&[0]);
+        }
+        h.finalize()
+    }
+
+    /// Checks the loaded tensors and metadata against the checksum table `text`.
+    fn verify(&self, path: &Path, text: &str) -> Result<(), StoreError> {
+        let bad = |problem: String| StoreError::BadChecksums {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let table: BTreeMap<String, String> = serde_json::from_str(text)
+            .map_err(|e| bad(format!("is not a JSON object of names to hex CRCs: {e}")))?;
+        let parse = |name: &str| -> Result<u32, StoreError> {
+            let hex = table
+                .get(name)
+                .ok_or_else(|| bad(format!("has no entry for '{name}'")))?;
+            u32::from_str_radix(hex, 16)
+                .map_err(|_| bad(format!("entry '{name}' = {hex:?} is not a hex CRC-32")))
+        };
+        let corrupted = |what: String, stored: u32, computed: u32| StoreError::Corrupted {
+            path: path.to_path_buf(),
+            what,
+            stored,
+            computed,
+        };
+        for (name, t) in &self.tensors {
+            let stored = parse(name)?;
+            let computed = crc32fast::hash(&t.bytes);
+            if stored != computed {
+                return Err(corrupted(format!("tensor '{name}'"), stored, computed));
+            }
+        }
+        if let Some(name) = table
+            .keys()
+            .find(|k| *k != METADATA_KEY && !self.tensors.contains_key(*k))
+        {
+            return Err(bad(format!("names tensor '{name}', which the file lacks")));
+        }
+        let stored = parse(METADATA_KEY)?;
+        let computed = self.metadata_crc();
+        if stored != computed {
+            return Err(corrupted("the metadata".into(), stored, computed));
+        }
+        Ok(())
     }
 
     fn origin_prefix(&self) -> String {
