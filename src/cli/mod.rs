@@ -102,8 +102,10 @@ pub enum Command {
     /// and trajectory. Either of a trained run (`ssac eval RUN_DIR`, from its checkpoint) or of
     /// a built-in controller (`ssac eval --controller lqr --out DIR`).
     Eval {
-        /// A run directory written by `ssac train`.
-        #[arg(required_unless_present = "controller", conflicts_with_all = ["controller", "out"])]
+        /// A run directory written by `ssac train`. `--set eval.*/env.*/criterion.*` change
+        /// the evaluation (then --out DIR is required); only the plain `ssac eval RUN_DIR`
+        /// writes into the run directory.
+        #[arg(required_unless_present = "controller", conflicts_with = "controller")]
         run_dir: Option<PathBuf>,
         #[arg(long, value_enum, requires = "out")]
         controller: Option<ControllerKind>,
@@ -187,7 +189,7 @@ pub fn run(cli: Cli) -> Result<()> {
             controller,
             out,
         } => match (run_dir, controller, out) {
-            (Some(dir), _, _) => train::eval_run(&dir),
+            (Some(dir), _, out) => train::eval_run(&dir, &cli.global, out.as_deref()),
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),
         },

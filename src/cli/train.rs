@@ -5,14 +5,17 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use serde::Serialize;
 
 use crate::algo::Algo;
 use crate::algo::registry;
 use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
 use crate::algo::task::{self, EnvKind};
 use crate::config::Config;
-use crate::io::create_dir;
+use crate::io::{create_dir, write_json};
 use crate::nn::TensorStore;
+
+use super::GlobalArgs;
 
 #[derive(Args, Debug, Clone)]
 pub struct TrainArgs {
@@ -133,40 +136,63 @@ fn last(metrics: &Metrics, column: &str) -> f64 {
 /// networks a user deploys) and evaluates it (SPEC §6).
 fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> Result<()> {
     let (algo, env) = parse_info(info)?;
-    let wall = last(metrics, WALL_TIME);
-    let path = checkpoint_path(dir);
-    let store = TensorStore::load(&path).with_context(|| format!("loading {}", path.display()))?;
-    let counters_shape = store.shape("loop.counters").unwrap_or(&[2]).to_vec();
-    let counters: Vec<u64> = store.get("loop.counters", &counters_shape)?;
-    let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
+    let store = load_checkpoint(dir)?;
     let mut model = TensorStore::new();
     registry::export_model(&mut model, algo, env, config, &store)?;
     model.save(dir.join("model.safetensors"))?;
+    evaluate_into(dir, config, config, info, metrics, &store).map(|_| ())
+}
+
+fn load_checkpoint(dir: &Path) -> Result<TensorStore> {
+    let path = checkpoint_path(dir);
+    TensorStore::load(&path)
+        .with_context(|| format!("{} has no readable checkpoint", dir.display()))
+}
+
+/// Evaluates a run's trained policy, built with `trained` (the run's own configuration:
+/// networks, gate, hysteresis, the LQR designed from the run's model), on the plant, the
+/// criterion and the protocol of `config`; writes into `out`.
+fn evaluate_into(
+    out: &Path,
+    trained: &Config,
+    config: &Config,
+    info: &RunInfo,
+    metrics: &Metrics,
+    store: &TensorStore,
+) -> Result<Option<task::AcrobotEval>> {
+    let (algo, env) = parse_info(info)?;
+    let wall = last(metrics, WALL_TIME);
+    let counters_shape = store.shape("loop.counters").unwrap_or(&[2]).to_vec();
+    let counters: Vec<u64> = store.get("loop.counters", &counters_shape)?;
+    let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
     match env {
         EnvKind::Acrobot => {
-            let mut policy = registry::acrobot_policy_from_checkpoint(algo, config, &store)?;
-            let e = task::finish_acrobot(dir, config, policy.as_mut(), run_info, metrics, wall)?;
+            let mut policy = registry::acrobot_policy_from_checkpoint(algo, trained, store)?;
+            let e = task::finish_acrobot(out, config, policy.as_mut(), run_info, metrics, wall)?;
             println!(
-                "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map \
-                 {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode {:.2}; {:.0} s; wrote {}",
+                "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states ({:.2}% \
+                 balanced); balance map {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode \
+                 {:.2}; {:.0} s; wrote {}",
                 e.algo,
                 e.seed,
                 e.mean_return,
                 e.std_return,
                 e.episodes,
+                100.0 * e.eval_balanced_fraction,
                 100.0 * e.map_balanced_fraction,
                 e.criterion.description,
                 100.0 * e.map_balanced_fraction_l1_0_2,
                 e.last_episode_return,
                 e.wall_time_s,
-                dir.display()
+                out.display()
             );
+            Ok(Some(e))
         }
         EnvKind::Pendulum => {
-            let mut actor = registry::actor_from_checkpoint(algo, env, config, &store)?;
+            let mut actor = registry::actor_from_checkpoint(algo, env, trained, store)?;
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
             let e =
-                task::finish_pendulum(dir, &mut act, run_info, config.eval.seed, metrics, wall)?;
+                task::finish_pendulum(out, &mut act, run_info, config.eval.seed, metrics, wall)?;
             println!(
                 "{} seed {} on pendulum: return {:.1} ± {:.1} over {} episodes; {:.0} s; wrote {}",
                 e.algo,
@@ -175,22 +201,101 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
                 e.std_return,
                 e.episodes,
                 e.wall_time_s,
-                dir.display()
+                out.display()
+            );
+            Ok(None)
+        }
+    }
+}
+
+/// The sections `ssac eval RUN_DIR --set` may change: the evaluation side. Everything else
+/// (the learner, the gate, the LQR design) is fixed by the trained run.
+const EVAL_SECTIONS: &[&str] = &["eval", "env", "criterion"];
+
+/// `eval.json` of `ssac eval RUN_DIR --out DIR`: the usual keys, plus what was evaluated and
+/// how the evaluation differs from the run's own.
+#[derive(Serialize)]
+struct EvalElsewhere<'a> {
+    #[serde(flatten)]
+    eval: &'a task::AcrobotEval,
+    /// The run directory whose trained policy was evaluated.
+    run_dir: String,
+    /// The `--set` overrides applied on top of the run's configuration.
+    overrides: &'a [String],
+    /// Grid points per axis of the balance map.
+    map_points: usize,
+}
+
+/// `ssac eval RUN_DIR [--out DIR]`: re-runs the evaluation from the run's checkpoint.
+///
+/// The trained policy is always the run's (built from its `config.toml`); `--set` keys of the
+/// `eval`, `env` and `criterion` sections change the protocol (states, seed, map), the plant
+/// (`--set env.m2=1.1`: the nominal policy and LQR on another robot) and T(s). Other keys,
+/// `--config` and `--preset` are refused, never ignored. Only the plain `ssac eval RUN_DIR`
+/// writes into the run (the same evaluation again); with overrides `--out DIR` is required,
+/// and with `--out` nothing is written into the run directory.
+pub fn eval_run(dir: &Path, global: &GlobalArgs, out: Option<&Path>) -> Result<()> {
+    if global.config.is_some() || global.preset.is_some() {
+        bail!(
+            "ssac eval {}: the trained policy keeps the run's own config.toml, so --config and \
+             --preset would not apply; change the evaluation with --set eval.*, env.* or \
+             criterion.* and --out DIR",
+            dir.display()
+        );
+    }
+    for o in &global.set {
+        let key = o.split_once('=').map_or(o.as_str(), |(k, _)| k).trim();
+        let section = key.split('.').next().unwrap_or(key);
+        if !key.contains('.') || !EVAL_SECTIONS.contains(&section) {
+            bail!(
+                "--set {o}: ssac eval RUN_DIR applies only evaluation-side keys (eval.*, env.*, \
+                 criterion.*); `{key}` is fixed by the trained run"
             );
         }
     }
-    Ok(())
-}
-
-/// `ssac eval RUN_DIR`: re-runs the evaluation from the run's checkpoint.
-pub fn eval_run(dir: &Path) -> Result<()> {
     let info = RunInfo::read(dir)?;
-    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
-    let path = checkpoint_path(dir);
-    let store = TensorStore::load(&path)
-        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+    let run_config = dir.join("config.toml");
+    let trained = Config::load(Some(&run_config), &[])?;
+    let config = Config::load(Some(&run_config), &global.set)?;
+    let store = load_checkpoint(dir)?;
     let metrics = Metrics::load_from(&store)?;
-    evaluate(dir, &config, &info, &metrics)
+    let Some(out) = out else {
+        if !global.set.is_empty() {
+            bail!(
+                "ssac eval {} with --set changes the evaluation: give --out DIR for its results \
+                 (an evaluation with overrides never overwrites the run's own eval.json)",
+                dir.display()
+            );
+        }
+        return evaluate(dir, &config, &info, &metrics);
+    };
+    let same = matches!((out.canonicalize(), dir.canonicalize()), (Ok(a), Ok(b)) if a == b);
+    if same || RunInfo::path(out).exists() {
+        bail!(
+            "--out {}: a training run's directory; write the evaluation elsewhere",
+            out.display()
+        );
+    }
+    let (_, env) = parse_info(&info)?;
+    if env != EnvKind::Acrobot && !global.set.is_empty() {
+        bail!(
+            "ssac eval {}: a {} run; evaluation overrides apply to acrobot runs only",
+            dir.display(),
+            env.name()
+        );
+    }
+    create_dir(out)?;
+    config.write_to(out)?;
+    if let Some(e) = evaluate_into(out, &trained, &config, &info, &metrics, &store)? {
+        let report = EvalElsewhere {
+            eval: &e,
+            run_dir: dir.display().to_string(),
+            overrides: &global.set,
+            map_points: config.eval.map_points,
+        };
+        write_json(&out.join("eval.json"), &report)?;
+    }
+    Ok(())
 }
 
 /// The trained acrobot policy of a run directory (its networks, built with its own config).
