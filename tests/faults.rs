@@ -149,12 +149,93 @@ fn a_second_writer_is_refused_and_sigkill_releases_the_lock() {
     );
     first.kill().expect("SIGKILL");
     let _ = first.wait();
-    // The lock went with the process: the run resumes at once (here: evaluated as it stands).
+    // The lock went with the process: the run can be evaluated (and resumed) at once. The
+    // evaluation of the unfinished run says so, in its message and in eval.json.
     let out = common::ssac(&["eval", path(&dir)]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
     assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        err.contains("unfinished") && err.contains("--resume"),
+        "{err}"
+    );
+    let eval = eval_json(&dir);
+    assert_eq!(eval["partial"], true, "{eval}");
+    assert!(
+        eval["env_steps"].as_u64().is_some_and(|n| n < 200_000),
+        "{eval}"
+    );
+}
+
+/// Byte range of tensor `name`'s data in a safetensors file.
+fn tensor_bytes(file: &[u8], name: &str) -> std::ops::Range<usize> {
+    let n = u64::from_le_bytes(file[..8].try_into().expect("8 bytes")) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&file[8..8 + n]).expect("header");
+    let offsets = &header[name]["data_offsets"];
+    let (a, b) = (
+        offsets[0].as_u64().expect("start"),
+        offsets[1].as_u64().expect("end"),
+    );
+    8 + n + a as usize..8 + n + b as usize
+}
+
+#[test]
+fn a_flipped_bit_in_a_checkpoint_or_model_is_an_error_naming_the_file_and_tensor() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let dir = tmp.path().join("run");
+    let mut args = vec!["train", "--seed", "1", "--out", path(&dir)];
+    args.extend_from_slice(SAC_SMALL);
+    ok(&args);
+    assert!(
+        eval_json(&dir).get("partial").is_none(),
+        "a finished run is not partial"
+    );
+    let checkpoint = dir.join("checkpoint.safetensors");
+    let pristine = std::fs::read(&checkpoint).expect("checkpoint");
+    for tensor in ["sac.policy.0.weight", "replay.obs", "metrics"] {
+        let mut bytes = pristine.clone();
+        let range = tensor_bytes(&bytes, tensor);
+        bytes[(range.start + range.end) / 2] ^= 0x10;
+        std::fs::write(&checkpoint, &bytes).expect("write");
+        for args in [
+            vec!["eval", path(&dir)],
+            vec!["simulate", "--init=0,0,0,0", "--run", path(&dir)],
+        ] {
+            common::fails_with(
+                &args,
+                &format!("checkpoint.safetensors: tensor '{tensor}' is corrupted"),
+            );
+        }
+    }
+    // A flipped bit in the metadata (the RNG state, the metrics' column names) too.
+    let mut bytes = pristine.clone();
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
+    let header = String::from_utf8(bytes[8..8 + n].to_vec()).expect("utf-8");
+    let at = 8 + header.find("episode_return").expect("the metrics columns");
+    bytes[at] ^= 0x01; // 'e' -> 'd'
+    std::fs::write(&checkpoint, &bytes).expect("write");
+    common::fails_with(&["eval", path(&dir)], "the metadata is corrupted");
+    std::fs::write(&checkpoint, &pristine).expect("write");
+    ok(&["eval", path(&dir)]);
+
+    // model.safetensors, the file a user deploys, is checked the same way.
+    let model = dir.join("model.safetensors");
+    assert!(ssac::nn::TensorStore::load(&model).is_ok());
+    let mut bytes = std::fs::read(&model).expect("model");
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).expect("header");
+    let name = header
+        .as_object()
+        .and_then(|o| o.keys().find(|k| *k != "__metadata__").cloned())
+        .expect("a tensor");
+    let range = tensor_bytes(&bytes, &name);
+    bytes[range.start] ^= 0x80;
+    std::fs::write(&model, &bytes).expect("write");
+    let err = ssac::nn::TensorStore::load(&model)
+        .expect_err("corruption detected")
+        .to_string();
+    assert!(
+        err.contains("model.safetensors") && err.contains(&format!("tensor '{name}'")),
+        "{err}"
     );
 }
 

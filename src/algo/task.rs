@@ -101,6 +101,9 @@ pub struct AcrobotEval {
     pub algo: String,
     pub seed: u64,
     pub env_steps: usize,
+    /// True (and only then written) when the run had not finished its `total_steps`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub partial: bool,
     /// Mean undiscounted return over the fixed evaluation states (SPEC §6).
     pub mean_return: f64,
     /// Population std of the returns over those states.
@@ -120,15 +123,16 @@ pub struct AcrobotEval {
 
 /// Evaluates a trained acrobot policy (SPEC §6) and writes `eval.json`, the balance maps
 /// (default criterion and the authors' looser one), the trajectory and the learning curve.
+/// `info` is (algo, seed, env_steps, partial: the run is unfinished).
 pub fn finish_acrobot(
     dir: &Path,
     config: &Config,
     policy: &mut dyn Policy,
-    info: (&str, u64, usize),
+    info: (&str, u64, usize, bool),
     metrics: &Metrics,
     wall_time_s: f64,
 ) -> Result<AcrobotEval> {
-    let (algo, seed, env_steps) = info;
+    let (algo, seed, env_steps, partial) = info;
     let env = &config.env;
     let reward = eval::evaluate_reward(policy, env, &config.eval, &config.criterion);
     let map = eval::balance_map(policy, env, &config.eval, &config.criterion);
@@ -147,6 +151,7 @@ pub fn finish_acrobot(
         algo: algo.to_string(),
         seed,
         env_steps,
+        partial,
         mean_return: reward.mean_return,
         std_return: reward.std_return,
         episodes: reward.episodes,
@@ -191,6 +196,9 @@ pub struct PendulumEval {
     pub algo: String,
     pub seed: u64,
     pub env_steps: usize,
+    /// True (and only then written) when the run had not finished its `total_steps`.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub partial: bool,
     pub mean_return: f64,
     pub std_return: f64,
     pub episodes: usize,
@@ -228,16 +236,16 @@ pub fn evaluate_pendulum(
 }
 
 /// Evaluates a Pendulum agent over 10 episodes (the zoo's protocol) and writes `eval.json`
-/// and the learning curve.
+/// and the learning curve. `info` is (algo, seed, env_steps, partial).
 pub fn finish_pendulum(
     dir: &Path,
     act: &mut dyn FnMut(&[f32], &mut [f32]),
-    info: (&str, u64, usize),
+    info: (&str, u64, usize, bool),
     eval_seed: u64,
     metrics: &Metrics,
     wall_time_s: f64,
 ) -> Result<PendulumEval> {
-    let (algo, seed, env_steps) = info;
+    let (algo, seed, env_steps, partial) = info;
     let returns = evaluate_pendulum(act, 10, eval_seed);
     let (mean_return, std_return) = eval::mean_std(&returns);
     learning_curve(dir, algo, metrics, 0.0)?;
@@ -245,6 +253,7 @@ pub fn finish_pendulum(
         algo: algo.to_string(),
         seed,
         env_steps,
+        partial,
         mean_return,
         std_return,
         episodes: returns.len(),
