@@ -358,3 +358,157 @@ fn reproduce_into_an_out_made_under_another_config_is_refused_naming_the_keys() 
         String::from_utf8_lossy(&again.stderr)
     );
 }
+
+const SSAC_SMALL: &[&str] = &[
+    "--algo",
+    "ssac",
+    "--steps",
+    "30000",
+    "--checkpoint-every",
+    "2500",
+    "--set",
+    "ssac.gate.data_steps=20000",
+    "--set",
+    "ssac.gate.pretrain_epochs=20",
+    "--set",
+    "ssac.gate.test_states=500",
+    "--set",
+    "ssac.gate.update_every=2000",
+    "--set",
+    "ssac.sac.learning_starts=2000",
+    "--set",
+    "ssac.sac.replay_batch=512",
+];
+
+const PPO_SMALL: &[&str] = &[
+    "--algo",
+    "ppo",
+    "--steps",
+    "20000",
+    "--checkpoint-every",
+    "100000",
+    "--set",
+    "ppo.n_envs=2",
+    "--set",
+    "ppo.n_steps=64",
+    "--set",
+    "ppo.n_minibatches=2",
+    "--set",
+    "ppo.n_epochs=1",
+];
+
+/// Keys whose values are wall-clock times (they differ between any two runs).
+const WALL_KEYS: &[&str] = &["wall_time_s", "generation_seconds", "pretrain_seconds"];
+
+/// Every output file of a run directory, wall times masked: metrics.csv without its
+/// wall-time column, JSON lines naming a wall-time key dropped, anything else byte for byte.
+/// The checkpoint is left out (it stores the wall time), so is the lock.
+fn outputs(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(dir).expect("read_dir").flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name == ".lock" || name == "checkpoint.safetensors" {
+            continue;
+        }
+        let bytes = std::fs::read(entry.path()).expect("read");
+        let bytes = if name == "metrics.csv" {
+            metrics_without_wall_time(dir).join("\n").into_bytes()
+        } else if name.ends_with(".json") {
+            String::from_utf8(bytes)
+                .expect("utf-8")
+                .lines()
+                .filter(|l| !WALL_KEYS.iter().any(|k| l.contains(&format!("\"{k}\""))))
+                .collect::<Vec<_>>()
+                .join("\n")
+                .into_bytes()
+        } else {
+            bytes
+        };
+        files.push((name, bytes));
+    }
+    files.sort();
+    files
+}
+
+/// Starts a run, sends `signal` once its progress passes `after` steps, checks the exit
+/// code and message, resumes it, and checks that every output equals an uninterrupted run's.
+fn stopped_and_resumed_equals_uninterrupted(extra: &[&str], signal: &str, code: i32, after: u64) {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (whole, stopped) = (tmp.path().join("whole"), tmp.path().join("stopped"));
+    let mut args = vec!["train", "--seed", "4", "--out", path(&whole)];
+    args.extend_from_slice(extra);
+    ok(&args);
+
+    let mut args = vec![
+        "train",
+        "--seed",
+        "4",
+        "--progress-json",
+        "--out",
+        path(&stopped),
+    ];
+    args.extend_from_slice(extra);
+    let mut child = spawn(&args);
+    let mut reader = BufReader::new(child.stdout.take().expect("stdout"));
+    let mut line = String::new();
+    let mut steps = 0;
+    while steps < after {
+        line.clear();
+        assert!(
+            reader.read_line(&mut line).expect("read") > 0,
+            "the run ended first"
+        );
+        let v: serde_json::Value = serde_json::from_str(&line).expect("a progress line");
+        steps = v["env_steps"].as_u64().expect("env_steps");
+    }
+    let pid = child.id().to_string();
+    let sent = Command::new("kill")
+        .args([signal, &pid])
+        .status()
+        .expect("kill");
+    assert!(sent.success());
+    drop(reader);
+    let out = child.wait_with_output().expect("wait");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{err}");
+    assert!(
+        err.contains(&format!("ssac train --resume {}", path(&stopped)))
+            && !err.contains("panicked"),
+        "{err}"
+    );
+    // Stopped mid-run with a checkpoint: no evaluation yet, fewer steps than the budget.
+    assert!(
+        !stopped.join("eval.json").exists(),
+        "the run was not stopped mid-run"
+    );
+    let store =
+        ssac::nn::TensorStore::load(stopped.join("checkpoint.safetensors")).expect("checkpoint");
+    let shape = store.shape("loop.counters").expect("counters").to_vec();
+    let counters: Vec<u64> = store.get("loop.counters", &shape).expect("counters");
+    assert!(
+        counters[0] >= after && counters[0] < 30_000.max(20_000),
+        "{counters:?}"
+    );
+
+    ok(&["train", "--resume", path(&stopped)]);
+    let (a, b) = (outputs(&whole), outputs(&stopped));
+    assert_eq!(
+        a.iter().map(|f| &f.0).collect::<Vec<_>>(),
+        b.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        assert!(x == y, "{name} differs after the stop and resume");
+    }
+}
+
+#[test]
+fn sigterm_checkpoints_exits_143_and_the_resume_ends_byte_identical() {
+    // Stopped inside SSAC's loop (the gate pre-training ends at 20,050 steps); gate.json
+    // included in the comparison.
+    stopped_and_resumed_equals_uninterrupted(SSAC_SMALL, "-TERM", 143, 24_000);
+}
+
+#[test]
+fn ctrl_c_stops_an_on_policy_run_at_a_rollout_boundary_with_exit_130() {
+    stopped_and_resumed_equals_uninterrupted(PPO_SMALL, "-INT", 130, 4_000);
+}

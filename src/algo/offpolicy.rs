@@ -6,8 +6,8 @@ use rand::Rng as _;
 
 use super::buffer::{Batch, ReplayBuffer};
 use super::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
-    save_rng,
+    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
+    recent_mean, save_rng, stop_requested,
 };
 use super::sac::SacLearner;
 use crate::env::Env;
@@ -217,6 +217,12 @@ pub fn train<E: Env>(
             if st.env_steps >= next_checkpoint && st.env_steps < opts.total_steps {
                 save_checkpoint(opts, agent, &buffer, &st, progress.elapsed())?;
                 next_checkpoint += opts.checkpoint_every;
+            }
+            if st.env_steps < opts.total_steps && stop_requested().is_some() {
+                // Ctrl-C or SIGTERM: the episode is complete, keep it and stop.
+                save_checkpoint(opts, agent, &buffer, &st, progress.elapsed())?;
+                progress.finish();
+                interrupted(opts, st.env_steps)?;
             }
             episode_obs.clear();
             ep_return = 0.0;

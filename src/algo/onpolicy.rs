@@ -23,8 +23,8 @@ use serde::{Deserialize, Serialize};
 
 use super::Actor;
 use super::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
-    save_rng,
+    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
+    recent_mean, save_rng, stop_requested,
 };
 use super::sac::fill_normal;
 use super::task::{AcrobotTask, EnvKind};
@@ -1111,6 +1111,12 @@ pub fn train<E: Env>(
             while next_checkpoint <= st.env_steps {
                 next_checkpoint += opts.checkpoint_every;
             }
+        }
+        if st.env_steps < opts.total_steps && stop_requested().is_some() {
+            // Ctrl-C or SIGTERM: the rollout is learnt from, keep it and stop.
+            save_checkpoint(opts, agent, &sampler, &st, progress.elapsed())?;
+            progress.finish();
+            interrupted(opts, st.env_steps)?;
         }
     }
     progress.finish();

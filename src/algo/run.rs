@@ -2,6 +2,7 @@
 //! request), the progress bar, and checkpoints (atomic safetensors files with the RNG state).
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicI32, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -321,6 +322,87 @@ impl Progress {
         if let Some(bar) = &self.bar {
             bar.finish_and_clear();
         }
+    }
+}
+
+/// The signal (SIGINT or SIGTERM) that asked this process to stop; 0 while none has.
+static STOP: AtomicI32 = AtomicI32::new(0);
+
+/// Ctrl-C (SIGINT) and SIGTERM ask a training run to stop cleanly: the loop finishes the
+/// current episode (an on-policy run: the current rollout), writes a checkpoint and returns
+/// [`Interrupted`], whose exit code is the shell's 128 + signal (130, 143). A second signal
+/// ends the process at once with that code, as without this handler.
+pub fn catch_stop_signals() -> Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+        .context("installing the SIGINT/SIGTERM handler")?;
+    std::thread::spawn(move || {
+        for signal in signals.forever() {
+            let name = signal_name(signal);
+            if STOP.swap(signal, Ordering::SeqCst) != 0 {
+                crate::io::stderr_line(&format!("{name} again: stopping at once"));
+                std::process::exit(128 + signal);
+            }
+            crate::io::stderr_line(&format!(
+                "{name}: finishing the current episode, then writing a checkpoint (send it \
+                 again to stop at once)"
+            ));
+        }
+    });
+    Ok(())
+}
+
+fn signal_name(signal: i32) -> &'static str {
+    match signal {
+        signal_hook::consts::SIGINT => "SIGINT (Ctrl-C)",
+        signal_hook::consts::SIGTERM => "SIGTERM",
+        _ => "a signal",
+    }
+}
+
+/// The signal that asked the run to stop, if one has (see [`catch_stop_signals`]).
+pub fn stop_requested() -> Option<i32> {
+    match STOP.load(Ordering::SeqCst) {
+        0 => None,
+        s => Some(s),
+    }
+}
+
+/// A training run stopped by a signal after writing its checkpoint. `main` turns it into
+/// the exit code 128 + signal.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "stopped by {} at environment step {steps} of {total}; the checkpoint is written. \
+     Continue the run with `ssac train --resume {}`",
+    signal_name(*signal),
+    dir.display()
+)]
+pub struct Interrupted {
+    pub signal: i32,
+    pub steps: usize,
+    pub total: usize,
+    pub dir: PathBuf,
+}
+
+impl Interrupted {
+    /// The exit code a shell gives a process killed by the signal.
+    pub fn exit_code(&self) -> i32 {
+        128 + self.signal
+    }
+}
+
+/// The loops' stop point (called at an episode or rollout boundary, after any checkpoint):
+/// `Err(Interrupted)` once a stop was requested; the loop checkpoints first.
+pub fn interrupted(opts: &RunOptions, steps: usize) -> Result<()> {
+    match stop_requested() {
+        None => Ok(()),
+        Some(signal) => Err(Interrupted {
+            signal,
+            steps,
+            total: opts.total_steps,
+            dir: opts.out.clone(),
+        }
+        .into()),
     }
 }
 

@@ -22,8 +22,8 @@ use super::gate::{
     self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis,
 };
 use super::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
-    save_rng,
+    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
+    recent_mean, save_rng, stop_requested,
 };
 use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::config::Config;
@@ -264,7 +264,13 @@ pub fn train(
     let mut st = if resume {
         load_state(cfg, opts)?
     } else {
-        pretrain(config, cfg, opts, lqr, &test)?
+        let st = pretrain(config, cfg, opts, lqr, &test)?;
+        if stop_requested().is_some() {
+            // Stopped during the gate's data or pre-training: keep what is done.
+            save_state(&st, opts, st.wall_before)?;
+            interrupted(opts, st.env_steps)?;
+        }
+        st
     };
     let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
     let mut env = Acrobot::new(env_cfg.clone());
@@ -416,6 +422,12 @@ pub fn train(
         if st.env_steps >= next_checkpoint && st.env_steps < opts.total_steps {
             save_state(&st, opts, progress.elapsed())?;
             next_checkpoint += opts.checkpoint_every;
+        }
+        if st.env_steps < opts.total_steps && stop_requested().is_some() {
+            // Ctrl-C or SIGTERM: the episode is complete, keep it and stop.
+            save_state(&st, opts, progress.elapsed())?;
+            progress.finish();
+            interrupted(opts, st.env_steps)?;
         }
     }
     progress.finish();

@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use crate::algo::Algo;
 use crate::algo::registry;
+use crate::algo::run;
 use crate::algo::run::{DirLock, Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
 use crate::algo::task::{self, EnvKind};
 use crate::config::Config;
@@ -90,7 +91,11 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
         progress_bar: !args.progress_json && std::io::stderr().is_terminal(),
     };
     let (algo, env) = parse_info(&info)?;
+    run::catch_stop_signals()?;
     let metrics = registry::train(algo, env, &config, &opts, resume)?;
+    // A signal during the last episode: the training is complete and checkpointed; the
+    // evaluation is left to the resume.
+    run::interrupted(&opts, info.total_steps)?;
     evaluate(&dir, &config, &info, &metrics)
 }
 
