@@ -13,6 +13,10 @@ use crate::io::{read_json, stdout_line, write_atomic, write_json};
 use crate::nn::TensorStore;
 use crate::rng::Rng;
 
+/// The largest step budget of a run: 5,000 times the paper's 2e6 (weeks of training). Above
+/// it a typo (`--steps 1e20`) would train for ever.
+pub const MAX_TRAIN_STEPS: f64 = 1e10;
+
 /// How a run is driven (the CLI's flags), as opposed to what it learns (the config).
 #[derive(Clone, Debug)]
 pub struct RunOptions {
@@ -48,9 +52,29 @@ impl RunInfo {
     pub fn write(&self, dir: &Path) -> Result<()> {
         write_json(&Self::path(dir), self)
     }
+    /// Reads and checks `dir/run.json` (a hand-edited file is refused with the field named,
+    /// rather than crashing a resume later).
     pub fn read(dir: &Path) -> Result<Self> {
-        read_json(&Self::path(dir))
-            .with_context(|| format!("{} is not a run directory", dir.display()))
+        let path = Self::path(dir);
+        let info: Self = read_json(&path)
+            .with_context(|| format!("{} is not a run directory", dir.display()))?;
+        info.validate()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Ok(info)
+    }
+
+    /// Range checks of the fields a resume relies on.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.checkpoint_every == 0 {
+            return Err("checkpoint_every = 0, expected at least 1".into());
+        }
+        if self.total_steps == 0 || self.total_steps as f64 > MAX_TRAIN_STEPS {
+            return Err(format!(
+                "total_steps = {}, expected 1 to {MAX_TRAIN_STEPS:e}",
+                self.total_steps
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -269,6 +269,33 @@ fn fmt_row(row: &[f64]) -> String {
         .join(", ")
 }
 
+/// The longest `simulate` rollout (10^6 agent steps = 2.3 days of the paper's acrobot; the
+/// rollout is kept in memory, about 100 bytes a step).
+pub const MAX_SIMULATE_STEPS: usize = 1_000_000;
+
+/// A torque file of `simulate --torques`: a JSON array of finite numbers, one per agent step.
+pub fn read_torques(path: &Path) -> Result<Vec<f64>> {
+    let torques: Vec<f64> = read_json(path)
+        .with_context(|| format!("{}: expected a JSON array of numbers", path.display()))?;
+    if torques.is_empty() {
+        bail!(
+            "{}: no torques (expected one per agent step)",
+            path.display()
+        );
+    }
+    if torques.len() > MAX_SIMULATE_STEPS {
+        bail!(
+            "{}: {} torques, at most {MAX_SIMULATE_STEPS}",
+            path.display(),
+            torques.len()
+        );
+    }
+    if let Some(i) = torques.iter().position(|t| !t.is_finite()) {
+        bail!("{}: torque {i} is not finite", path.display());
+    }
+    Ok(torques)
+}
+
 fn parse_init(text: &str) -> Result<[f64; 4]> {
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();
     if parts.len() != 4 {
@@ -320,11 +347,14 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
                 (source.build(config)?, config.env.episode_steps)
             }
             (Some(path), _) => {
-                let torques: Vec<f64> = read_json(path).with_context(|| {
-                    format!("{}: expected a JSON array of numbers", path.display())
-                })?;
-                if let Some(i) = torques.iter().position(|t| !t.is_finite()) {
-                    bail!("{}: torque {i} is not finite", path.display());
+                let torques = read_torques(path)?;
+                if let Some(steps) = args.steps.filter(|&s| s > torques.len()) {
+                    bail!(
+                        "--steps {steps}, but {} holds {} torques: give one torque per agent \
+                         step (or drop --steps to simulate as many steps as there are torques)",
+                        path.display(),
+                        torques.len()
+                    );
                 }
                 let n = torques.len();
                 (Box::new(TorqueSequence::new(torques)), n)
@@ -336,8 +366,23 @@ fn simulate(config: &Config, args: &SimulateArgs) -> Result<()> {
     if steps == 0 {
         bail!("--steps 0: expected at least one agent step");
     }
+    if steps > MAX_SIMULATE_STEPS {
+        bail!("--steps {steps}: at most {MAX_SIMULATE_STEPS} agent steps in one rollout");
+    }
     let episodes = eval::run_episodes(policy.as_mut(), &config.env, &[init], steps);
     let e = &episodes[0];
+    if let Some(k) = e
+        .states
+        .iter()
+        .position(|s| s.iter().any(|x| !x.is_finite()))
+    {
+        bail!(
+            "the simulation diverged at agent step {} (the state became {:?}): the integrator \
+             is unstable here; lower env.dt or start closer to rest",
+            k + 1,
+            e.states[k]
+        );
+    }
     let balanced = config.criterion.is_balanced(&e.observations);
     let report = SimulateReport {
         policy: policy.name(),

@@ -91,6 +91,11 @@ fn parse_shard(text: &str) -> Result<(usize, usize)> {
     }
 }
 
+/// Bounds on the grid (far above any real use; they stop a typo from starting thousands of
+/// processes).
+const MAX_SEEDS: u64 = 1000;
+const MAX_JOBS: usize = 1024;
+
 /// Overrides that make `--quick` small for every algorithm.
 const QUICK_SETS: &[&str] = &[
     "ssac.gate.data_steps=20000",
@@ -132,6 +137,14 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
     }
     if seeds == 0 {
         bail!("--seeds 0: expected at least one seed");
+    }
+    if seeds > MAX_SEEDS {
+        bail!("--seeds {seeds}: at most {MAX_SEEDS}");
+    }
+    match args.jobs {
+        Some(0) => bail!("--jobs 0: expected at least 1 run in parallel"),
+        Some(j) if j > MAX_JOBS => bail!("--jobs {j}: at most {MAX_JOBS} runs in parallel"),
+        _ => {}
     }
     let steps = steps.map(super::train::parse_steps).transpose()?;
     let _lock = DirLock::acquire(&args.out)?;

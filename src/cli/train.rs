@@ -10,7 +10,9 @@ use serde::Serialize;
 use crate::algo::Algo;
 use crate::algo::registry;
 use crate::algo::run;
-use crate::algo::run::{DirLock, Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
+use crate::algo::run::{
+    DirLock, MAX_TRAIN_STEPS, Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path,
+};
 use crate::algo::task::{self, EnvKind};
 use crate::config::Config;
 use crate::io::{stderr_line, stdout_line, write_json};
@@ -52,6 +54,9 @@ pub struct TrainArgs {
 pub fn parse_steps(steps: f64) -> Result<usize> {
     if !(steps.is_finite() && steps >= 1.0 && steps.fract() == 0.0) {
         bail!("--steps {steps}: expected a whole number of environment steps >= 1 (2e6 works)");
+    }
+    if steps > MAX_TRAIN_STEPS {
+        bail!("--steps {steps}: at most {MAX_TRAIN_STEPS:e} environment steps");
     }
     Ok(steps as usize)
 }
@@ -103,12 +108,15 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
 pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<(RunInfo, DirLock)> {
     let default_steps = args.algo.default_steps(args.env, config)?;
     let total = args.steps.map(parse_steps).transpose()?;
+    if args.checkpoint_every == 0 {
+        bail!("--checkpoint-every 0: expected at least 1 environment step between checkpoints");
+    }
     let info = RunInfo {
         algo: args.algo.name().into(),
         env: args.env.name().into(),
         seed: args.seed,
         total_steps: total.unwrap_or(default_steps),
-        checkpoint_every: args.checkpoint_every.max(1),
+        checkpoint_every: args.checkpoint_every,
         jsonl: args.jsonl,
         version: env!("CARGO_PKG_VERSION").into(),
     };

@@ -448,6 +448,24 @@ impl<T: Real> Mlp<T> {
         let act_key = format!("{prefix}.activation");
         let activation = Activation::from_name(store.require_metadata(&act_key)?)
             .ok_or_else(|| store.bad_metadata(&act_key, "expected \"relu\" or \"tanh\""))?;
+        // The sizes must be those of the stored tensors, checked before anything is allocated:
+        // edited sizes then fail here, naming the tensor, instead of allocating what they say.
+        for (i, pair) in sizes.windows(2).enumerate() {
+            let name = format!("{prefix}.{}.weight", 2 * i);
+            let found = store.shape(&name).ok_or_else(|| StoreError::Missing {
+                origin: String::new(),
+                name: name.clone(),
+            })?;
+            if found != [pair[1], pair[0]] {
+                return Err(store.bad_metadata(
+                    &sizes_key,
+                    &format!(
+                        "tensor '{name}' has shape {found:?}, the sizes say {:?}",
+                        [pair[1], pair[0]]
+                    ),
+                ));
+            }
+        }
         let mut mlp = Self::zeros(&sizes, activation);
         mlp.load_from(store, prefix)?;
         Ok(mlp)
