@@ -258,6 +258,9 @@ fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<()> {
     if key.is_empty() {
         bail!("--set {assignment}: the key is empty");
     }
+    if key.split('.').any(|part| part.trim().is_empty()) {
+        bail!("--set {assignment}: `{key}` has an empty part (expected section.key)");
+    }
     let parsed = format!("v = {value}")
         .parse::<toml::Table>()
         .ok()

@@ -402,6 +402,7 @@ impl Gate {
 /// How well the gate's hand-over decision (G > threshold) matches the truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct GateQuality {
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub threshold: f64,
     pub states: usize,
     /// States the LQR really balances from.
@@ -409,9 +410,12 @@ pub struct GateQuality {
     /// States the gate would hand to the LQR.
     pub predicted_positive: usize,
     /// Of the states handed to the LQR, the fraction the LQR balances.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub precision: f64,
     /// Of the states the LQR balances from, the fraction the gate hands over.
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub recall: f64,
+    #[serde(deserialize_with = "crate::io::f64_or_nan")]
     pub accuracy: f64,
 }
 

@@ -641,19 +641,19 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
 fn restore_report(store: &TensorStore) -> Result<GateReport> {
     let v: serde_json::Value = serde_json::from_str(store.require_metadata("gate_report")?)
         .context("checkpoint gate report")?;
-    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_f64).unwrap_or(0.0);
-    let quality = |k: &str| -> GateQuality {
-        v.get(k)
-            .and_then(|q| serde_json::from_value(q.clone()).ok())
-            .unwrap_or_default()
+    // JSON writes NaN as null: read null back as NaN, so gate.json comes out byte-identical
+    // after a resume.
+    let num = |x: Option<&serde_json::Value>| x.map_or(0.0, |x| x.as_f64().unwrap_or(f64::NAN));
+    let get = |k: &str| num(v.get(k));
+    let quality = |k: &str| -> Result<GateQuality> {
+        match v.get(k) {
+            None => Ok(GateQuality::default()),
+            Some(q) => serde_json::from_value(q.clone())
+                .with_context(|| format!("checkpoint gate report: `{k}`")),
+        }
     };
     let pretrain = v.get("pretrain").cloned().unwrap_or_default();
-    let pf = |k: &str| {
-        pretrain
-            .get(k)
-            .and_then(serde_json::Value::as_f64)
-            .unwrap_or(0.0)
-    };
+    let pf = |k: &str| num(pretrain.get(k));
     Ok(GateReport {
         data_steps: get("data_steps") as usize,
         rollouts: get("rollouts") as usize,
@@ -666,8 +666,8 @@ fn restore_report(store: &TensorStore) -> Result<GateReport> {
             positives: pf("positives") as usize,
             pos_weight: pf("pos_weight"),
         },
-        before: quality("before"),
-        after: quality("after"),
+        before: quality("before")?,
+        after: quality("after")?,
         final_samples: get("final_samples") as usize,
         final_positives: get("final_positives") as usize,
         online_updates: get("online_updates") as usize,

@@ -291,9 +291,19 @@ impl TensorStore {
         write_atomic(path, &bytes)
     }
 
-    /// Reads a file written by [`TensorStore::save`] (or by Python's `safetensors`).
+    /// Reads a file written by [`TensorStore::save`], verifying its checksums (see the module
+    /// docs).
     pub fn load(path: impl AsRef<Path>) -> Result<Self, StoreError> {
-        let path = path.as_ref();
+        Self::read(path.as_ref(), true)
+    }
+
+    /// Reads a safetensors file written elsewhere (e.g. by Python's `safetensors`), which has
+    /// no checksums; any it does have are verified.
+    pub fn load_unverified(path: impl AsRef<Path>) -> Result<Self, StoreError> {
+        Self::read(path.as_ref(), false)
+    }
+
+    fn read(path: &Path, verify: bool) -> Result<Self, StoreError> {
         let bytes = fs::read(path).map_err(|source| StoreError::Io {
             path: path.to_path_buf(),
             action: "reading",
@@ -327,8 +337,18 @@ impl TensorStore {
             metadata,
             origin: Some(path.to_path_buf()),
         };
-        if let Some(table) = checksums {
-            store.verify(path, &table)?;
+        match checksums {
+            Some(table) => store.verify(path, &table)?,
+            // A damaged header could hide the table; every file ssac writes has one.
+            None if verify => {
+                return Err(StoreError::BadChecksums {
+                    path: path.to_path_buf(),
+                    problem: "is missing: the file was not written by ssac, or its header is \
+                              damaged"
+                        .into(),
+                });
+            }
+            None => {}
         }
         Ok(store)
     }
