@@ -12,6 +12,7 @@
 //! - [`algo`]: the learning algorithms (SAC, the gate and SSAC, TD3, PPO, A2C, TRPO) over shared
 //!   machinery (replay buffer, off- and on-policy loops, run directories, the registry).
 //! - [`report`]: pictures (PNG and SVG).
+//! - [`realaigym`]: the DFKI plant and the RealAIGym leaderboards' protocols and scores.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC), presets and validation.
 //! - [`cli`]: the `ssac` command line.
 
@@ -26,5 +27,6 @@ pub mod env;
 pub mod eval;
 pub mod io;
 pub mod nn;
+pub mod realaigym;
 pub mod report;
 pub mod rng;

@@ -2,6 +2,7 @@
 //! only parses and calls [`run`].
 
 mod controllers;
+mod realaigym;
 mod reproduce;
 mod train;
 
@@ -17,6 +18,7 @@ use crate::eval::{self, Policy, TorqueSequence};
 use crate::io::{create_dir, read_json, write_json};
 
 pub use controllers::ControllerKind;
+pub use realaigym::RealaigymArgs;
 pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
 
@@ -111,6 +113,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
+    Realaigym(RealaigymArgs),
 }
 
 /// Which policy a command runs: a built-in controller or a trained agent.
@@ -191,6 +195,7 @@ pub fn run(cli: Cli) -> Result<()> {
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),
         },
+        Command::Realaigym(args) => realaigym::run(&args),
     }
 }
 

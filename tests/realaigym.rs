@@ -1,0 +1,158 @@
+//! The RealAIGym reference trajectories (tests/data/realaigym, published by the DFKI
+//! Underactuated Lab): our scoring reproduces their metrics and `RealAI Score`, and our plant
+//! reproduces their states from their torques while floating-point chaos allows.
+
+mod common;
+
+use std::f64::consts::PI;
+use std::path::PathBuf;
+
+use ssac::realaigym::score::{Trajectory, metrics, score_v2};
+use ssac::realaigym::{DfkiParams, Perturbation, Plant, System, TorqueReplay, simulate};
+
+const CASES: [(&str, System); 3] = [
+    ("acrobot_ar_eapo", System::Acrobot),
+    ("acrobot_ilqr_tvlqr", System::Acrobot),
+    ("pendubot_ar_eapo", System::Pendubot),
+];
+
+fn data(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/realaigym")
+        .join(name)
+}
+
+/// The published scores row: success, time, energy, torque cost, smoothness, velocity cost,
+/// score.
+fn published(case: &str) -> [f64; 7] {
+    let text = std::fs::read_to_string(data(&format!("{case}_scores.csv"))).unwrap();
+    let row = text.lines().nth(1).unwrap();
+    let v: Vec<f64> = row.split(',').map(|f| f.trim().parse().unwrap()).collect();
+    v.try_into().unwrap()
+}
+
+fn close(ours: f64, theirs: f64, what: &str) {
+    let rel = (ours - theirs).abs() / theirs.abs().max(1e-300);
+    assert!(
+        rel < 1e-9,
+        "{what}: ours {ours:.17e}, published {theirs:.17e}, relative {rel:e}"
+    );
+}
+
+#[test]
+fn scores_reproduce_the_leaderboard() {
+    for (case, system) in CASES {
+        let traj = Trajectory::read_csv(&data(&format!("{case}_sim_swingup.csv"))).unwrap();
+        assert_eq!(traj.len(), 5000);
+        let p = DfkiParams::leaderboard(system);
+        let m = metrics(&traj, p.l);
+        let want = published(case);
+        assert_eq!(m.success, want[0] == 1.0, "{case}: success");
+        close(m.swingup_time.unwrap(), want[1], &format!("{case}: swing-up time"));
+        close(m.energy, want[2], &format!("{case}: energy"));
+        close(m.torque_cost, want[3], &format!("{case}: torque cost"));
+        close(m.torque_smoothness, want[4], &format!("{case}: smoothness"));
+        close(m.velocity_cost, want[5], &format!("{case}: velocity cost"));
+        close(score_v2(&m), want[6], &format!("{case}: RealAI Score"));
+    }
+}
+
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(2.0 * PI);
+    d.min(2.0 * PI - d)
+}
+
+/// Steps k (from 1) for which every recorded state up to k agrees with ours within `tol`
+/// (angles modulo 2π, absolute).
+fn agreeing_steps(ours: &[[f64; 4]], theirs: &Trajectory, tol: f64) -> usize {
+    for k in 1..theirs.len() {
+        let (a, b) = (ours[k], theirs.x[k]);
+        let err = angle_diff(a[0], b[0])
+            .max(angle_diff(a[1], b[1]))
+            .max((a[2] - b[2]).abs())
+            .max((a[3] - b[3]).abs());
+        if !(err <= tol) {
+            return k - 1;
+        }
+    }
+    theirs.len() - 1
+}
+
+/// Replays each file's torques from x0 = 0 through the plant of the performance harness
+/// (D = I, the leaderboard's limits, RK4 at 2 ms). The published runs balance at the top, an
+/// unstable equilibrium under open-loop torques, so agreement ends where float64 rounding
+/// differences have grown: we require the first 800 steps (1.6 s, through the swing-up) to
+/// agree to 1e-9 and measure the rest (printed; see docs/realaigym.md).
+#[test]
+fn replaying_published_torques_reproduces_the_states() {
+    for (case, system) in CASES {
+        let traj = Trajectory::read_csv(&data(&format!("{case}_sim_swingup.csv"))).unwrap();
+        let plant = Plant::new(DfkiParams::leaderboard(system), [1.0, 1.0]);
+        let mut replay = TorqueReplay::new(traj.tau.clone());
+        let run = simulate(
+            &plant,
+            &mut replay,
+            &Perturbation::default(),
+            [0.0; 4],
+            0.002,
+            traj.len() - 1,
+            &mut ssac::rng::seeded(0),
+        );
+        // The applied torques are the recorded ones (within the limits, not clipped).
+        assert_eq!(run.tau[..], traj.tau[..traj.len() - 1]);
+        let n9 = agreeing_steps(&run.x, &traj, 1e-9);
+        let n6 = agreeing_steps(&run.x, &traj, 1e-6);
+        println!("{case}: {n9} steps agree to 1e-9, {n6} to 1e-6 (of 4999)");
+        assert!(n9 >= 800, "{case}: only {n9} steps agree to 1e-9");
+        assert!(n6 >= n9);
+    }
+}
+
+#[test]
+fn score_command_prints_the_contract_keys() {
+    let file = data("pendubot_ar_eapo_sim_swingup.csv");
+    let out = common::ok(&[
+        "realaigym",
+        "score",
+        "--trajectory",
+        common::path(&file),
+        "--system",
+        "pendubot",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let want = published("pendubot_ar_eapo");
+    assert_eq!(v["success"], true);
+    for (key, i) in [
+        ("swingup_time", 1),
+        ("energy", 2),
+        ("torque_cost", 3),
+        ("torque_smoothness", 4),
+        ("velocity_cost", 5),
+        ("score", 6),
+    ] {
+        close(v[key].as_f64().unwrap(), want[i], key);
+    }
+    for key in ["score_v1", "max_torque_v1", "integrated_torque_v1"] {
+        assert!(v[key].as_f64().unwrap().is_finite(), "{key}");
+    }
+}
+
+#[test]
+fn score_command_rejects_malformed_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(
+        &bad,
+        "time,pos_meas1,pos_meas2,vel_meas1,vel_meas2,tau_con1,tau_con2\n0,0,0,0,0,0\n",
+    )
+    .unwrap();
+    common::fails_with(
+        &["realaigym", "score", "--trajectory", common::path(&bad)],
+        "line 2 has 6 columns",
+    );
+    common::fails_with(
+        &["realaigym", "score", "--trajectory", "/nonexistent/x.csv"],
+        "reading /nonexistent/x.csv",
+    );
+}
