@@ -48,7 +48,11 @@ fn scores_reproduce_the_leaderboard() {
         let m = metrics(&traj, p.l);
         let want = published(case);
         assert_eq!(m.success, want[0] == 1.0, "{case}: success");
-        close(m.swingup_time.unwrap(), want[1], &format!("{case}: swing-up time"));
+        close(
+            m.swingup_time.unwrap(),
+            want[1],
+            &format!("{case}: swing-up time"),
+        );
         close(m.energy, want[2], &format!("{case}: energy"));
         close(m.torque_cost, want[3], &format!("{case}: torque cost"));
         close(m.torque_smoothness, want[4], &format!("{case}: smoothness"));
@@ -65,13 +69,12 @@ fn angle_diff(a: f64, b: f64) -> f64 {
 /// Steps k (from 1) for which every recorded state up to k agrees with ours within `tol`
 /// (angles modulo 2π, absolute).
 fn agreeing_steps(ours: &[[f64; 4]], theirs: &Trajectory, tol: f64) -> usize {
-    for k in 1..theirs.len() {
-        let (a, b) = (ours[k], theirs.x[k]);
+    for (k, (a, b)) in ours.iter().zip(&theirs.x).enumerate().skip(1) {
         let err = angle_diff(a[0], b[0])
             .max(angle_diff(a[1], b[1]))
             .max((a[2] - b[2]).abs())
             .max((a[3] - b[3]).abs());
-        if !(err <= tol) {
+        if err.is_nan() || err > tol {
             return k - 1;
         }
     }
@@ -102,7 +105,8 @@ fn replaying_published_torques_reproduces_the_states() {
         assert_eq!(run.tau[..], traj.tau[..traj.len() - 1]);
         let n9 = agreeing_steps(&run.x, &traj, 1e-9);
         let n6 = agreeing_steps(&run.x, &traj, 1e-6);
-        println!("{case}: {n9} steps agree to 1e-9, {n6} to 1e-6 (of 4999)");
+        let n12 = agreeing_steps(&run.x, &traj, 1e-12);
+        println!("{case}: {n12} steps agree to 1e-12, {n9} to 1e-9, {n6} to 1e-6 (of 4999)");
         assert!(n9 >= 800, "{case}: only {n9} steps agree to 1e-9");
         assert!(n6 >= n9);
     }

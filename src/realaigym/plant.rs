@@ -189,12 +189,7 @@ impl Plant {
     pub fn mass_matrix(&self, q2: f64) -> [[f64; 2]; 2] {
         let p = &self.p;
         let c = p.m[1] * p.l[0] * p.r[1] * q2.cos();
-        let m00 = p.i[0]
-            + p.i[1]
-            + p.m[1] * p.l[0] * p.l[0]
-            + 2.0 * c
-            + p.gr * p.gr * p.ir
-            + p.ir;
+        let m00 = p.i[0] + p.i[1] + p.m[1] * p.l[0] * p.l[0] + 2.0 * c + p.gr * p.gr * p.ir + p.ir;
         let m01 = p.i[1] + c - p.gr * p.ir;
         let m11 = p.i[1] + p.gr * p.gr * p.ir;
         [[m00, m01], [m01, m11]]
