@@ -66,11 +66,20 @@ fn sac_run_directory_has_the_contract_files() {
         "balance_map.png",
         "trajectory.csv",
         "trajectory.png",
+        "trajectory.gif",
         "learning_curve.png",
         "learning_curve.svg",
     ] {
         assert!(dir.join(f).exists(), "{f} missing");
     }
+    // The trajectory as a real-time animation: 50 agent steps of 0.2 s, a frame every 0.05 s.
+    let gif = common::read_gif(&dir.join("trajectory.gif"));
+    assert_eq!((gif.width, gif.height, gif.frames), (320, 320, 201));
+    assert_eq!(
+        gif.total_delay_cs - *gif.delays.last().expect("frames") as u64,
+        1000
+    );
+
     let eval = eval_json(&dir);
     for key in [
         "mean_return",

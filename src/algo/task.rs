@@ -138,6 +138,13 @@ pub fn finish_acrobot(
     eval::write::write_balance_map(dir, &map, "balance_map")?;
     eval::write::write_balance_map(dir, &map_loose, "balance_map_l1_0.2")?;
     eval::write::write_trajectory(dir, &rec)?;
+    eval::animation::write_trajectory_gif(
+        &dir.join("trajectory.gif"),
+        &rec,
+        env,
+        eval::animation::RUN_GIF_SIZE,
+        1.0,
+    )?;
     learning_curve(dir, algo, metrics, 0.0)?;
     let last = metrics
         .column("episode_return")

@@ -1,6 +1,7 @@
 //! The `ssac` command line: argument definitions and one function per subcommand. `main.rs`
 //! only parses and calls [`run`].
 
+mod animate;
 mod controllers;
 mod reproduce;
 mod train;
@@ -16,6 +17,7 @@ use crate::control::Lqr;
 use crate::eval::{self, Policy, TorqueSequence};
 use crate::io::{create_dir, read_json, write_json};
 
+pub use animate::AnimateArgs;
 pub use controllers::ControllerKind;
 pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
@@ -66,11 +68,11 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// The trajectory from hanging straight down: torque and angle plots and a CSV.
+    /// The trajectory from hanging straight down: torque and angle plots, a CSV and a GIF.
     Trajectory {
         #[command(flatten)]
         source: PolicyArgs,
-        /// Output directory (trajectory.csv, trajectory.png/svg, config.toml).
+        /// Output directory (trajectory.csv, trajectory.png/svg, trajectory.gif, config.toml).
         #[arg(long)]
         out: PathBuf,
     },
@@ -93,6 +95,9 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// One episode as a GIF drawn to scale: links coloured by the controller in charge, time
+    /// and torque on each frame, real-time playback.
+    Animate(AnimateArgs),
     /// Train an agent; its run directory gets metrics, checkpoints, the evaluation and figures.
     Train(TrainArgs),
     /// The paper's Table I: every algorithm x seeds, in parallel, resumable; table.md,
@@ -180,6 +185,7 @@ pub fn run(cli: Cli) -> Result<()> {
             from_config,
             out,
         } => tune_energy(&config, seed, samples, refine, from_config, out.as_deref()),
+        Command::Animate(args) => animate::animate(&config, &args),
         Command::Train(args) => train::train(config, overrides, &args),
         Command::Reproduce(args) => reproduce::reproduce(&cli.global, &args),
         Command::Eval {
@@ -421,6 +427,13 @@ fn trajectory(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
         &config.criterion,
     );
     eval::write::write_trajectory(out, &rec)?;
+    eval::animation::write_trajectory_gif(
+        &out.join("trajectory.gif"),
+        &rec,
+        &config.env,
+        eval::animation::RUN_GIF_SIZE,
+        1.0,
+    )?;
     println!(
         "{}: return {:.3}, balanced: {}; wrote {}",
         rec.policy,

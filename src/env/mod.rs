@@ -4,6 +4,7 @@
 pub mod acrobot;
 pub mod lane;
 pub mod pendulum;
+pub mod pose;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
 pub use pendulum::{Pendulum, PendulumConfig};

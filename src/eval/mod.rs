@@ -2,6 +2,7 @@
 //! T(s), the final-reward evaluation over a fixed seeded set of initial states, the balance
 //! map, and the trajectory from hanging straight down.
 
+pub mod animation;
 pub mod criterion;
 pub mod policy;
 pub mod rollout;

@@ -31,7 +31,7 @@ pub(crate) const LEGEND_PX: f64 = 15.0;
 ///
 /// plotters' `ab_glyph` backend looks fonts up by family name in a global table; a text style
 /// naming an unregistered family fails at draw time, so every public plot calls this first.
-fn register_font() -> Result<()> {
+pub(crate) fn register_font() -> Result<()> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

@@ -2,11 +2,14 @@
 //!
 //! - [`plots`]: the figures: [`balance_map`], [`heatmap`] (gate maps), [`trajectory`],
 //!   [`learning_curves`] and [`line_plot`].
+//! - [`animate`]: animation frames of a system's pose ([`animate::render_rgb`]) and real-time
+//!   GIFs ([`animate::write_gif`]).
 //! - [`curves`]: [`aggregate_runs`], which turns per-seed episode returns into the smoothed
 //!   mean with the best and worst seed that a learning curve shows.
 //! - `canvas` (private): the embedded font, colours, ranges and tick labels shared by all
 //!   figures, and the one place that writes files.
 
+pub mod animate;
 mod canvas;
 pub mod curves;
 pub mod plots;

@@ -74,3 +74,36 @@ pub fn eval_json(dir: &Path) -> Value {
     }
     v
 }
+
+/// A decoded GIF: size, frame count and the sum of the frame delays (centiseconds).
+pub struct GifInfo {
+    pub width: u16,
+    pub height: u16,
+    pub frames: usize,
+    pub total_delay_cs: u64,
+    pub delays: Vec<u16>,
+}
+
+/// Decodes every frame of the GIF at `path` (failing the test if it is not a valid GIF).
+pub fn read_gif(path: &Path) -> GifInfo {
+    let file = std::fs::File::open(path).expect("the GIF exists");
+    let mut options = gif::DecodeOptions::new();
+    options.set_color_output(gif::ColorOutput::RGBA);
+    let mut decoder = options.read_info(file).expect("a valid GIF header");
+    let (width, height) = (decoder.width(), decoder.height());
+    let mut delays = Vec::new();
+    while let Some(frame) = decoder.read_next_frame().expect("a valid GIF frame") {
+        assert_eq!(
+            frame.buffer.len(),
+            4 * frame.width as usize * frame.height as usize
+        );
+        delays.push(frame.delay);
+    }
+    GifInfo {
+        width,
+        height,
+        frames: delays.len(),
+        total_delay_cs: delays.iter().map(|&d| d as u64).sum(),
+        delays,
+    }
+}
