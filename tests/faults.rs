@@ -432,7 +432,13 @@ fn outputs(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
 
 /// Starts a run, sends `signal` once its progress passes `after` steps, checks the exit
 /// code and message, resumes it, and checks that every output equals an uninterrupted run's.
-fn stopped_and_resumed_equals_uninterrupted(extra: &[&str], signal: &str, code: i32, after: u64) {
+fn stopped_and_resumed_equals_uninterrupted(
+    extra: &[&str],
+    signal: &str,
+    code: i32,
+    after: u64,
+    total: u64,
+) {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (whole, stopped) = (tmp.path().join("whole"), tmp.path().join("stopped"));
     let mut args = vec!["train", "--seed", "4", "--out", path(&whole)];
@@ -485,10 +491,7 @@ fn stopped_and_resumed_equals_uninterrupted(extra: &[&str], signal: &str, code: 
         ssac::nn::TensorStore::load(stopped.join("checkpoint.safetensors")).expect("checkpoint");
     let shape = store.shape("loop.counters").expect("counters").to_vec();
     let counters: Vec<u64> = store.get("loop.counters", &shape).expect("counters");
-    assert!(
-        counters[0] >= after && counters[0] < 30_000.max(20_000),
-        "{counters:?}"
-    );
+    assert!(counters[0] >= after && counters[0] < total, "{counters:?}");
 
     ok(&["train", "--resume", path(&stopped)]);
     let (a, b) = (outputs(&whole), outputs(&stopped));
@@ -505,10 +508,10 @@ fn stopped_and_resumed_equals_uninterrupted(extra: &[&str], signal: &str, code: 
 fn sigterm_checkpoints_exits_143_and_the_resume_ends_byte_identical() {
     // Stopped inside SSAC's loop (the gate pre-training ends at 20,050 steps); gate.json
     // included in the comparison.
-    stopped_and_resumed_equals_uninterrupted(SSAC_SMALL, "-TERM", 143, 24_000);
+    stopped_and_resumed_equals_uninterrupted(SSAC_SMALL, "-TERM", 143, 24_000, 30_000);
 }
 
 #[test]
 fn ctrl_c_stops_an_on_policy_run_at_a_rollout_boundary_with_exit_130() {
-    stopped_and_resumed_equals_uninterrupted(PPO_SMALL, "-INT", 130, 4_000);
+    stopped_and_resumed_equals_uninterrupted(PPO_SMALL, "-INT", 130, 4_000, 20_000);
 }

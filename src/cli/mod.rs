@@ -1,7 +1,9 @@
 //! The `ssac` command line: argument definitions and one function per subcommand. `main.rs`
 //! only parses and calls [`run`].
 
+mod animate;
 mod controllers;
+mod realaigym;
 mod reproduce;
 mod train;
 
@@ -17,7 +19,9 @@ use crate::control::Lqr;
 use crate::eval::{self, Policy, TorqueSequence};
 use crate::io::{read_json, stderr_line, stdout_line, write_json};
 
+pub use animate::AnimateArgs;
 pub use controllers::ControllerKind;
+pub use realaigym::RealaigymArgs;
 pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
 
@@ -67,11 +71,11 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// The trajectory from hanging straight down: torque and angle plots and a CSV.
+    /// The trajectory from hanging straight down: torque and angle plots, a CSV and a GIF.
     Trajectory {
         #[command(flatten)]
         source: PolicyArgs,
-        /// Output directory (trajectory.csv, trajectory.png/svg, config.toml).
+        /// Output directory (trajectory.csv, trajectory.png/svg, trajectory.gif, config.toml).
         #[arg(long)]
         out: PathBuf,
     },
@@ -94,6 +98,9 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// One episode as a GIF drawn to scale: links coloured by the controller in charge, time
+    /// and torque on each frame, real-time playback.
+    Animate(AnimateArgs),
     /// Train an agent; its run directory gets metrics, checkpoints, the evaluation and figures.
     Train(TrainArgs),
     /// The paper's Table I: every algorithm x seeds, in parallel, resumable; table.md,
@@ -114,6 +121,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
+    Realaigym(RealaigymArgs),
 }
 
 /// Which policy a command runs: a built-in controller or a trained agent.
@@ -183,6 +192,7 @@ pub fn run(cli: Cli) -> Result<()> {
             from_config,
             out,
         } => tune_energy(&config, seed, samples, refine, from_config, out.as_deref()),
+        Command::Animate(args) => animate::animate(&config, &args),
         Command::Train(args) => train::train(config, overrides, &args),
         Command::Reproduce(args) => reproduce::reproduce(&cli.global, &args),
         Command::Eval {
@@ -194,6 +204,7 @@ pub fn run(cli: Cli) -> Result<()> {
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),
         },
+        Command::Realaigym(args) => realaigym::run(&args),
     }
 }
 
@@ -477,6 +488,13 @@ fn trajectory(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
         &config.criterion,
     );
     eval::write::write_trajectory(out, &rec)?;
+    eval::animation::write_trajectory_gif(
+        &out.join("trajectory.gif"),
+        &rec,
+        &config.env,
+        eval::animation::RUN_GIF_SIZE,
+        1.0,
+    )?;
     stdout_line(&format!(
         "{}: return {:.3}, balanced: {}; wrote {}",
         rec.policy,

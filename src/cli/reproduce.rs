@@ -576,7 +576,7 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
             }
         }
     }
-    print!("{}", table_markdown(&rows));
+    crate::io::stdout_line(table_markdown(&rows).trim_end_matches('\n'))?;
     Ok(())
 }
 

@@ -5,7 +5,7 @@
 //! Writes are atomic: a temporary file in the same directory, synced, then renamed over the
 //! target, so a crash mid-write leaves the previous checkpoint intact.
 //!
-//! Every file carries a CRC-32 of each tensor's bytes and one of the metadata, in the
+//! Every file carries a CRC-32C of each tensor's bytes and one of the metadata, in the
 //! metadata entry [`CHECKSUMS`]; [`TensorStore::load`] verifies them, so a flipped bit is an
 //! error naming the file and the tensor instead of a silently wrong network. (safetensors
 //! itself has no checksum. Files written elsewhere, without the entry, load unverified.)
@@ -91,7 +91,7 @@ pub enum StoreError {
         found: Dtype,
     },
     #[error(
-        "{}: {what} is corrupted: its CRC-32 is {computed:08x}, the file recorded \
+        "{}: {what} is corrupted: its CRC-32C is {computed:08x}, the file recorded \
          {stored:08x} when it was written (the file was damaged since: restore it from a copy \
          or train again)",
         path.display()
@@ -116,9 +116,9 @@ pub enum StoreError {
     },
 }
 
-/// The metadata entry holding the checksums: a JSON object from tensor name to CRC-32 (hex),
-/// plus `"__metadata__"` for the CRC-32 of the other metadata entries.
-pub const CHECKSUMS: &str = "ssac.crc32";
+/// The metadata entry holding the checksums: a JSON object from tensor name to CRC-32C (hex),
+/// plus `"__metadata__"` for the CRC-32C of the other metadata entries.
+pub const CHECKSUMS: &str = "ssac.crc32c";
 /// The checksum table's key for the metadata (safetensors reserves it, so no tensor has it).
 const METADATA_KEY: &str = "__metadata__";
 
@@ -353,27 +353,26 @@ impl TensorStore {
         Ok(store)
     }
 
-    /// CRC-32 of every tensor's bytes and of the metadata, as the JSON of [`CHECKSUMS`].
+    /// CRC-32C of every tensor's bytes and of the metadata, as the JSON of [`CHECKSUMS`].
     fn checksum_table(&self) -> String {
         let mut table: BTreeMap<&str, String> = self
             .tensors
             .iter()
-            .map(|(name, t)| (name.as_str(), format!("{:08x}", crc32fast::hash(&t.bytes))))
+            .map(|(name, t)| (name.as_str(), format!("{:08x}", crc32c::crc32c(&t.bytes))))
             .collect();
         table.insert(METADATA_KEY, format!("{:08x}", self.metadata_crc()));
         serde_json::to_string(&table).unwrap_or_default()
     }
 
-    /// CRC-32 over the metadata entries in key order (each key and value NUL-terminated).
+    /// CRC-32C over the metadata entries in key order (each key and value NUL-terminated).
     fn metadata_crc(&self) -> u32 {
-        let mut h = crc32fast::Hasher::new();
+        let mut crc = 0;
         for (k, v) in &self.metadata {
-            h.update(k.as_bytes());
-            h.update(&[0]);
-            h.update(v.as_bytes());
-            h.update(&[0]);
+            for part in [k.as_bytes(), &[0], v.as_bytes(), &[0]] {
+                crc = crc32c::crc32c_append(crc, part);
+            }
         }
-        h.finalize()
+        crc
     }
 
     /// Checks the loaded tensors and metadata against the checksum table `text`.
@@ -389,7 +388,7 @@ impl TensorStore {
                 .get(name)
                 .ok_or_else(|| bad(format!("has no entry for '{name}'")))?;
             u32::from_str_radix(hex, 16)
-                .map_err(|_| bad(format!("entry '{name}' = {hex:?} is not a hex CRC-32")))
+                .map_err(|_| bad(format!("entry '{name}' = {hex:?} is not a hex CRC-32C")))
         };
         let corrupted = |what: String, stored: u32, computed: u32| StoreError::Corrupted {
             path: path.to_path_buf(),
@@ -399,7 +398,7 @@ impl TensorStore {
         };
         for (name, t) in &self.tensors {
             let stored = parse(name)?;
-            let computed = crc32fast::hash(&t.bytes);
+            let computed = crc32c::crc32c(&t.bytes);
             if stored != computed {
                 return Err(corrupted(format!("tensor '{name}'"), stored, computed));
             }
