@@ -1,0 +1,427 @@
+//! Trained runs and built-in controllers as [`Controller`]s, and rollouts that return what
+//! `ssac simulate --json` prints.
+//!
+//! A run is loaded as `ssac simulate --run` loads it (its `run.json`, its own `config.toml`
+//! for the networks, `checkpoint.safetensors`); rollouts call the same
+//! [`eval::run_episodes`] on the same configuration the CLI builds from `--config`/`--set`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
+use pyo3::prelude::*;
+use serde_json::json;
+
+use ssac::algo::run::{RunInfo, checkpoint_path};
+use ssac::algo::ssac::{SwitchedPolicy, policy_from_store};
+use ssac::algo::task::EnvKind;
+use ssac::algo::{Actor, ActorPolicy, Algo, registry};
+use ssac::cli::{ControllerKind, PolicyArgs};
+use ssac::config::Config;
+use ssac::control::Command;
+use ssac::eval::{self, Policy, TorqueSequence};
+use ssac::nn::TensorStore;
+
+use crate::{SsacError, load_config, py_err};
+
+/// What a [`Controller`] is.
+enum Source {
+    /// A trained SSAC run: gate, swing-up policy and LQR behind the hysteresis.
+    Switched(Box<SwitchedPolicy>),
+    /// A trained run of any other algorithm: its deterministic actor.
+    Actor(ActorPolicy<Box<dyn Actor>>),
+    /// A built-in controller (`lqr`, `zero`, `energy`).
+    Builtin(Box<dyn Policy>),
+}
+
+/// A trained run (`ssac.load`) or a built-in controller (`ssac.controller`).
+#[pyclass(module = "ssac._ssac", unsendable)]
+pub struct Controller {
+    source: Source,
+    name: String,
+    env: &'static str,
+    run_dir: Option<PathBuf>,
+    obs_dim: usize,
+    /// The torque limit the controller's torques are clipped to (N m).
+    max_torque: f64,
+}
+
+impl Controller {
+    fn policy(&mut self) -> PyResult<&mut dyn Policy> {
+        if self.env != "acrobot" {
+            return Err(SsacError::new_err(format!(
+                "{} was trained on {}: only acrobot controllers run as ssac simulate does",
+                self.name, self.env
+            )));
+        }
+        Ok(match &mut self.source {
+            Source::Switched(p) => p.as_mut(),
+            Source::Actor(p) => p,
+            Source::Builtin(p) => p.as_mut(),
+        })
+    }
+}
+
+fn rows(obs: &PyReadonlyArray2<'_, f64>, dim: usize) -> PyResult<Vec<f32>> {
+    let a = obs.as_array();
+    if a.ncols() != dim {
+        return Err(SsacError::new_err(format!(
+            "observations with {} columns, expected {dim}",
+            a.ncols()
+        )));
+    }
+    Ok(a.iter().map(|&x| x as f32).collect())
+}
+
+fn obs4(obs: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 4]>> {
+    let a = obs.as_array();
+    if a.ncols() != 4 {
+        return Err(SsacError::new_err(format!(
+            "observations with {} columns, expected 4",
+            a.ncols()
+        )));
+    }
+    Ok(a.rows()
+        .into_iter()
+        .map(|r| [r[0], r[1], r[2], r[3]])
+        .collect())
+}
+
+#[pymethods]
+impl Controller {
+    /// `ssac`, `sac`, ... for a run; `lqr`, `energy`, `zero` for a built-in controller.
+    #[getter]
+    fn name(&self) -> &str {
+        &self.name
+    }
+    /// The system the controller was trained on.
+    #[getter]
+    fn env(&self) -> &'static str {
+        self.env
+    }
+    #[getter]
+    fn run_dir(&self) -> Option<PathBuf> {
+        self.run_dir.clone()
+    }
+    #[getter]
+    fn switched(&self) -> bool {
+        matches!(self.source, Source::Switched(_))
+    }
+    #[getter]
+    fn learned(&self) -> bool {
+        !matches!(self.source, Source::Builtin(_))
+    }
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The learned policy's torque (N m, deterministic) for each row of `obs`, shape
+    /// `(n, act_dim)`; for SSAC the swing-up policy alone (`max_torque * tanh(mu)`).
+    fn policy_act<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let x = rows(&obs, self.obs_dim)?;
+        let n = x.len() / self.obs_dim;
+        let mut a = vec![0.0f32; n];
+        let limit = match &mut self.source {
+            Source::Switched(p) => {
+                p.swingup.actions(&x, &mut a);
+                p.limit
+            }
+            Source::Actor(p) => {
+                p.actor.actions(&x, &mut a);
+                p.limit
+            }
+            Source::Builtin(_) => {
+                return Err(SsacError::new_err(format!(
+                    "{} is a built-in controller, not a learned policy: use act()",
+                    self.name
+                )));
+            }
+        };
+        let torques: Vec<f64> = a.iter().map(|&v| limit * v as f64).collect();
+        Ok(Array2::from_shape_vec((n, 1), torques)
+            .expect("n rows of 1")
+            .into_pyarray(py))
+    }
+
+    /// SSAC's gate G(s) = sigmoid(logit) for each row of `obs` (wrapped observations).
+    fn gate<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let Source::Switched(p) = &mut self.source else {
+            return Err(SsacError::new_err(format!(
+                "{} has no gate (only SSAC runs do)",
+                self.name
+            )));
+        };
+        let x = rows(&obs, 4)?;
+        let mut g = vec![0.0f32; x.len() / 4];
+        p.gate.probabilities(&x, &mut g);
+        Ok(PyArray1::from_vec(
+            py,
+            g.iter().map(|&v| v as f64).collect(),
+        ))
+    }
+
+    /// SSAC's hysteresis thresholds `(on, off)`: the LQR takes over when G > on and hands
+    /// back when G < off.
+    #[getter]
+    fn hysteresis(&self) -> Option<(f64, f64)> {
+        match &self.source {
+            Source::Switched(p) => Some((p.on, p.off)),
+            _ => None,
+        }
+    }
+
+    /// The balance controller's law `u = -K (obs - goal)` as `(K, goal)` (SSAC runs).
+    #[getter]
+    fn lqr(&self) -> Option<([f64; 4], [f64; 4])> {
+        match &self.source {
+            Source::Switched(p) => Some((p.balance.gain, p.balance.goal)),
+            _ => None,
+        }
+    }
+
+    /// Starts `n` episodes (clears the hysteresis: the swing-up is in charge first).
+    #[pyo3(signature = (n=1))]
+    fn reset(&mut self, n: usize) -> PyResult<()> {
+        self.policy()?.reset(n);
+        Ok(())
+    }
+
+    /// The command of the next agent step for each row of `obs`, as `(balance, torque)`:
+    /// whether the balance controller is in charge, and the torque it applies first (the held
+    /// torque, or the LQR's clipped torque at this observation; the LQR is evaluated again at
+    /// every substep, which `ssac.rollout` does).
+    fn act(&mut self, obs: PyReadonlyArray2<'_, f64>) -> PyResult<(Vec<bool>, Vec<f64>)> {
+        let max_torque = self.max_torque;
+        let obs = obs4(&obs)?;
+        let mut commands = vec![Command::Hold(0.0); obs.len()];
+        self.policy()?.act(&obs, &mut commands);
+        Ok(obs
+            .iter()
+            .zip(&commands)
+            .map(|(o, c)| match c {
+                Command::Hold(t) => (false, t.clamp(-max_torque, max_torque)),
+                Command::Feedback(law) => (true, law.torque(o).clamp(-max_torque, max_torque)),
+            })
+            .unzip())
+    }
+}
+
+/// Loads a run directory as `ssac simulate --run` does.
+fn load_run(dir: &Path) -> anyhow::Result<Controller> {
+    let info = RunInfo::read(dir)?;
+    let algo = Algo::from_name(&info.algo)
+        .with_context(|| format!("{}/run.json: unknown algo `{}`", dir.display(), info.algo))?;
+    let env = EnvKind::from_name(&info.env)
+        .with_context(|| format!("{}/run.json: unknown env `{}`", dir.display(), info.env))?;
+    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+    let path = checkpoint_path(dir);
+    let store = TensorStore::load(&path)
+        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+    let max_torque = match env {
+        EnvKind::Acrobot => config.env.max_torque,
+        EnvKind::Pendulum => ssac::env::PendulumConfig::default().max_torque,
+    };
+    let source = match algo {
+        Algo::Ssac => Source::Switched(Box::new(policy_from_store(&store, &config, &config.ssac)?)),
+        _ => {
+            let actor = registry::actor_from_checkpoint(algo, env, &config, &store)?;
+            Source::Actor(ActorPolicy::new(actor, max_torque, algo.name()))
+        }
+    };
+    Ok(Controller {
+        source,
+        name: algo.name().into(),
+        env: env.name(),
+        run_dir: Some(dir.to_path_buf()),
+        obs_dim: env.obs_dim(),
+        max_torque,
+    })
+}
+
+/// The trained controller of a run directory written by `ssac train`.
+#[pyfunction]
+fn load(run_dir: PathBuf) -> PyResult<Controller> {
+    load_run(&run_dir).map_err(py_err)
+}
+
+/// A built-in controller (`lqr`, `zero`, `energy`), designed from the configuration.
+#[pyfunction]
+#[pyo3(signature = (name, config=None, preset=None, set=Vec::new()))]
+fn controller(
+    name: &str,
+    config: Option<PathBuf>,
+    preset: Option<String>,
+    set: Vec<String>,
+) -> PyResult<Controller> {
+    let cfg = load_config(config, preset, &set)?;
+    let kind = <ControllerKind as clap::ValueEnum>::from_str(name, false).map_err(|_| {
+        SsacError::new_err(format!(
+            "unknown controller `{name}`, expected lqr, zero or energy"
+        ))
+    })?;
+    let policy = kind.build(&cfg).map_err(py_err)?;
+    Ok(Controller {
+        name: policy.name(),
+        source: Source::Builtin(policy),
+        env: "acrobot",
+        run_dir: None,
+        obs_dim: 4,
+        max_torque: cfg.env.max_torque,
+    })
+}
+
+/// The policy of one rollout.
+enum Rollout<'a> {
+    Controller(&'a mut Controller),
+    Run(PathBuf),
+    Torques(Vec<f64>),
+}
+
+fn parse_init(init: &[f64]) -> PyResult<[f64; 4]> {
+    if init.len() != 4 {
+        return Err(SsacError::new_err(format!(
+            "init {init:?}: expected 4 numbers th1, th2, th1dot, th2dot"
+        )));
+    }
+    if let Some(i) = init.iter().position(|x| !x.is_finite()) {
+        return Err(SsacError::new_err(format!(
+            "init {init:?}: component {i} is not finite"
+        )));
+    }
+    Ok([init[0], init[1], init[2], init[3]])
+}
+
+/// One rollout as `ssac simulate --json` (same keys), as a JSON string; with `substeps` also
+/// `substeps: {time, states, torques}`, one entry per integration substep.
+fn rollout(
+    source: Rollout<'_>,
+    init: &[f64],
+    steps: Option<usize>,
+    config: &Config,
+    substeps: bool,
+) -> PyResult<String> {
+    let init = parse_init(init)?;
+    let mut owned: Box<dyn Policy>;
+    let (policy, default_steps): (&mut dyn Policy, usize) = match source {
+        Rollout::Controller(c) => (c.policy()?, config.env.episode_steps),
+        Rollout::Run(dir) => {
+            let args = PolicyArgs {
+                controller: None,
+                run: Some(dir),
+            };
+            owned = args.build(config).map_err(py_err)?;
+            (owned.as_mut(), config.env.episode_steps)
+        }
+        Rollout::Torques(torques) => {
+            if let Some(i) = torques.iter().position(|t| !t.is_finite()) {
+                return Err(SsacError::new_err(format!("torque {i} is not finite")));
+            }
+            let n = torques.len();
+            owned = Box::new(TorqueSequence::new(torques));
+            (owned.as_mut(), n)
+        }
+    };
+    let steps = steps.unwrap_or(default_steps);
+    if steps == 0 {
+        return Err(SsacError::new_err(
+            "steps = 0: expected at least one agent step",
+        ));
+    }
+    let (e, trace) = if substeps {
+        let (e, t) = eval::run_traced(policy, &config.env, init, steps);
+        (e, Some(t))
+    } else {
+        let mut episodes = eval::run_episodes(policy, &config.env, &[init], steps);
+        (episodes.remove(0), None)
+    };
+    let mut report = json!({
+        "policy": policy.name(),
+        "init": init,
+        "observations": e.observations,
+        "states": e.states,
+        "rewards": e.rewards,
+        "torques": e.torques,
+        "balance_controller": e.balance_on,
+        "return": e.episode_return(),
+        "balanced": config.criterion.is_balanced(&e.observations),
+        "criterion": eval::CriterionReport::from(&config.criterion),
+    });
+    if let Some(t) = trace {
+        report["substeps"] = json!({"time": t.time, "states": t.states, "torques": t.torques});
+    }
+    serde_json::to_string(&report).map_err(|e| py_err(e.into()))
+}
+
+#[pyfunction]
+#[pyo3(signature = (controller, init, steps=None, config=None, preset=None, set=Vec::new(), substeps=false))]
+#[allow(clippy::too_many_arguments)]
+fn rollout_controller(
+    controller: &mut Controller,
+    init: Vec<f64>,
+    steps: Option<usize>,
+    config: Option<PathBuf>,
+    preset: Option<String>,
+    set: Vec<String>,
+    substeps: bool,
+) -> PyResult<String> {
+    let config = load_config(config, preset, &set)?;
+    rollout(
+        Rollout::Controller(controller),
+        &init,
+        steps,
+        &config,
+        substeps,
+    )
+}
+
+#[pyfunction]
+#[pyo3(signature = (run_dir, init, steps=None, config=None, preset=None, set=Vec::new(), substeps=false))]
+#[allow(clippy::too_many_arguments)]
+fn rollout_run(
+    run_dir: PathBuf,
+    init: Vec<f64>,
+    steps: Option<usize>,
+    config: Option<PathBuf>,
+    preset: Option<String>,
+    set: Vec<String>,
+    substeps: bool,
+) -> PyResult<String> {
+    let config = load_config(config, preset, &set)?;
+    rollout(Rollout::Run(run_dir), &init, steps, &config, substeps)
+}
+
+#[pyfunction]
+#[pyo3(signature = (torques, init, steps=None, config=None, preset=None, set=Vec::new(), substeps=false))]
+#[allow(clippy::too_many_arguments)]
+fn rollout_torques(
+    torques: Vec<f64>,
+    init: Vec<f64>,
+    steps: Option<usize>,
+    config: Option<PathBuf>,
+    preset: Option<String>,
+    set: Vec<String>,
+    substeps: bool,
+) -> PyResult<String> {
+    let config = load_config(config, preset, &set)?;
+    rollout(Rollout::Torques(torques), &init, steps, &config, substeps)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Controller>()?;
+    m.add_function(wrap_pyfunction!(load, m)?)?;
+    m.add_function(wrap_pyfunction!(controller, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout_controller, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout_run, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout_torques, m)?)?;
+    Ok(())
+}
