@@ -8,8 +8,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2};
 use pyo3::prelude::*;
 use serde_json::json;
 
@@ -63,27 +61,21 @@ impl Controller {
     }
 }
 
-fn rows(obs: &PyReadonlyArray2<'_, f64>, dim: usize) -> PyResult<Vec<f32>> {
-    let a = obs.as_array();
-    if a.ncols() != dim {
+/// Observations, `dim` numbers after `dim` numbers, as the networks' `f32` input.
+fn rows(obs: &[f64], dim: usize) -> PyResult<Vec<f32>> {
+    if !obs.len().is_multiple_of(dim) {
         return Err(SsacError::new_err(format!(
-            "observations with {} columns, expected {dim}",
-            a.ncols()
+            "{} observation numbers, expected rows of {dim}",
+            obs.len()
         )));
     }
-    Ok(a.iter().map(|&x| x as f32).collect())
+    Ok(obs.iter().map(|&x| x as f32).collect())
 }
 
-fn obs4(obs: &PyReadonlyArray2<'_, f64>) -> PyResult<Vec<[f64; 4]>> {
-    let a = obs.as_array();
-    if a.ncols() != 4 {
-        return Err(SsacError::new_err(format!(
-            "observations with {} columns, expected 4",
-            a.ncols()
-        )));
-    }
-    Ok(a.rows()
-        .into_iter()
+fn obs4(obs: &[f64]) -> PyResult<Vec<[f64; 4]>> {
+    rows(obs, 4)?;
+    Ok(obs
+        .chunks_exact(4)
         .map(|r| [r[0], r[1], r[2], r[3]])
         .collect())
 }
@@ -117,13 +109,10 @@ impl Controller {
         self.obs_dim
     }
 
-    /// The learned policy's torque (N m, deterministic) for each row of `obs`, shape
-    /// `(n, act_dim)`; for SSAC the swing-up policy alone (`max_torque * tanh(mu)`).
-    fn policy_act<'py>(
-        &mut self,
-        py: Python<'py>,
-        obs: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    /// The learned policy's torque (N m, deterministic) for each observation (`obs` holds
+    /// them one after another; one torque each); for SSAC the swing-up policy alone
+    /// (`max_torque * tanh(mu)`).
+    fn policy_act(&mut self, obs: Vec<f64>) -> PyResult<Vec<f64>> {
         let x = rows(&obs, self.obs_dim)?;
         let n = x.len() / self.obs_dim;
         let mut a = vec![0.0f32; n];
@@ -143,18 +132,11 @@ impl Controller {
                 )));
             }
         };
-        let torques: Vec<f64> = a.iter().map(|&v| limit * v as f64).collect();
-        Ok(Array2::from_shape_vec((n, 1), torques)
-            .expect("n rows of 1")
-            .into_pyarray(py))
+        Ok(a.iter().map(|&v| limit * v as f64).collect())
     }
 
     /// SSAC's gate G(s) = sigmoid(logit) for each row of `obs` (wrapped observations).
-    fn gate<'py>(
-        &mut self,
-        py: Python<'py>,
-        obs: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn gate(&mut self, obs: Vec<f64>) -> PyResult<Vec<f64>> {
         let Source::Switched(p) = &mut self.source else {
             return Err(SsacError::new_err(format!(
                 "{} has no gate (only SSAC runs do)",
@@ -164,10 +146,7 @@ impl Controller {
         let x = rows(&obs, 4)?;
         let mut g = vec![0.0f32; x.len() / 4];
         p.gate.probabilities(&x, &mut g);
-        Ok(PyArray1::from_vec(
-            py,
-            g.iter().map(|&v| v as f64).collect(),
-        ))
+        Ok(g.iter().map(|&v| v as f64).collect())
     }
 
     /// SSAC's hysteresis thresholds `(on, off)`: the LQR takes over when G > on and hands
@@ -200,7 +179,7 @@ impl Controller {
     /// whether the balance controller is in charge, and the torque it applies first (the held
     /// torque, or the LQR's clipped torque at this observation; the LQR is evaluated again at
     /// every substep, which `ssac.rollout` does).
-    fn act(&mut self, obs: PyReadonlyArray2<'_, f64>) -> PyResult<(Vec<bool>, Vec<f64>)> {
+    fn act(&mut self, obs: Vec<f64>) -> PyResult<(Vec<bool>, Vec<f64>)> {
         let max_torque = self.max_torque;
         let obs = obs4(&obs)?;
         let mut commands = vec![Command::Hold(0.0); obs.len()];

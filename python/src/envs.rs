@@ -5,9 +5,8 @@
 use std::f64::consts::{PI, TAU};
 use std::path::PathBuf;
 
-use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
+use pyo3::types::PyBytes;
 
 use ssac::config::Config;
 use ssac::control::Command;
@@ -221,31 +220,21 @@ impl PyEnv {
     }
 
     /// A fresh episode from the system's reset distribution, drawn with the seeded RNG.
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> Bound<'py, PyArray1<f32>> {
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
         let mut rng = rng::seeded(seed);
         self.env.reset(&mut rng, &mut self.obs);
-        PyArray1::from_slice(py, &self.obs)
+        self.obs.clone()
     }
 
     /// A fresh episode from the given raw state.
-    fn reset_to<'py>(
-        &mut self,
-        py: Python<'py>,
-        state: Vec<f64>,
-    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+    fn reset_to(&mut self, state: Vec<f64>) -> PyResult<Vec<f32>> {
         finite_state(&state, self.system.state_dim)?;
         self.env.reset_to(&state, &mut self.obs);
-        Ok(PyArray1::from_slice(py, &self.obs))
+        Ok(self.obs.clone())
     }
 
     /// One agent step with `action` held: `(observation, reward, terminated, truncated)`.
-    #[allow(clippy::type_complexity)]
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        action: PyReadonlyArray1<'py, f32>,
-    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool)> {
-        let action = action.as_array();
+    fn step(&mut self, action: Vec<f32>) -> PyResult<(Vec<f32>, f64, bool, bool)> {
         if action.len() != self.env.act_dim() {
             return Err(SsacError::new_err(format!(
                 "action of {} numbers, expected {}",
@@ -253,20 +242,14 @@ impl PyEnv {
                 self.env.act_dim()
             )));
         }
-        let action: Vec<f32> = action.iter().copied().collect();
         let t = self.env.step(&action, &mut self.obs);
-        Ok((
-            PyArray1::from_slice(py, &self.obs),
-            t.reward,
-            t.terminated,
-            t.truncated,
-        ))
+        Ok((self.obs.clone(), t.reward, t.terminated, t.truncated))
     }
 
     /// The raw (unwrapped) state.
     #[getter]
-    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        PyArray1::from_vec(py, self.env.state())
+    fn state(&self) -> Vec<f64> {
+        self.env.state()
     }
 }
 
@@ -283,17 +266,45 @@ pub struct AcrobotVec {
 }
 
 impl AcrobotVec {
-    fn observations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
-        let n = self.batch.len();
-        let mut obs = vec![[0.0; 4]; n];
+    fn observations<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        let mut obs = vec![[0.0; 4]; self.batch.len()];
         self.batch.observations(&mut obs);
-        rows_f32(obs.iter().copied(), n).into_pyarray(py)
+        obs_bytes(py, obs.iter())
     }
 }
 
-fn rows_f32(rows: impl Iterator<Item = [f64; 4]>, n: usize) -> Array2<f32> {
-    let flat: Vec<f32> = rows.flat_map(|r| r.map(|x| x as f32)).collect();
-    Array2::from_shape_vec((n, 4), flat).expect("n rows of 4")
+// Arrays cross as little-endian bytes (numpy.frombuffer on the Python side): abi3 before
+// Python 3.11 has no buffer protocol, and the `numpy` crate would rebuild the library with
+// other dependency features (a second full compile in CI).
+
+/// Observations as `f32` bytes, row after row.
+fn obs_bytes<'a, 'py>(
+    py: Python<'py>,
+    rows: impl Iterator<Item = &'a [f64; 4]>,
+) -> Bound<'py, PyBytes> {
+    let b: Vec<u8> = rows
+        .flat_map(|r| r.iter().flat_map(|&x| (x as f32).to_le_bytes()))
+        .collect();
+    PyBytes::new(py, &b)
+}
+
+fn f64_bytes<'py>(py: Python<'py>, xs: impl Iterator<Item = f64>) -> Bound<'py, PyBytes> {
+    let b: Vec<u8> = xs.flat_map(f64::to_le_bytes).collect();
+    PyBytes::new(py, &b)
+}
+
+/// `f64`s from little-endian bytes.
+pub fn f64s(bytes: &[u8], what: &str) -> PyResult<Vec<f64>> {
+    if !bytes.len().is_multiple_of(8) {
+        return Err(SsacError::new_err(format!(
+            "{what}: {} bytes are not float64s",
+            bytes.len()
+        )));
+    }
+    Ok(bytes
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect())
 }
 
 #[pymethods]
@@ -343,7 +354,7 @@ impl AcrobotVec {
         py: Python<'py>,
         seed: u64,
         mask: Option<Vec<bool>>,
-    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    ) -> PyResult<Bound<'py, PyBytes>> {
         let n = self.batch.len();
         let mask = mask.unwrap_or_else(|| vec![true; n]);
         if mask.len() != n {
@@ -367,23 +378,19 @@ impl AcrobotVec {
         Ok(self.observations(py))
     }
 
-    /// Starts every environment's episode from the given raw states (`num_envs x 4`).
-    fn reset_to<'py>(
-        &mut self,
-        py: Python<'py>,
-        states: PyReadonlyArray2<'py, f64>,
-    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let a = states.as_array();
+    /// Starts every environment's episode from the given raw states (`num_envs x 4` float64
+    /// bytes).
+    fn reset_to<'py>(&mut self, py: Python<'py>, states: &[u8]) -> PyResult<Bound<'py, PyBytes>> {
+        let flat = f64s(states, "states")?;
         let n = self.batch.len();
-        if a.nrows() != n || a.ncols() != 4 {
+        if flat.len() != 4 * n {
             return Err(SsacError::new_err(format!(
-                "states of shape {:?}, expected ({n}, 4)",
-                a.shape()
+                "{} state numbers, expected num_envs x 4 = ({n}, 4)",
+                flat.len()
             )));
         }
-        let states: Vec<[f64; 4]> = a
-            .rows()
-            .into_iter()
+        let states: Vec<[f64; 4]> = flat
+            .chunks_exact(4)
             .map(|r| [r[0], r[1], r[2], r[3]])
             .collect();
         for s in &states {
@@ -395,19 +402,14 @@ impl AcrobotVec {
     }
 
     /// One agent step of every environment, `actions[j]` (N m) held by environment `j`:
-    /// `(observations, rewards, truncated)`.
-    #[allow(clippy::type_complexity)]
+    /// `(observations, rewards, truncated)` (float32 and float64 bytes, a list).
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        actions: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<bool>>,
-    )> {
+        actions: &[u8],
+    ) -> PyResult<(Bound<'py, PyBytes>, Bound<'py, PyBytes>, Vec<bool>)> {
         let n = self.batch.len();
-        let actions = actions.as_array();
+        let actions = f64s(actions, "actions")?;
         if actions.len() != n {
             return Err(SsacError::new_err(format!(
                 "{} actions, expected one per environment ({n})",
@@ -424,23 +426,15 @@ impl AcrobotVec {
             *s += 1;
             truncated.push(*s >= limit);
         }
-        let obs = rows_f32(self.results.iter().map(|r| r.obs), n).into_pyarray(py);
-        let rewards: Vec<f64> = self.results.iter().map(|r| r.reward).collect();
-        Ok((
-            obs,
-            PyArray1::from_vec(py, rewards),
-            PyArray1::from_vec(py, truncated),
-        ))
+        let obs = obs_bytes(py, self.results.iter().map(|r| &r.obs));
+        let rewards = f64_bytes(py, self.results.iter().map(|r| r.reward));
+        Ok((obs, rewards, truncated))
     }
 
-    /// The raw (unwrapped) states, one row per environment.
+    /// The raw (unwrapped) states, one row per environment (float64 bytes).
     #[getter]
-    fn states<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let n = self.batch.len();
-        let flat: Vec<f64> = (0..n).flat_map(|j| self.batch.state(j)).collect();
-        Array2::from_shape_vec((n, 4), flat)
-            .expect("n rows of 4")
-            .into_pyarray(py)
+    fn states<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        f64_bytes(py, (0..self.batch.len()).flat_map(|j| self.batch.state(j)))
     }
 }
 

@@ -38,7 +38,7 @@ class Policy:
 
     def act(self, obs) -> np.ndarray:
         x, single = _batch(obs, self._c._rs.obs_dim)
-        a = self._c._rs.policy_act(x)
+        a = np.array(self._c._rs.policy_act(x.ravel().tolist())).reshape(len(x), 1)
         return a[0] if single else a
 
 
@@ -52,7 +52,7 @@ class Gate:
 
     def probability(self, obs):
         x, single = _batch(obs, 4)
-        g = self._c._rs.gate(x)
+        g = np.array(self._c._rs.gate(x.ravel().tolist()))
         return float(g[0]) if single else g
 
     __call__ = probability
@@ -100,7 +100,7 @@ class Controller:
 
     def act(self, obs):
         x, single = _batch(obs, 4)
-        balance, torque = self._rs.act(x)
+        balance, torque = self._rs.act(x.ravel().tolist())
         if single:
             return balance[0], torque[0]
         return np.array(balance), np.array(torque)

@@ -79,7 +79,7 @@ class SsacEnv(gym.Env):
     @property
     def state(self) -> np.ndarray:
         """The raw state (float64; the acrobot's angles not wrapped)."""
-        return self._env.state
+        return np.array(self._env.state)
 
     @property
     def episode_steps(self) -> int:
@@ -92,12 +92,12 @@ class SsacEnv(gym.Env):
             obs = self._env.reset_to(state)
         else:
             obs = self._env.reset(_seed(self.np_random))
-        return obs, {}
+        return np.array(obs, dtype=np.float32), {}
 
     def step(self, action):
         a = np.asarray(action, dtype=np.float32).reshape(self._env.act_dim)
-        obs, reward, terminated, truncated = self._env.step(a)
-        return obs, float(reward), bool(terminated), bool(truncated), {}
+        obs, reward, terminated, truncated = self._env.step(a.tolist())
+        return np.array(obs, dtype=np.float32), reward, terminated, truncated, {}
 
 
 class AcrobotVectorEnv(VectorEnv):
@@ -137,7 +137,11 @@ class AcrobotVectorEnv(VectorEnv):
 
     @property
     def states(self) -> np.ndarray:
-        return self._vec.states
+        """The raw states, ``num_envs x 4`` (float64; angles not wrapped)."""
+        return self._rows(self._vec.states, np.float64)
+
+    def _rows(self, data: bytes, dtype) -> np.ndarray:
+        return np.frombuffer(data, dtype=dtype).reshape(self.num_envs, 4).copy()
 
     @property
     def episode_steps(self) -> int:
@@ -148,9 +152,9 @@ class AcrobotVectorEnv(VectorEnv):
         options = options or {}
         if options.get("states") is not None:
             states = np.ascontiguousarray(options["states"], dtype=np.float64)
-            obs = self._vec.reset_to(states)
+            obs = self._vec.reset_to(states.tobytes())
             self._autoreset[:] = False
-            return obs, {}
+            return self._rows(obs, np.float32), {}
         mask = options.get("reset_mask")
         if mask is None:
             obs = self._vec.reset(_seed(self.np_random))
@@ -159,19 +163,21 @@ class AcrobotVectorEnv(VectorEnv):
             mask = np.asarray(mask, dtype=bool)
             obs = self._vec.reset(_seed(self.np_random), mask.tolist())
             self._autoreset[mask] = False
-        return obs, {}
+        return self._rows(obs, np.float32), {}
 
     def step(self, actions):
         # float32 as the single environment's Box: both step the same torques.
         a = np.asarray(actions, dtype=np.float32).reshape(self.num_envs).astype(np.float64)
-        obs, rewards, truncated = self._vec.step(a)
+        obs, rewards, truncated = self._vec.step(a.tobytes())
+        rewards = np.frombuffer(rewards, dtype=np.float64).copy()
+        truncated = np.array(truncated, dtype=bool)
         if self._autoreset.any():
             obs = self._vec.reset(_seed(self.np_random), self._autoreset.tolist())
             rewards[self._autoreset] = 0.0
             truncated[self._autoreset] = False
         terminated = np.zeros(self.num_envs, dtype=bool)
         self._autoreset = terminated | truncated
-        return obs, rewards, terminated, truncated, {}
+        return self._rows(obs, np.float32), rewards, terminated, truncated, {}
 
 
 def register_all() -> list[str]:
