@@ -89,6 +89,8 @@ def test_rollout_of_torques_is_ssac_simulate_exactly(cli, tmp_path):
 
 
 def test_pendulum_is_gymnasiums_pendulum_v1():
+    # Gymnasium (NumPy 2) computes the torque terms in float32 (the action's type), the library
+    # in float64: the two agree to float32 rounding, not to the bit.
     ours = gym.make("ssac/Pendulum-v0").unwrapped
     theirs = gym.make("Pendulum-v1").unwrapped
     rng = np.random.default_rng(3)
@@ -97,11 +99,12 @@ def test_pendulum_is_gymnasiums_pendulum_v1():
     th, thdot = 2.5, -0.7
     ours.reset(options={"state": [th, thdot]})
     theirs.state = np.array([th, thdot])
+    worst = 0.0
     for _ in range(200):
         a = rng.uniform(-3, 3, 1).astype(np.float32)
         o1, r1, _, _, _ = ours.step(a)
         o2, r2, _, _, _ = theirs.step(a)
-        assert np.abs(ours.state - theirs.state).max() <= TOL
-        # Gymnasium squares the float32 action in float32 for the cost; the library in f64.
-        assert abs(r1 - float(r2)) <= 1e-6
-        assert np.allclose(o1, o2, atol=1e-6)
+        worst = max(worst, np.abs(ours.state - theirs.state).max())
+        assert abs(r1 - float(r2)) <= 1e-5
+        assert np.allclose(o1, o2, atol=1e-5)
+    assert worst <= 1e-6, worst  # measured 1.7e-7
