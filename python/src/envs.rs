@@ -11,9 +11,11 @@ use pyo3::types::PyBytes;
 use ssac::config::Config;
 use ssac::control::Command;
 use ssac::env::acrobot::observe;
+use ssac::env::pose::Pose;
 use ssac::env::{
     AcrobotBatch, AcrobotConfig, Env, Pendulum, PendulumConfig, StepResult, Transition, write_obs,
 };
+use ssac::report::animate::{Overlay, render_rgb};
 use ssac::rng;
 
 use crate::{SsacError, load_config};
@@ -28,6 +30,10 @@ pub trait Plant: Env + Sync {
     fn reset_to(&mut self, state: &[f64], obs: &mut [f32]);
     /// Agent steps per episode (the episode is truncated after them).
     fn episode_steps(&self) -> usize;
+    /// Seconds per agent step.
+    fn agent_dt(&self) -> f64;
+    /// Where the parts are, for drawing a frame.
+    fn pose(&self) -> Pose;
 }
 
 /// The acrobot as `ssac simulate` steps it: one environment of [`AcrobotBatch`], so that its
@@ -95,6 +101,12 @@ impl Plant for AcrobotLane {
     fn episode_steps(&self) -> usize {
         self.batch.config().episode_steps
     }
+    fn agent_dt(&self) -> f64 {
+        self.batch.config().agent_dt()
+    }
+    fn pose(&self) -> Pose {
+        self.batch.config().pose(&self.batch.state(0))
+    }
 }
 
 impl Plant for Pendulum {
@@ -107,6 +119,12 @@ impl Plant for Pendulum {
     }
     fn episode_steps(&self) -> usize {
         PendulumConfig::default().episode_steps
+    }
+    fn agent_dt(&self) -> f64 {
+        PendulumConfig::default().dt
+    }
+    fn pose(&self) -> Pose {
+        PendulumConfig::default().pose(Pendulum::state(self).0)
     }
 }
 
@@ -169,6 +187,9 @@ pub struct PyEnv {
     system: &'static System,
     env: Box<dyn Plant>,
     obs: Vec<f32>,
+    /// Agent steps into the episode and the last torque applied, for the frame's text.
+    steps: usize,
+    torque: Option<f64>,
 }
 
 #[pymethods]
@@ -185,7 +206,13 @@ impl PyEnv {
         let config = load_config(config, preset, &set)?;
         let env = (system.make)(&config);
         let obs = vec![0.0; env.obs_dim()];
-        Ok(Self { system, env, obs })
+        Ok(Self {
+            system,
+            env,
+            obs,
+            steps: 0,
+            torque: None,
+        })
     }
 
     #[getter]
@@ -223,6 +250,7 @@ impl PyEnv {
     fn reset(&mut self, seed: u64) -> Vec<f32> {
         let mut rng = rng::seeded(seed);
         self.env.reset(&mut rng, &mut self.obs);
+        (self.steps, self.torque) = (0, None);
         self.obs.clone()
     }
 
@@ -230,6 +258,7 @@ impl PyEnv {
     fn reset_to(&mut self, state: Vec<f64>) -> PyResult<Vec<f32>> {
         finite_state(&state, self.system.state_dim)?;
         self.env.reset_to(&state, &mut self.obs);
+        (self.steps, self.torque) = (0, None);
         Ok(self.obs.clone())
     }
 
@@ -243,7 +272,34 @@ impl PyEnv {
             )));
         }
         let t = self.env.step(&action, &mut self.obs);
+        let limit = self.env.action_limit();
+        self.steps += 1;
+        self.torque = Some((action[0] as f64).clamp(-limit, limit));
         Ok((self.obs.clone(), t.reward, t.terminated, t.truncated))
+    }
+
+    /// Seconds per agent step.
+    #[getter]
+    fn agent_dt(&self) -> f64 {
+        self.env.agent_dt()
+    }
+
+    /// The current state drawn to scale, as `height` rows of `width` RGB pixels (the
+    /// library's frame renderer, the one `ssac animate` draws with), with the time and the
+    /// torque of the last step on it.
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        width: u32,
+        height: u32,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        let overlay = Overlay {
+            time: Some(self.steps as f64 * self.env.agent_dt()),
+            torque: self.torque,
+            controller: None,
+        };
+        let rgb = render_rgb(&self.env.pose(), &overlay, width, height).map_err(crate::py_err)?;
+        Ok(PyBytes::new(py, &rgb))
     }
 
     /// The raw (unwrapped) state.

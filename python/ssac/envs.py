@@ -51,7 +51,7 @@ class SsacEnv(gym.Env):
     the raw (unwrapped) state, as ``ssac simulate --json`` reports it under ``states``.
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
         self,
@@ -60,6 +60,8 @@ class SsacEnv(gym.Env):
         config: Optional[str] = None,
         preset: Optional[str] = None,
         set: Overrides = None,
+        width: int = 500,
+        height: int = 500,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -67,6 +69,9 @@ class SsacEnv(gym.Env):
             )
         self.render_mode = render_mode
         self._env = _ssac.Env(system, config=config, preset=preset, set=overrides(set))
+        self.width, self.height = int(width), int(height)
+        # Real time: one frame per agent step.
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self._env.agent_dt}
         limit = np.float32(self._env.action_limit)
         self.action_space = spaces.Box(-limit, limit, (self._env.act_dim,), np.float32)
         low, high = np.array(self._env.obs_bounds, dtype=np.float32).T
@@ -98,6 +103,14 @@ class SsacEnv(gym.Env):
         a = np.asarray(action, dtype=np.float32).reshape(self._env.act_dim)
         obs, reward, terminated, truncated = self._env.step(a.tolist())
         return np.array(obs, dtype=np.float32), reward, terminated, truncated, {}
+
+    def render(self):
+        """``render_mode="rgb_array"``: the system drawn to scale, ``(height, width, 3)`` uint8,
+        with the time and the last torque (the library's frame renderer, as ``ssac animate``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        frame = self._env.render(self.width, self.height)
+        return np.frombuffer(frame, dtype=np.uint8).reshape(self.height, self.width, 3)
 
 
 class AcrobotVectorEnv(VectorEnv):

@@ -132,3 +132,37 @@ def test_the_configuration_changes_the_physics():
         env.reset(options={"state": init})
         env.step(np.array([0.0], dtype=np.float32))
     assert not np.allclose(heavy.unwrapped.state, plain.unwrapped.state)
+
+
+@pytest.mark.parametrize("env_id", ssac.ENV_IDS)
+def test_rgb_array_frames_pass_the_checker(env_id):
+    env = gym.make(env_id, render_mode="rgb_array", width=200, height=160)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (160, 200, 3) and frame.dtype == np.uint8
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        check_env(env.unwrapped)
+    assert env.metadata["render_fps"] == pytest.approx(1.0 / env.unwrapped._env.agent_dt)
+
+
+def test_frames_show_the_acrobot_where_it_is():
+    env = gym.make("ssac/Acrobot-v0", render_mode="rgb_array", width=240, height=240)
+
+    def inked(state):
+        env.reset(options={"state": state})
+        f = env.render().astype(int)
+        ink = (255 * 3 - f.sum(axis=2)) > 150  # clearly darker than the white background
+        # Ignore the top rows, where the time and torque are written.
+        return ink[40:120].sum(), ink[120:].sum()
+
+    up_top, up_bottom = inked([math.pi / 2, 0, 0, 0])
+    down_top, down_bottom = inked([-math.pi / 2, 0, 0, 0])
+    assert up_top > 2 * down_top and down_bottom > 2 * up_bottom
+    # Deterministic: the same state, the same picture.
+    env.reset(options={"state": [0.3, 0.2, 0, 0]})
+    a = env.render()
+    env.reset(options={"state": [0.3, 0.2, 0, 0]})
+    assert np.array_equal(a, env.render())
+    env.step(np.array([10.0], dtype=np.float32))
+    assert not np.array_equal(a, env.render())
