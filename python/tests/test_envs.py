@@ -121,7 +121,7 @@ def test_invalid_configuration_and_state_are_refused_with_the_key():
     with pytest.raises(ssac.SsacError, match="expected 4"):
         env.reset(options={"state": [0, 0, 0]})
     with pytest.raises(ValueError, match="render_mode"):
-        gym.make("ssac/Acrobot-v0", render_mode="human")
+        ssac.SsacEnv("acrobot", render_mode="ansi")
 
 
 def test_the_configuration_changes_the_physics():
