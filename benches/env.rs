@@ -5,8 +5,8 @@
 use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use ssac::control::{Command, LinearFeedback};
 use ssac::env::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, StepResult};
+use ssac::env::{Command, LinearFeedback};
 use ssac::rng::seeded;
 
 const PAPER_K: [f64; 4] = [-1649.86567367, -460.15780461, -716.07110032, -278.15312267];

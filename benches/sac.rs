@@ -12,7 +12,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand::Rng as _;
-use ssac::algo::buffer::{Batch, ReplayBuffer};
+use ssac::algo::offpolicy::buffer::{Batch, ReplayBuffer};
 use ssac::algo::sac::{SacConfig, SacLearner};
 use ssac::rng::seeded;
 

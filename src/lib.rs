@@ -19,6 +19,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod algo;
+pub mod check;
 pub mod cli;
 pub mod config;
 pub mod control;

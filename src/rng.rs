@@ -21,3 +21,11 @@ pub fn stream(seed: u64, tag: &str) -> Rng {
     }
     Rng::seed_from_u64(seed ^ h.rotate_left(17))
 }
+
+/// Standard-normal noise.
+pub fn fill_normal(rng: &mut Rng, out: &mut [f32]) {
+    use rand_distr::{Distribution, StandardNormal};
+    for x in out {
+        *x = StandardNormal.sample(rng);
+    }
+}

@@ -10,11 +10,14 @@ use std::f64::consts::PI;
 use clap::Parser as _;
 use rand::Rng as _;
 use ssac::config::Config;
-use ssac::control::energy::{self, EnergyConfig, EnergySwingUp, TuneConfig};
-use ssac::control::{Command, Lqr, LqrConfig};
+use ssac::control::energy::{EnergyConfig, EnergySwingUp};
+use ssac::control::{FeedbackOnly, Policy};
+use ssac::control::{Lqr, LqrConfig};
+use ssac::env::Command;
 use ssac::env::GOAL;
 use ssac::env::acrobot::{AcrobotConfig, derivative};
-use ssac::eval::{self, Criterion, EvalConfig, Policy};
+use ssac::eval::tune::{self, TuneConfig};
+use ssac::eval::{self, Criterion, EvalConfig};
 use ssac::rng::seeded;
 
 /// Measured with the defaults on the default environment, LQR, evaluation and criterion
@@ -184,7 +187,7 @@ fn generalises_off_the_tuning_sets() {
 #[test]
 fn the_score_function_reports_both_evaluations() {
     let (env, lqr) = setup();
-    let s = energy::score(
+    let s = tune::score(
         &lqr,
         &env,
         &EvalConfig::default(),
@@ -274,7 +277,7 @@ fn capture_prediction_agrees_with_the_lqr_alone() {
             }
         }
     }
-    let mut lqr_alone = eval::FeedbackOnly(lqr.feedback());
+    let mut lqr_alone = FeedbackOnly(lqr.feedback());
     let episodes = eval::run_episodes(&mut lqr_alone, &env, &inits, env.episode_steps);
     let crit = Criterion::default();
     let (mut captured, mut refused) = (0, 0);
@@ -416,13 +419,13 @@ fn tuning_is_deterministic_and_never_worse_than_its_start() {
         spread: 1.0,
         start: EnergyConfig::default(),
     };
-    let start = energy::score(&lqr, &env, &eval_cfg, &crit, &tune_cfg.start);
+    let start = tune::score(&lqr, &env, &eval_cfg, &crit, &tune_cfg.start);
     let mut seen = 0;
-    let a = energy::tune(&lqr, &env, &eval_cfg, &crit, &tune_cfg, |_, c, _, _| {
+    let a = tune::tune(&lqr, &env, &eval_cfg, &crit, &tune_cfg, |_, c, _, _| {
         seen += 1;
         assert_eq!(c.validate(), Ok(()));
     });
-    let b = energy::tune(&lqr, &env, &eval_cfg, &crit, &tune_cfg, |_, _, _, _| {});
+    let b = tune::tune(&lqr, &env, &eval_cfg, &crit, &tune_cfg, |_, _, _, _| {});
     assert_eq!(a, b);
     assert_eq!(a.evaluated, 13);
     assert_eq!(seen, 13);

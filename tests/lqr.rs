@@ -10,7 +10,8 @@ use serde::Deserialize;
 use ssac::control::lqr::{
     self, Linearization, check_controllable, controllability_rank, linearize, solve_care,
 };
-use ssac::control::{Command, Lqr, LqrConfig, LqrError};
+use ssac::control::{Lqr, LqrConfig, LqrError};
+use ssac::env::Command;
 use ssac::env::acrobot::{Acrobot, AcrobotConfig, GOAL, derivative};
 use ssac::rng::seeded;
 

@@ -2,8 +2,8 @@
 //! (`tests/data/acrobot_trajectories.json`, a numpy port of the authors' environment).
 
 use serde::Deserialize;
-use ssac::control::{Command, LinearFeedback};
 use ssac::env::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, StepResult};
+use ssac::env::{Command, LinearFeedback};
 
 #[derive(Deserialize)]
 struct Reference {

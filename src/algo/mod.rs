@@ -9,12 +9,9 @@
 //!   Gaussian actor-critic, rollouts, GAE, the loop) that [`ppo`], [`a2c`] and [`trpo`] share.
 
 pub mod a2c;
-pub mod buffer;
-pub mod gate;
 pub mod offpolicy;
 pub mod onpolicy;
 pub mod ppo;
-pub mod registry;
 pub mod run;
 pub mod sac;
 pub mod ssac;
@@ -22,11 +19,9 @@ pub mod task;
 pub mod td3;
 pub mod trpo;
 
-pub use registry::Algo;
-
-use crate::control::Command;
+use crate::control::Policy;
+use crate::env::Command;
 use crate::env::write_obs;
-use crate::eval::Policy;
 use crate::nn::TensorStore;
 
 /// Anything that maps a batch of observations to actions in `[-1, 1]` (a trained actor in

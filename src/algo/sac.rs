@@ -13,11 +13,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::buffer::{Batch, BatchView};
-use crate::config::Check;
-use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
-use crate::nn::{TensorStore, mse};
+use super::offpolicy::buffer::{Batch, BatchView};
+use super::offpolicy::fill_q_input;
+use crate::check::Check;
+use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
+use crate::nn::{Net, TensorStore, mse};
 use crate::rng::Rng;
+use crate::rng::fill_normal;
 
 /// SAC's hyperparameters. Defaults are Table I's SAC row: Stable-Baselines 2's SAC with the
 /// authors' zoo entry (SPEC §5).
@@ -168,38 +170,6 @@ pub struct SacStats {
     pub entropy: f64,
     pub alpha: f64,
     pub updates: usize,
-}
-
-/// A network with its optimiser and workspace (shared with TD3's learner).
-#[derive(Clone, Debug)]
-pub(super) struct Net {
-    pub(super) mlp: Mlp,
-    pub(super) opt: Adam,
-    pub(super) ws: MlpWorkspace,
-}
-
-impl Net {
-    pub(super) fn new(sizes: &[usize], lr: f64, max_batch: usize, rng: &mut Rng) -> Self {
-        let mlp = Mlp::new(sizes, Activation::Relu, rng);
-        let opt = Adam::new(mlp.n_params(), lr);
-        let ws = mlp.workspace(max_batch);
-        Self { mlp, opt, ws }
-    }
-
-    pub(super) fn step(&mut self) {
-        let (params, grads) = self.mlp.params_and_grads_mut();
-        self.opt.step(params, grads);
-    }
-
-    pub(super) fn save(&self, store: &mut TensorStore, name: &str) {
-        self.mlp.save_to(store, name);
-        self.opt.save_to(store, &format!("{name}.adam"));
-    }
-
-    pub(super) fn load(&mut self, store: &TensorStore, name: &str) -> Result<(), StoreError> {
-        self.mlp.load_from(store, name)?;
-        self.opt.load_from(store, &format!("{name}.adam"))
-    }
 }
 
 /// The learning side of SAC: policy, critics, entropy coefficient, and the update.
@@ -585,24 +555,6 @@ impl SacLearner {
     /// A copy of the policy for deterministic evaluation.
     pub fn deterministic_policy(&self) -> DeterministicPolicy {
         DeterministicPolicy::new(self.policy.mlp.clone(), self.act_dim)
-    }
-}
-
-/// `[obs_k, action_k]` rows.
-pub(super) fn fill_q_input(q_in: &mut [f32], obs: &[f32], actions: &[f32], o: usize, d: usize) {
-    let n = obs.len() / o;
-    for k in 0..n {
-        let row = &mut q_in[k * (o + d)..(k + 1) * (o + d)];
-        row[..o].copy_from_slice(&obs[k * o..(k + 1) * o]);
-        row[o..].copy_from_slice(&actions[k * d..(k + 1) * d]);
-    }
-}
-
-/// Standard-normal noise.
-pub fn fill_normal(rng: &mut Rng, out: &mut [f32]) {
-    use rand_distr::{Distribution, StandardNormal};
-    for x in out {
-        *x = StandardNormal.sample(rng);
     }
 }
 

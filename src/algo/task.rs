@@ -7,8 +7,9 @@ use serde::Serialize;
 
 use super::run::Metrics;
 use crate::config::Config;
+use crate::control::Policy;
 use crate::env::{Acrobot, Env, Pendulum, PendulumConfig, Transition};
-use crate::eval::{self, Criterion, CriterionReport, Policy};
+use crate::eval::{self, Criterion, CriterionReport};
 use crate::io::write_json;
 use crate::report::plots;
 use crate::rng::{self, Rng};

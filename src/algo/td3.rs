@@ -15,12 +15,14 @@
 use serde::{Deserialize, Serialize};
 
 use super::Actor;
-use super::buffer::{Batch, BatchView};
+use super::offpolicy::buffer::{Batch, BatchView};
+use super::offpolicy::fill_q_input;
 use super::offpolicy::{OffPolicyAgent, Schedule};
-use super::sac::{Net, fill_normal, fill_q_input};
-use crate::config::Check;
+use crate::check::Check;
+use crate::nn::Net;
 use crate::nn::{Activation, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore, mse};
 use crate::rng::Rng;
+use crate::rng::fill_normal;
 
 /// TD3's hyperparameters. Defaults are Table I's TD3 row: Stable-Baselines 2's TD3 with the
 /// authors' zoo entry (SPEC §5).

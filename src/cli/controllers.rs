@@ -5,7 +5,7 @@ use clap::ValueEnum;
 
 use crate::config::Config;
 use crate::control::{EnergySwingUp, Lqr};
-use crate::eval::{FeedbackOnly, Policy, ZeroTorque};
+use crate::control::{FeedbackOnly, Policy, ZeroTorque};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {

@@ -2,6 +2,7 @@
 //! only parses and calls [`run`].
 
 mod controllers;
+pub mod registry;
 mod reproduce;
 mod train;
 
@@ -13,7 +14,8 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::control::Lqr;
-use crate::eval::{self, Policy, TorqueSequence};
+use crate::control::{Policy, TorqueSequence};
+use crate::eval;
 use crate::io::{create_dir, read_json, write_json};
 
 pub use controllers::ControllerKind;
@@ -496,7 +498,7 @@ fn tune_energy(
     from_config: bool,
     out: Option<&Path>,
 ) -> Result<()> {
-    use crate::control::energy::{self, TuneConfig};
+    use crate::eval::tune::{self, TuneConfig};
     let lqr = Lqr::design(&config.env, &config.lqr)?;
     let mut tune = TuneConfig {
         seed,
@@ -507,7 +509,7 @@ fn tune_energy(
     if from_config {
         tune.start = config.energy.clone();
     }
-    let result = energy::tune(
+    let result = tune::tune(
         &lqr,
         &config.env,
         &config.eval,

@@ -11,9 +11,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 
-use crate::algo::Algo;
 use crate::algo::run::{RunInfo, checkpoint_path};
 use crate::algo::task::EnvKind;
+use crate::cli::registry::Algo;
 use crate::config::Config;
 use crate::eval::mean_std;
 use crate::io::{create_dir, read_json, write_atomic, write_json};

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use crate::algo::Algo;
-use crate::algo::registry;
 use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
 use crate::algo::task::{self, EnvKind};
+use crate::cli::registry;
+use crate::cli::registry::Algo;
 use crate::config::Config;
 use crate::io::create_dir;
 use crate::nn::TensorStore;
@@ -194,7 +194,7 @@ pub fn eval_run(dir: &Path) -> Result<()> {
 }
 
 /// The trained acrobot policy of a run directory (its networks, built with its own config).
-pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::eval::Policy>> {
+pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::control::Policy>> {
     let info = RunInfo::read(dir)?;
     let (algo, env) = parse_info(&info)?;
     if env != EnvKind::Acrobot {

@@ -19,7 +19,7 @@ use nalgebra::{DMatrix, Dyn, Matrix4, SMatrix, SVD, Schur, SymmetricEigen, Vecto
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use super::LinearFeedback;
+use crate::env::LinearFeedback;
 use crate::env::acrobot::{AcrobotConfig, GOAL, Integrator, derivative};
 
 /// The LQR design inputs. Defaults are SPEC §2.
@@ -225,10 +225,10 @@ impl Lqr {
     /// substeps of `env.dt` with `env.integrator`):
     ///
     /// - `per_substep = true`: the torque is recomputed from the state at every substep, as the
-    ///   environment does for [`crate::control::Command::Feedback`] (SPEC §1: about 0.82 per
+    ///   environment does for [`crate::env::Command::Feedback`] (SPEC §1: about 0.82 per
     ///   0.2 s for the paper's K, stable);
     /// - `per_substep = false`: the torque `-K s` is computed at the start of the agent step and
-    ///   held for all substeps, as for [`crate::control::Command::Hold`] (SPEC §1: about 45,
+    ///   held for all substeps, as for [`crate::env::Command::Hold`] (SPEC §1: about 45,
     ///   unstable).
     ///
     /// Below 1 means that small errors shrink from one agent step to the next. Returns NaN when

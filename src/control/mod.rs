@@ -7,38 +7,7 @@
 
 pub mod energy;
 pub mod lqr;
-pub use energy::{EnergyConfig, EnergyScore, EnergySwingUp, TuneConfig, TuneResult};
+pub mod policy;
+pub use energy::{EnergyConfig, EnergySwingUp};
 pub use lqr::{Lqr, LqrConfig, LqrError};
-
-/// `u = -K (obs - goal)`, evaluated on the wrapped observation at every substep.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LinearFeedback {
-    pub gain: [f64; 4],
-    pub goal: [f64; 4],
-}
-
-impl LinearFeedback {
-    /// The unclipped torque for an observation (the environment clips it to its torque limit).
-    #[inline]
-    pub fn torque(&self, obs: &[f64; 4]) -> f64 {
-        -(0..4)
-            .map(|i| self.gain[i] * (obs[i] - self.goal[i]))
-            .sum::<f64>()
-    }
-}
-
-/// What the environment does for the next agent step.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Command {
-    /// Hold this torque (clipped to the limit) for every substep of the agent step.
-    Hold(f64),
-    /// Recompute the torque from the current observation at every substep (100 Hz).
-    Feedback(LinearFeedback),
-}
-
-impl Command {
-    /// True when the balance controller is in charge (used for "which controller" plots).
-    pub fn is_feedback(&self) -> bool {
-        matches!(self, Command::Feedback(_))
-    }
-}
+pub use policy::{FeedbackOnly, Policy, TorqueSequence, ZeroTorque};

@@ -17,8 +17,8 @@ type Simd = f64x8;
 /// Environments per register.
 const LANES: usize = 8;
 
+use super::Command;
 use super::lane::Lane;
-use crate::control::Command;
 use crate::rng::Rng;
 
 /// The goal: both links straight up.
@@ -593,7 +593,7 @@ fn wrap_lanes(x: Simd, lo: f64, hi: f64) -> Simd {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::LinearFeedback;
+    use crate::env::LinearFeedback;
     use crate::rng::seeded;
 
     #[test]

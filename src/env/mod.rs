@@ -2,13 +2,14 @@
 //! for validating the learning algorithms, behind one [`Env`] interface.
 
 pub mod acrobot;
+pub mod command;
 pub mod lane;
 pub mod pendulum;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
+pub use command::{Command, LinearFeedback};
 pub use pendulum::{Pendulum, PendulumConfig};
 
-use crate::control::Command;
 use crate::rng::Rng;
 
 /// What a learning algorithm sees of one environment step.

@@ -3,8 +3,8 @@
 //! map, and the trajectory from hanging straight down.
 
 pub mod criterion;
-pub mod policy;
 pub mod rollout;
+pub mod tune;
 pub mod write;
 
 use std::f64::consts::PI;
@@ -12,9 +12,9 @@ use std::f64::consts::PI;
 use serde::{Deserialize, Serialize};
 
 pub use criterion::{Criterion, CriterionReport, Norm};
-pub use policy::{FeedbackOnly, Policy, TorqueSequence, ZeroTorque};
 pub use rollout::{Episode, SubstepTrace, run_episodes, run_traced};
 
+use crate::control::Policy;
 use crate::env::AcrobotConfig;
 use crate::rng;
 
@@ -203,8 +203,9 @@ pub fn trajectory(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::LinearFeedback;
+    use crate::control::FeedbackOnly;
     use crate::env::GOAL;
+    use crate::env::LinearFeedback;
 
     const PAPER_K: [f64; 4] = [-1649.86567367, -460.15780461, -716.07110032, -278.15312267];
 

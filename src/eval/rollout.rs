@@ -1,10 +1,10 @@
 //! Rollouts of a [`Policy`] on the batched acrobot, recorded per agent step (and per substep
 //! for trajectory plots).
 
-use crate::control::Command;
+use crate::env::Command;
 use crate::env::{AcrobotBatch, AcrobotConfig, StepResult};
 
-use super::Policy;
+use crate::control::Policy;
 
 /// One episode, recorded per agent step; entry `k` is about step `k + 1`.
 #[derive(Clone, Debug, PartialEq)]

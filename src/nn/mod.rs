@@ -8,6 +8,7 @@
 //! - [`loss`]: [`mse`] and [`bce_with_logits`] (the gate's weighted BCE).
 //! - [`optim`]: [`Adam`], [`RmsProp`] (PyTorch and TF-like), [`clip_grad_norm`],
 //!   [`polyak_update`].
+//! - [`net`]: [`Net`], an MLP with its Adam optimiser and workspace (what every learner trains).
 //! - [`store`]: [`TensorStore`], named tensors + metadata in one atomically written
 //!   safetensors file.
 //!
@@ -35,6 +36,7 @@ pub mod gaussian;
 pub mod linalg;
 pub mod loss;
 pub mod mlp;
+pub mod net;
 pub mod optim;
 pub mod real;
 pub mod store;
@@ -45,6 +47,7 @@ mod tests;
 pub use gaussian::{DiagGaussian, SquashedGaussian};
 pub use loss::{bce_with_logits, mse};
 pub use mlp::{Activation, GradMode, Mlp, MlpWorkspace};
+pub use net::Net;
 pub use optim::{Adam, RmsProp, RmsPropVariant, clip_grad_norm, polyak_update};
 pub use real::Real;
 pub use store::{StoreError, TensorStore, write_atomic};

@@ -10,6 +10,8 @@
 //!    batches are drawn from `D_all` with probability p, else from `D_bal`; the gate gets
 //!    labels from every episode in which it handed over, and is refit periodically.
 
+pub mod gate;
+
 use std::path::Path;
 use std::time::Instant;
 
@@ -17,23 +19,21 @@ use anyhow::{Context, Result};
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use super::buffer::{Batch, ReplayBuffer};
-use super::gate::{
-    self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis,
-};
-use super::run::{
+use crate::algo::offpolicy::buffer::{Batch, ReplayBuffer};
+use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
-use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
+use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::config::Config;
-use crate::control::{Command, LinearFeedback, Lqr};
-use crate::env::{Acrobot, write_obs};
-use crate::eval::{Criterion, Policy};
+use crate::control::{Lqr, Policy};
+use crate::env::{Acrobot, Command, LinearFeedback, write_obs};
+use crate::eval::Criterion;
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
 use crate::report::plots;
 use crate::rng::{self, Rng};
+use gate::{Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis};
 
 /// SSAC's hyperparameters (SPEC §4; the appendix of the paper).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

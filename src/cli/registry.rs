@@ -5,15 +5,15 @@
 use anyhow::{Result, bail};
 use clap::ValueEnum;
 
-use super::onpolicy::OnPolicyActor;
-use super::run::{Metrics, RunOptions};
-use super::sac::{self, SacConfig, SacLearner};
-use super::task::{AcrobotTask, EnvKind};
-use super::td3::{Td3Config, Td3Learner};
-use super::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
+use crate::algo::onpolicy::OnPolicyActor;
+use crate::algo::run::{Metrics, RunOptions};
+use crate::algo::sac::{self, SacConfig, SacLearner};
+use crate::algo::task::{AcrobotTask, EnvKind};
+use crate::algo::td3::{Td3Config, Td3Learner};
+use crate::algo::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
 use crate::config::Config;
+use crate::control::Policy;
 use crate::env::{Pendulum, PendulumConfig};
-use crate::eval::Policy;
 use crate::nn::TensorStore;
 use crate::rng;
 

@@ -5,7 +5,7 @@
 //! the baselines) all implement it, so the balance map, the final-reward evaluation and the
 //! trajectory treat them alike.
 
-use crate::control::{Command, LinearFeedback};
+use crate::env::{Command, LinearFeedback};
 
 pub trait Policy {
     /// A short name for reports, e.g. "lqr", "energy", "ssac".

@@ -4,15 +4,17 @@
 use anyhow::{Context, Result};
 use rand::Rng as _;
 
-use super::buffer::{Batch, ReplayBuffer};
-use super::run::{
+pub mod buffer;
+
+use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
-use super::sac::SacLearner;
+use crate::algo::sac::SacLearner;
 use crate::env::Env;
 use crate::nn::{StoreError, TensorStore};
 use crate::rng::{self, Rng};
+use buffer::{Batch, ReplayBuffer};
 
 /// When an off-policy agent acts randomly, and when and how much it learns.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -251,4 +253,14 @@ fn save_checkpoint(
     st.metrics.save_to(&mut store);
     store.save(checkpoint_path(&opts.out))?;
     st.metrics.write(&opts.out, opts.jsonl)
+}
+
+/// `[obs_k, action_k]` rows: the critic input of SAC and TD3.
+pub fn fill_q_input(q_in: &mut [f32], obs: &[f32], actions: &[f32], o: usize, d: usize) {
+    let n = obs.len() / o;
+    for k in 0..n {
+        let row = &mut q_in[k * (o + d)..(k + 1) * (o + d)];
+        row[..o].copy_from_slice(&obs[k * o..(k + 1) * o]);
+        row[o..].copy_from_slice(&actions[k * d..(k + 1) * d]);
+    }
 }

@@ -21,16 +21,16 @@ use nalgebra::DMatrix;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use super::Actor;
-use super::run::{
+use crate::algo::Actor;
+use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
-use super::sac::fill_normal;
-use super::task::{AcrobotTask, EnvKind};
+use crate::algo::task::{AcrobotTask, EnvKind};
 use crate::config::Config;
 use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::nn::{Activation, DiagGaussian, Mlp, MlpWorkspace, StoreError, TensorStore};
+use crate::rng::fill_normal;
 use crate::rng::{self, Rng};
 
 /// VecNormalize's clip of normalised observations and of scaled rewards.
@@ -84,7 +84,7 @@ pub struct NetSettings {
     pub log_std_init: f64,
 }
 
-pub use crate::config::Check;
+pub use crate::check::Check;
 
 impl Check<'_> {
     /// The checks every on-policy preset needs.

@@ -19,9 +19,9 @@ use rand::Rng as _;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::Check;
-use crate::control::{Command, LinearFeedback};
+use crate::check::Check;
 use crate::env::{AcrobotBatch, AcrobotConfig, StepResult, write_obs};
+use crate::env::{Command, LinearFeedback};
 use crate::eval::{Criterion, linspace};
 use crate::io::write_json;
 use crate::nn::bce_with_logits;
