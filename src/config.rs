@@ -15,6 +15,7 @@ use crate::algo::a2c::A2cConfig;
 use crate::algo::ppo::PpoConfig;
 use crate::algo::sac::SacConfig;
 use crate::algo::ssac::SsacConfig;
+use crate::algo::task::{EnvKind, Task};
 use crate::algo::td3::Td3Config;
 use crate::algo::trpo::TrpoConfig;
 use crate::control::{EnergyConfig, LqrConfig};
@@ -170,6 +171,16 @@ impl Config {
         self.trpo.validate("trpo")?;
         self.trpo_pendulum.validate("trpo_pendulum")?;
         Ok(())
+    }
+
+    /// What a run on `kind` trains on, besides its algorithm's own section.
+    pub fn task(&self, kind: EnvKind) -> Task {
+        Task {
+            kind,
+            acrobot: self.env.clone(),
+            criterion: self.criterion.clone(),
+            lqr: self.lqr.clone(),
+        }
     }
 
     /// The resolved configuration as TOML (written into every output directory).

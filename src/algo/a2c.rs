@@ -13,8 +13,7 @@ use super::onpolicy::{
     RolloutSettings,
 };
 use super::run::{Metrics, RunOptions};
-use super::task::EnvKind;
-use crate::config::Config;
+use super::task::Task;
 use crate::nn::clip_grad_norm;
 use crate::nn::{GradMode, MlpWorkspace, RmsProp, RmsPropVariant, StoreError, TensorStore};
 use crate::rng::{self, Rng};
@@ -182,20 +181,10 @@ impl A2cConfig {
     }
 }
 
-/// The preset `ssac train --algo a2c [--env ENV]` runs.
-pub fn preset(config: &Config, env: EnvKind) -> &A2cConfig {
-    match env {
-        EnvKind::Acrobot => &config.a2c,
-        EnvKind::Pendulum => &config.a2c_pendulum,
-    }
-}
-
-/// Trains A2C on `env` with its preset.
-pub fn train(env: EnvKind, config: &Config, opts: &RunOptions, resume: bool) -> Result<Metrics> {
-    let cfg = preset(config, env);
+pub fn train(task: &Task, cfg: &A2cConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = A2c::new(env.obs_dim(), 1, cfg, &mut init);
-    onpolicy::train_on(env, config, &mut agent, &cfg.rollout(), opts, resume)
+    let mut agent = A2c::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 
 /// A2C: the actor-critic, its RMSprop optimisers, and the update.

@@ -13,8 +13,7 @@ use super::onpolicy::{
     RolloutSettings,
 };
 use super::run::{Metrics, RunOptions};
-use super::task::EnvKind;
-use crate::config::Config;
+use super::task::Task;
 use crate::nn::clip_grad_norm;
 use crate::nn::{Adam, DiagGaussian, GradMode, MlpWorkspace, Real, StoreError, TensorStore};
 use crate::rng::{self, Rng};
@@ -178,20 +177,10 @@ impl PpoConfig {
     }
 }
 
-/// The preset `ssac train --algo ppo [--env ENV]` runs.
-pub fn preset(config: &Config, env: EnvKind) -> &PpoConfig {
-    match env {
-        EnvKind::Acrobot => &config.ppo,
-        EnvKind::Pendulum => &config.ppo_pendulum,
-    }
-}
-
-/// Trains PPO on `env` with its preset.
-pub fn train(env: EnvKind, config: &Config, opts: &RunOptions, resume: bool) -> Result<Metrics> {
-    let cfg = preset(config, env);
+pub fn train(task: &Task, cfg: &PpoConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = Ppo::new(env.obs_dim(), 1, cfg, &mut init);
-    onpolicy::train_on(env, config, &mut agent, &cfg.rollout(), opts, resume)
+    let mut agent = Ppo::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 
 // ---------------------------------------------------------------------------------------------

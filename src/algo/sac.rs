@@ -14,7 +14,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::offpolicy::buffer::{Batch, BatchView};
-use super::offpolicy::fill_q_input;
+use super::offpolicy::{Schedule, fill_q_input};
 use crate::check::Check;
 use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
 use crate::nn::{Net, TensorStore, mse};
@@ -69,6 +69,17 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// The off-policy loop's schedule.
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            learning_starts: self.learning_starts,
+            train_freq: self.train_freq,
+            gradient_steps: self.gradient_steps,
+            replay_batch: self.replay_batch,
+            buffer_size: self.buffer_size,
+        }
+    }
+
     /// Table I's SAC: SB2 defaults + `learning_starts 1000` (SPEC §5).
     pub fn table1() -> Self {
         Self {

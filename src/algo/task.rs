@@ -1,18 +1,11 @@
-//! The tasks the learning algorithms train on, and how a finished run is evaluated on each.
+//! The tasks the learning algorithms train on: which environment, and the settings of the
+//! task an algorithm needs besides its own section. Algo layer: imports eval, control, env and
+//! ground, never the aggregate configuration.
 
-use std::path::Path;
-
-use anyhow::Result;
-use serde::Serialize;
-
-use super::run::Metrics;
-use crate::config::Config;
-use crate::control::Policy;
-use crate::env::{Acrobot, Env, Pendulum, PendulumConfig, Transition};
-use crate::eval::{self, Criterion, CriterionReport};
-use crate::io::write_json;
-use crate::report::plots;
-use crate::rng::{self, Rng};
+use crate::control::LqrConfig;
+use crate::env::{Acrobot, AcrobotConfig, Env, Transition};
+use crate::eval::Criterion;
+use crate::rng::Rng;
 
 /// Which environment a run trains on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -48,6 +41,17 @@ impl EnvKind {
     }
 }
 
+/// What a run trains on, besides its algorithm's own section: the environment, and for the
+/// acrobot its parameters, the success criterion and the LQR design (SSAC's balance
+/// controller).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Task {
+    pub kind: EnvKind,
+    pub acrobot: AcrobotConfig,
+    pub criterion: Criterion,
+    pub lqr: LqrConfig,
+}
+
 /// The acrobot with the success criterion, so training logs which episodes balanced.
 #[derive(Clone, Debug)]
 pub struct AcrobotTask {
@@ -56,10 +60,10 @@ pub struct AcrobotTask {
 }
 
 impl AcrobotTask {
-    pub fn new(config: &Config) -> Self {
+    pub fn new(task: &Task) -> Self {
         Self {
-            env: Acrobot::new(config.env.clone()),
-            criterion: config.criterion.clone(),
+            env: Acrobot::new(task.acrobot.clone()),
+            criterion: task.criterion.clone(),
         }
     }
 }
@@ -93,166 +97,4 @@ impl Env for AcrobotTask {
     fn load_state(&mut self, state: &[f64]) -> bool {
         Env::load_state(&mut self.env, state)
     }
-}
-
-/// `eval.json` of a trained acrobot agent. Key names are a contract (`mean_return`,
-/// `std_return`, `map_balanced_fraction`, `criterion`, `env_steps`).
-#[derive(Clone, Debug, Serialize)]
-pub struct AcrobotEval {
-    pub algo: String,
-    pub seed: u64,
-    pub env_steps: usize,
-    /// Mean undiscounted return over the fixed evaluation states (SPEC §6).
-    pub mean_return: f64,
-    /// Population std of the returns over those states.
-    pub std_return: f64,
-    pub episodes: usize,
-    pub eval_seed: u64,
-    pub eval_balanced_fraction: f64,
-    pub map_balanced_fraction: f64,
-    /// The paper's statistic: the return of the last training episode.
-    pub last_episode_return: f64,
-    /// The balance map under the authors' figure criterion (L1 < 0.2, last 10 steps).
-    pub map_balanced_fraction_l1_0_2: f64,
-    pub criterion: CriterionReport,
-    pub wall_time_s: f64,
-    pub returns: Vec<f64>,
-}
-
-/// Evaluates a trained acrobot policy (SPEC §6) and writes `eval.json`, the balance maps
-/// (default criterion and the authors' looser one), the trajectory and the learning curve.
-pub fn finish_acrobot(
-    dir: &Path,
-    config: &Config,
-    policy: &mut dyn Policy,
-    info: (&str, u64, usize),
-    metrics: &Metrics,
-    wall_time_s: f64,
-) -> Result<AcrobotEval> {
-    let (algo, seed, env_steps) = info;
-    let env = &config.env;
-    let reward = eval::evaluate_reward(policy, env, &config.eval, &config.criterion);
-    let map = eval::balance_map(policy, env, &config.eval, &config.criterion);
-    let loose = Criterion::authors_figure();
-    let map_loose = eval::balance_map(policy, env, &config.eval, &loose);
-    let rec = eval::trajectory(policy, env, &config.eval, &config.criterion);
-    eval::write::write_balance_map(dir, &map, "balance_map")?;
-    eval::write::write_balance_map(dir, &map_loose, "balance_map_l1_0.2")?;
-    eval::write::write_trajectory(dir, &rec)?;
-    learning_curve(dir, algo, metrics, 0.0)?;
-    let last = metrics
-        .column("episode_return")
-        .and_then(|r| r.last().copied())
-        .unwrap_or(f64::NAN);
-    let report = AcrobotEval {
-        algo: algo.to_string(),
-        seed,
-        env_steps,
-        mean_return: reward.mean_return,
-        std_return: reward.std_return,
-        episodes: reward.episodes,
-        eval_seed: config.eval.seed,
-        eval_balanced_fraction: reward.balanced_fraction,
-        map_balanced_fraction: map.fraction,
-        last_episode_return: last,
-        map_balanced_fraction_l1_0_2: map_loose.fraction,
-        criterion: (&config.criterion).into(),
-        wall_time_s,
-        returns: reward.returns,
-    };
-    write_json(&dir.join("eval.json"), &report)?;
-    Ok(report)
-}
-
-/// `learning_curve.{png,svg}`: episode return against environment steps, smoothed.
-pub fn learning_curve(dir: &Path, label: &str, metrics: &Metrics, x_shift: f64) -> Result<()> {
-    let (Some(x), Some(y)) = (
-        metrics.column("env_steps"),
-        metrics.column("episode_return"),
-    ) else {
-        return Ok(());
-    };
-    if x.len() < 2 {
-        return Ok(());
-    }
-    let window = (x.len() / 50).clamp(1, 100);
-    let series = crate::report::curves::aggregate_runs(label, &[(x, y)], 400, window, x_shift)?;
-    plots::learning_curves(
-        dir.join("learning_curve"),
-        &[series],
-        &format!("Learning curve: {label}"),
-        "environment steps",
-        "episode return",
-    )
-}
-
-/// `eval.json` of a Pendulum run: deterministic policy, seeded initial states.
-#[derive(Clone, Debug, Serialize)]
-pub struct PendulumEval {
-    pub algo: String,
-    pub seed: u64,
-    pub env_steps: usize,
-    pub mean_return: f64,
-    pub std_return: f64,
-    pub episodes: usize,
-    pub eval_seed: u64,
-    pub wall_time_s: f64,
-    pub returns: Vec<f64>,
-}
-
-/// Runs `episodes` deterministic Pendulum episodes with `act` (actions in [-1, 1]).
-pub fn evaluate_pendulum(
-    act: &mut dyn FnMut(&[f32], &mut [f32]),
-    episodes: usize,
-    eval_seed: u64,
-) -> Vec<f64> {
-    let mut rng = rng::stream(eval_seed, "pendulum-evaluation");
-    let mut env = Pendulum::new(PendulumConfig::default());
-    let limit = env.action_limit() as f32;
-    let (mut obs, mut next) = ([0.0f32; 3], [0.0f32; 3]);
-    let mut a = [0.0f32; 1];
-    (0..episodes)
-        .map(|_| {
-            env.reset(&mut rng, &mut obs);
-            let mut ret = 0.0;
-            loop {
-                act(&obs, &mut a);
-                let t = env.step(&[a[0] * limit], &mut next);
-                ret += t.reward;
-                obs = next;
-                if t.terminated || t.truncated {
-                    break ret;
-                }
-            }
-        })
-        .collect()
-}
-
-/// Evaluates a Pendulum agent over 10 episodes (the zoo's protocol) and writes `eval.json`
-/// and the learning curve.
-pub fn finish_pendulum(
-    dir: &Path,
-    act: &mut dyn FnMut(&[f32], &mut [f32]),
-    info: (&str, u64, usize),
-    eval_seed: u64,
-    metrics: &Metrics,
-    wall_time_s: f64,
-) -> Result<PendulumEval> {
-    let (algo, seed, env_steps) = info;
-    let returns = evaluate_pendulum(act, 10, eval_seed);
-    let (mean_return, std_return) = eval::mean_std(&returns);
-    learning_curve(dir, algo, metrics, 0.0)?;
-    let report = PendulumEval {
-        algo: algo.to_string(),
-        seed,
-        env_steps,
-        mean_return,
-        std_return,
-        episodes: returns.len(),
-        eval_seed,
-        wall_time_s,
-        returns,
-    };
-    write_json(&dir.join("eval.json"), &report)?;
-    Ok(report)
 }

@@ -24,8 +24,7 @@ use super::onpolicy::{
 };
 use super::ppo::{normalize_advantages, reset_permutation};
 use super::run::{Metrics, RunOptions};
-use super::task::EnvKind;
-use crate::config::Config;
+use super::task::Task;
 use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, Real, StoreError, TensorStore};
 use crate::rng::{self, Rng};
 
@@ -207,20 +206,10 @@ impl TrpoConfig {
     }
 }
 
-/// The preset `ssac train --algo trpo [--env ENV]` runs.
-pub fn preset(config: &Config, env: EnvKind) -> &TrpoConfig {
-    match env {
-        EnvKind::Acrobot => &config.trpo,
-        EnvKind::Pendulum => &config.trpo_pendulum,
-    }
-}
-
-/// Trains TRPO on `env` with its preset.
-pub fn train(env: EnvKind, config: &Config, opts: &RunOptions, resume: bool) -> Result<Metrics> {
-    let cfg = preset(config, env);
+pub fn train(task: &Task, cfg: &TrpoConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = Trpo::new(env.obs_dim(), 1, cfg, &mut init);
-    onpolicy::train_on(env, config, &mut agent, &cfg.rollout(), opts, resume)
+    let mut agent = Trpo::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ use crate::config::Config;
 use crate::control::Lqr;
 use crate::control::{Policy, TorqueSequence};
 use crate::eval;
-use crate::io::{create_dir, read_json, write_json};
+use crate::io::{create_dir, read_json};
 
 pub use controllers::ControllerKind;
 pub use reproduce::ReproduceArgs;
@@ -433,52 +433,21 @@ fn trajectory(config: &Config, source: &PolicyArgs, out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// `eval.json` of a controller. Key names are a contract shared with trained agents.
-#[derive(Serialize)]
-struct ControllerEval {
-    policy: String,
-    mean_return: f64,
-    std_return: f64,
-    episodes: usize,
-    eval_seed: u64,
-    /// Fraction of the evaluation episodes that satisfy T(s).
-    eval_balanced_fraction: f64,
-    map_balanced_fraction: f64,
-    /// The balance map under the authors' figure criterion (L1 < 0.2, last 10 steps).
-    map_balanced_fraction_l1_0_2: f64,
-    criterion: eval::CriterionReport,
-    returns: Vec<f64>,
-}
-
 fn eval_controller(config: &Config, kind: ControllerKind, out: &Path) -> Result<()> {
     prepare_out(config, out)?;
     let mut policy = kind.build(config)?;
-    let env = &config.env;
-    let reward = eval::evaluate_reward(policy.as_mut(), env, &config.eval, &config.criterion);
-    let map = eval::balance_map(policy.as_mut(), env, &config.eval, &config.criterion);
-    let loose = eval::Criterion::authors_figure();
-    let map_loose = eval::balance_map(policy.as_mut(), env, &config.eval, &loose);
-    let rec = eval::trajectory(policy.as_mut(), env, &config.eval, &config.criterion);
-    eval::write::write_balance_map(out, &map, "balance_map")?;
-    eval::write::write_balance_map(out, &map_loose, "balance_map_l1_0.2")?;
-    eval::write::write_trajectory(out, &rec)?;
-    let report = ControllerEval {
-        policy: policy.name(),
-        mean_return: reward.mean_return,
-        std_return: reward.std_return,
-        episodes: reward.episodes,
-        eval_seed: config.eval.seed,
-        eval_balanced_fraction: reward.balanced_fraction,
-        map_balanced_fraction: map.fraction,
-        map_balanced_fraction_l1_0_2: map_loose.fraction,
-        criterion: (&config.criterion).into(),
-        returns: reward.returns,
-    };
-    write_json(&out.join("eval.json"), &report)?;
+    let report = eval::protocol::evaluate_acrobot(
+        out,
+        policy.as_mut(),
+        &config.env,
+        &config.eval,
+        &config.criterion,
+        None,
+    )?;
     println!(
         "{}: return {:.2} ± {:.2} over {} initial states ({:.1}% balanced); balance map {:.1}% \
          ({}); wrote {}",
-        report.policy,
+        report.policy.as_deref().unwrap_or_default(),
         report.mean_return,
         report.std_return,
         report.episodes,

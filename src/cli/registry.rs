@@ -5,15 +5,17 @@
 use anyhow::{Result, bail};
 use clap::ValueEnum;
 
+use crate::algo::a2c::A2cConfig;
 use crate::algo::onpolicy::OnPolicyActor;
+use crate::algo::ppo::PpoConfig;
 use crate::algo::run::{Metrics, RunOptions};
 use crate::algo::sac::{self, SacConfig, SacLearner};
-use crate::algo::task::{AcrobotTask, EnvKind};
+use crate::algo::task::EnvKind;
 use crate::algo::td3::{Td3Config, Td3Learner};
+use crate::algo::trpo::TrpoConfig;
 use crate::algo::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
 use crate::config::Config;
 use crate::control::Policy;
-use crate::env::{Pendulum, PendulumConfig};
 use crate::nn::TensorStore;
 use crate::rng;
 
@@ -65,9 +67,9 @@ impl Algo {
             }
             Algo::Sac | Algo::SacPaper => sac_preset(config, self, env)?.total_steps,
             Algo::Td3 => td3_preset(config, env).total_steps,
-            Algo::Ppo => ppo::preset(config, env).total_steps,
-            Algo::A2c => a2c::preset(config, env).total_steps,
-            Algo::Trpo => trpo::preset(config, env).total_steps,
+            Algo::Ppo => ppo_preset(config, env).total_steps,
+            Algo::A2c => a2c_preset(config, env).total_steps,
+            Algo::Trpo => trpo_preset(config, env).total_steps,
         })
     }
 }
@@ -106,6 +108,30 @@ pub fn td3_preset(config: &Config, env: EnvKind) -> &Td3Config {
     }
 }
 
+/// The PPO preset of an environment.
+pub fn ppo_preset(config: &Config, env: EnvKind) -> &PpoConfig {
+    match env {
+        EnvKind::Acrobot => &config.ppo,
+        EnvKind::Pendulum => &config.ppo_pendulum,
+    }
+}
+
+/// The A2C preset of an environment.
+pub fn a2c_preset(config: &Config, env: EnvKind) -> &A2cConfig {
+    match env {
+        EnvKind::Acrobot => &config.a2c,
+        EnvKind::Pendulum => &config.a2c_pendulum,
+    }
+}
+
+/// The TRPO preset of an environment.
+pub fn trpo_preset(config: &Config, env: EnvKind) -> &TrpoConfig {
+    match env {
+        EnvKind::Acrobot => &config.trpo,
+        EnvKind::Pendulum => &config.trpo_pendulum,
+    }
+}
+
 /// Trains one run; returns its per-episode metrics. The checkpoint in `opts.out` holds the
 /// trained networks afterwards.
 pub fn train(
@@ -115,11 +141,12 @@ pub fn train(
     opts: &RunOptions,
     resume: bool,
 ) -> Result<Metrics> {
+    let task = config.task(env);
     let mut init = rng::stream(opts.seed, "network-initialisation");
     match algo {
         Algo::Ssac => {
             require_acrobot(algo, env)?;
-            let outcome = ssac::train(config, &config.ssac, opts, resume)?;
+            let outcome = ssac::train(&task, &config.ssac, opts, resume)?;
             let g = &outcome.gate_report;
             println!(
                 "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
@@ -137,43 +164,17 @@ pub fn train(
         }
         Algo::Sac | Algo::SacPaper => {
             let cfg = sac_preset(config, algo, env)?;
-            let schedule = offpolicy::Schedule {
-                learning_starts: cfg.learning_starts,
-                train_freq: cfg.train_freq,
-                gradient_steps: cfg.gradient_steps,
-                replay_batch: cfg.replay_batch,
-                buffer_size: cfg.buffer_size,
-            };
-            match env {
-                EnvKind::Acrobot => {
-                    let mut task = AcrobotTask::new(config);
-                    let mut learner = SacLearner::new(4, 1, cfg, &mut init);
-                    offpolicy::train(&mut task, &mut learner, schedule, opts, resume)
-                }
-                EnvKind::Pendulum => {
-                    let mut pendulum = Pendulum::new(PendulumConfig::default());
-                    let mut learner = SacLearner::new(3, 1, cfg, &mut init);
-                    offpolicy::train(&mut pendulum, &mut learner, schedule, opts, resume)
-                }
-            }
+            let mut learner = SacLearner::new(env.obs_dim(), 1, cfg, &mut init);
+            offpolicy::train_on(&task, &mut learner, cfg.schedule(), opts, resume)
         }
         Algo::Td3 => {
             let cfg = td3_preset(config, env);
             let mut learner = Td3Learner::new(env.obs_dim(), 1, cfg, &mut init);
-            match env {
-                EnvKind::Acrobot => {
-                    let mut task = AcrobotTask::new(config);
-                    offpolicy::train(&mut task, &mut learner, cfg.schedule(), opts, resume)
-                }
-                EnvKind::Pendulum => {
-                    let mut pendulum = Pendulum::new(PendulumConfig::default());
-                    offpolicy::train(&mut pendulum, &mut learner, cfg.schedule(), opts, resume)
-                }
-            }
+            offpolicy::train_on(&task, &mut learner, cfg.schedule(), opts, resume)
         }
-        Algo::Ppo => ppo::train(env, config, opts, resume),
-        Algo::A2c => a2c::train(env, config, opts, resume),
-        Algo::Trpo => trpo::train(env, config, opts, resume),
+        Algo::Ppo => ppo::train(&task, ppo_preset(config, env), opts, resume),
+        Algo::A2c => a2c::train(&task, a2c_preset(config, env), opts, resume),
+        Algo::Trpo => trpo::train(&task, trpo_preset(config, env), opts, resume),
     }
 }
 
@@ -212,7 +213,11 @@ pub fn acrobot_policy_from_checkpoint(
     store: &TensorStore,
 ) -> Result<Box<dyn Policy>> {
     Ok(match algo {
-        Algo::Ssac => Box::new(ssac::policy_from_store(store, config, &config.ssac)?),
+        Algo::Ssac => Box::new(ssac::policy_from_store(
+            store,
+            &config.task(EnvKind::Acrobot),
+            &config.ssac,
+        )?),
         _ => {
             let actor = actor_from_checkpoint(algo, EnvKind::Acrobot, config, store)?;
             Box::new(ActorPolicy::new(actor, config.env.max_torque, algo.name()))
@@ -231,7 +236,8 @@ pub fn export_model(
     policy_store.set_metadata("algo", algo.name());
     match algo {
         Algo::Ssac => {
-            let policy = ssac::policy_from_store(store, config, &config.ssac)?;
+            let policy =
+                ssac::policy_from_store(store, &config.task(EnvKind::Acrobot), &config.ssac)?;
             policy.swingup.mlp().save_to(policy_store, "policy");
             policy.gate.mlp.save_to(policy_store, "gate");
             policy_store.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");

@@ -7,10 +7,11 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
-use crate::algo::task::{self, EnvKind};
+use crate::algo::task::EnvKind;
 use crate::cli::registry;
 use crate::cli::registry::Algo;
 use crate::config::Config;
+use crate::eval::protocol::{self, RunFacts};
 use crate::io::create_dir;
 use crate::nn::TensorStore;
 
@@ -138,35 +139,60 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
     let store = TensorStore::load(&path).with_context(|| format!("loading {}", path.display()))?;
     let counters_shape = store.shape("loop.counters").unwrap_or(&[2]).to_vec();
     let counters: Vec<u64> = store.get("loop.counters", &counters_shape)?;
-    let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
+    let facts = RunFacts {
+        algo: info.algo.clone(),
+        seed: info.seed,
+        env_steps: counters[0] as usize,
+        last_episode_return: metrics
+            .column("episode_return")
+            .and_then(|r| r.last().copied())
+            .unwrap_or(f64::NAN),
+        wall_time_s: wall,
+    };
+    if let (Some(x), Some(y)) = (
+        metrics.column("env_steps"),
+        metrics.column("episode_return"),
+    ) {
+        crate::report::learning_curve(dir, &info.algo, x, y)?;
+    }
     let mut model = TensorStore::new();
     registry::export_model(&mut model, algo, env, config, &store)?;
     model.save(dir.join("model.safetensors"))?;
     match env {
         EnvKind::Acrobot => {
             let mut policy = registry::acrobot_policy_from_checkpoint(algo, config, &store)?;
-            let e = task::finish_acrobot(dir, config, policy.as_mut(), run_info, metrics, wall)?;
+            let e = protocol::evaluate_acrobot(
+                dir,
+                policy.as_mut(),
+                &config.env,
+                &config.eval,
+                &config.criterion,
+                Some(facts),
+            )?;
+            let (algo, seed) = (
+                e.algo.clone().unwrap_or_default(),
+                e.seed.unwrap_or_default(),
+            );
             println!(
                 "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states; balance map \
                  {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode {:.2}; {:.0} s; wrote {}",
-                e.algo,
-                e.seed,
+                algo,
+                seed,
                 e.mean_return,
                 e.std_return,
                 e.episodes,
                 100.0 * e.map_balanced_fraction,
                 e.criterion.description,
                 100.0 * e.map_balanced_fraction_l1_0_2,
-                e.last_episode_return,
-                e.wall_time_s,
+                e.last_episode_return.unwrap_or(f64::NAN),
+                e.wall_time_s.unwrap_or(f64::NAN),
                 dir.display()
             );
         }
         EnvKind::Pendulum => {
             let mut actor = registry::actor_from_checkpoint(algo, env, config, &store)?;
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
-            let e =
-                task::finish_pendulum(dir, &mut act, run_info, config.eval.seed, metrics, wall)?;
+            let e = protocol::evaluate_pendulum(dir, &mut act, facts, config.eval.seed)?;
             println!(
                 "{} seed {} on pendulum: return {:.1} ± {:.1} over {} episodes; {:.0} s; wrote {}",
                 e.algo,

@@ -3,6 +3,7 @@
 //! map, and the trajectory from hanging straight down.
 
 pub mod criterion;
+pub mod protocol;
 pub mod rollout;
 pub mod tune;
 pub mod write;

@@ -4,6 +4,8 @@
 //! Seeds log episodes at different environment steps, so they are first smoothed on their own
 //! time base, then resampled onto one common grid, and only then combined.
 
+use std::path::Path;
+
 use anyhow::{Result, bail, ensure};
 
 /// One curve of a learning-curve figure: a mean line and a band from `lo` to `hi`.
@@ -174,4 +176,22 @@ mod tests {
         assert_eq!(interpolate(&x, &y, 2.0), 6.0);
         assert_eq!(interpolate(&x, &y, 3.0), 8.0);
     }
+}
+
+/// `learning_curve.{png,svg}` of one run: episode return (`y`) against environment steps
+/// (`x`), smoothed over a window of a fiftieth of the episodes (1 to 100). Nothing is written
+/// for fewer than two episodes.
+pub fn learning_curve(dir: &Path, label: &str, x: Vec<f64>, y: Vec<f64>) -> Result<()> {
+    if x.len() < 2 {
+        return Ok(());
+    }
+    let window = (x.len() / 50).clamp(1, 100);
+    let series = aggregate_runs(label, &[(x, y)], 400, window, 0.0)?;
+    super::plots::learning_curves(
+        dir.join("learning_curve"),
+        &[series],
+        &format!("Learning curve: {label}"),
+        "environment steps",
+        "episode return",
+    )
 }

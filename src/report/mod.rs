@@ -11,5 +11,5 @@ mod canvas;
 pub mod curves;
 pub mod plots;
 
-pub use curves::{CurveSeries, aggregate_runs};
+pub use curves::{CurveSeries, aggregate_runs, learning_curve};
 pub use plots::{TrajectorySeries, balance_map, heatmap, learning_curves, line_plot, trajectory};

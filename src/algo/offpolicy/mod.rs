@@ -11,7 +11,8 @@ use crate::algo::run::{
     save_rng,
 };
 use crate::algo::sac::SacLearner;
-use crate::env::Env;
+use crate::algo::task::{AcrobotTask, EnvKind, Task};
+use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::nn::{StoreError, TensorStore};
 use crate::rng::{self, Rng};
 use buffer::{Batch, ReplayBuffer};
@@ -93,6 +94,24 @@ struct LoopState {
     episodes: usize,
     metrics: Metrics,
     wall_before: f64,
+}
+
+/// Builds the environment of `task` (the acrobot with the run's settings, or Pendulum-v1) and
+/// runs [`train`] on it.
+pub fn train_on(
+    task: &Task,
+    agent: &mut dyn OffPolicyAgent,
+    schedule: Schedule,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<Metrics> {
+    match task.kind {
+        EnvKind::Acrobot => train(&mut AcrobotTask::new(task), agent, schedule, opts, resume),
+        EnvKind::Pendulum => {
+            let mut pendulum = Pendulum::new(PendulumConfig::default());
+            train(&mut pendulum, agent, schedule, opts, resume)
+        }
+    }
 }
 
 /// Trains `agent` on `env` for `opts.total_steps` steps; with `resume`, continues from the

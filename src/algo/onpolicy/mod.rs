@@ -26,8 +26,7 @@ use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
-use crate::algo::task::{AcrobotTask, EnvKind};
-use crate::config::Config;
+use crate::algo::task::{AcrobotTask, EnvKind, Task};
 use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::nn::{Activation, DiagGaussian, Mlp, MlpWorkspace, StoreError, TensorStore};
 use crate::rng::fill_normal;
@@ -1144,17 +1143,16 @@ fn save_checkpoint<E: Env>(
 /// Builds `settings.n_envs` environments of `kind` (the acrobot with the run's config, or
 /// Pendulum-v1) and runs [`train`].
 pub fn train_on(
-    kind: EnvKind,
-    config: &Config,
+    task: &Task,
     agent: &mut dyn OnPolicyAgent,
     settings: &RolloutSettings,
     opts: &RunOptions,
     resume: bool,
 ) -> Result<Metrics> {
     let n = settings.n_envs;
-    match kind {
+    match task.kind {
         EnvKind::Acrobot => {
-            let envs = (0..n).map(|_| AcrobotTask::new(config)).collect();
+            let envs = (0..n).map(|_| AcrobotTask::new(task)).collect();
             train(envs, agent, settings, opts, resume)
         }
         EnvKind::Pendulum => {

@@ -25,9 +25,9 @@ use crate::algo::run::{
     save_rng,
 };
 use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
-use crate::config::Config;
+use crate::algo::task::Task;
 use crate::control::{Lqr, Policy};
-use crate::env::{Acrobot, Command, LinearFeedback, write_obs};
+use crate::env::{Acrobot, AcrobotConfig, Command, LinearFeedback, write_obs};
 use crate::eval::Criterion;
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
@@ -252,19 +252,19 @@ struct State {
 
 /// Trains SSAC; with `resume`, continues from the checkpoint in `opts.out`.
 pub fn train(
-    config: &Config,
+    task: &Task,
     cfg: &SsacConfig,
     opts: &RunOptions,
     resume: bool,
 ) -> Result<SsacOutcome> {
-    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
-    let env_cfg = &config.env;
+    let lqr = Lqr::design(&task.acrobot, &task.lqr)?.feedback();
+    let env_cfg = &task.acrobot;
     let criterion = &cfg.train_criterion;
     let test = gate::test_set(&cfg.gate, env_cfg, lqr, criterion, opts.seed);
     let mut st = if resume {
         load_state(cfg, opts)?
     } else {
-        pretrain(config, cfg, opts, lqr, &test)?
+        pretrain(env_cfg, cfg, opts, lqr, &test)?
     };
     let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
     let mut env = Acrobot::new(env_cfg.clone());
@@ -438,7 +438,7 @@ pub fn train(
 
 /// Gate data, gate pre-training, and the state at the start of SSAC.
 fn pretrain(
-    config: &Config,
+    env_cfg: &AcrobotConfig,
     cfg: &SsacConfig,
     opts: &RunOptions,
     lqr: LinearFeedback,
@@ -451,7 +451,7 @@ fn pretrain(
     let t = Instant::now();
     let data = gate::generate(
         &cfg.gate,
-        &config.env,
+        env_cfg,
         lqr,
         &cfg.train_criterion,
         cfg.gate.data_steps,
@@ -470,7 +470,7 @@ fn pretrain(
     let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
     let maps = gate::gate_maps(&mut gate, &cfg.gate, 101);
     gate::write_gate_maps(&opts.out, &maps, "before")?;
-    let data_steps = data.len() * config.env.episode_steps;
+    let data_steps = data.len() * env_cfg.episode_steps;
     let report = GateReport {
         data_steps,
         rollouts: data.len(),
@@ -703,10 +703,10 @@ fn write_training_plots(dir: &Path, metrics: &Metrics) -> Result<()> {
 /// tensors.
 pub fn policy_from_store(
     store: &TensorStore,
-    config: &Config,
+    task: &Task,
     cfg: &SsacConfig,
 ) -> Result<SwitchedPolicy> {
-    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
+    let lqr = Lqr::design(&task.acrobot, &task.lqr)?.feedback();
     let policy = Mlp::from_store(store, "sac.policy")?;
     let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
     gate.mlp.load_from(store, "gate")?;
@@ -714,7 +714,7 @@ pub fn policy_from_store(
         gate,
         DeterministicPolicy::new(policy, 1),
         lqr,
-        config.env.max_torque,
+        task.acrobot.max_torque,
         cfg,
     ))
 }
