@@ -255,7 +255,7 @@ impl OnPolicyAgent for A2c {
         let ac = &mut self.ac;
         self.advantages.copy_from_slice(&r.advantages);
         if self.cfg.normalize_advantage {
-            super::ppo::normalize_advantages(&mut self.advantages);
+            super::onpolicy::normalize_advantages(&mut self.advantages);
         }
 
         // Policy gradient: L_pi = -mean(A log pi(a|s)) (Mnih et al. 2016, Algorithm S3).

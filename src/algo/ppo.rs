@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::onpolicy::{
     self, ActorCritic, Check, LrSchedule, NetSettings, OnPolicyAgent, RolloutBuffer,
-    RolloutSettings,
+    RolloutSettings, normalize_advantages, reset_permutation,
 };
 use super::run::{Metrics, RunOptions};
 use super::task::Task;
@@ -445,24 +445,6 @@ impl Ppo {
         let (p, g) = ac.vf.params_and_grads_mut();
         self.vf_opt.step(p, g);
         loss
-    }
-}
-
-/// `indices = [0, 1, 2, ...]`.
-pub fn reset_permutation(indices: &mut [usize]) {
-    for (i, x) in indices.iter_mut().enumerate() {
-        *x = i;
-    }
-}
-
-/// `(A - mean(A)) / (std(A) + 1e-8)` in place, population std (numpy's, as SB2).
-pub fn normalize_advantages(adv: &mut [f32]) {
-    let n = adv.len() as f64;
-    let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / n;
-    let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / n;
-    let scale = 1.0 / (var.sqrt() + 1e-8);
-    for a in adv.iter_mut() {
-        *a = ((*a as f64 - mean) * scale) as f32;
     }
 }
 

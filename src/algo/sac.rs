@@ -9,12 +9,13 @@
 //!   128 for Q, then V, then the policy, then one Polyak update.
 //!
 //! [`SacLearner`] holds the networks and does the updates; the training loops (plain SAC here,
-//! SSAC in `ssac.rs`) collect experience and hand it replay batches.
+//! SSAC in `ssac/`) collect experience and hand it replay batches.
 
 use serde::{Deserialize, Serialize};
 
+use super::Actor;
 use super::offpolicy::buffer::{Batch, BatchView};
-use super::offpolicy::{Schedule, fill_q_input};
+use super::offpolicy::{OffPolicyAgent, Schedule, fill_q_input};
 use crate::check::Check;
 use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
 use crate::nn::{Net, TensorStore, mse};
@@ -569,6 +570,48 @@ impl SacLearner {
     }
 }
 
+impl OffPolicyAgent for SacLearner {
+    fn stat_columns(&self) -> Vec<&'static str> {
+        vec![
+            "q_loss",
+            "v_loss",
+            "policy_loss",
+            "entropy",
+            "alpha",
+            "updates",
+        ]
+    }
+    fn explore(&mut self, obs: &[f32], rng: &mut Rng, action: &mut [f32]) {
+        self.act(obs, rng, false, action);
+    }
+    fn update(&mut self, batch: &Batch, rng: &mut Rng) {
+        SacLearner::update(self, batch, rng);
+    }
+    fn take_stats(&mut self) -> Vec<f64> {
+        let s = SacLearner::take_stats(self);
+        let nan_if_idle = |v: f64| if s.updates == 0 { f64::NAN } else { v };
+        let v_loss = if self.config().value_network {
+            nan_if_idle(s.v_loss)
+        } else {
+            f64::NAN
+        };
+        vec![
+            nan_if_idle(s.q_loss),
+            v_loss,
+            nan_if_idle(s.policy_loss),
+            nan_if_idle(s.entropy),
+            s.alpha,
+            s.updates as f64,
+        ]
+    }
+    fn save_to(&self, store: &mut TensorStore) {
+        SacLearner::save_to(self, store, "sac");
+    }
+    fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError> {
+        SacLearner::load_from(self, store, "sac")
+    }
+}
+
 /// `a = tanh(mu(s))`: the deterministic SAC policy (eps = 0), batched.
 #[derive(Clone, Debug)]
 pub struct DeterministicPolicy {
@@ -605,5 +648,18 @@ impl DeterministicPolicy {
                 out[k * d + j] = head[k * 2 * d + j].tanh();
             }
         }
+    }
+}
+
+impl Actor for DeterministicPolicy {
+    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
+        DeterministicPolicy::actions(self, obs, out);
+    }
+    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
+        self.mlp().save_to(store, prefix);
+        store.set_metadata(
+            &format!("{prefix}.output"),
+            "[mu, log_std] per action dim; action = max_torque * tanh(mu)",
+        );
     }
 }

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use super::onpolicy::{
     self, ActorCritic, Check, NetSettings, OnPolicyAgent, RolloutBuffer, RolloutSettings,
 };
-use super::ppo::{normalize_advantages, reset_permutation};
+use super::onpolicy::{normalize_advantages, reset_permutation};
 use super::run::{Metrics, RunOptions};
 use super::task::Task;
 use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, Real, StoreError, TensorStore};

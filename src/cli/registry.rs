@@ -9,7 +9,7 @@ use crate::algo::a2c::A2cConfig;
 use crate::algo::onpolicy::OnPolicyActor;
 use crate::algo::ppo::PpoConfig;
 use crate::algo::run::{Metrics, RunOptions};
-use crate::algo::sac::{self, SacConfig, SacLearner};
+use crate::algo::sac::{SacConfig, SacLearner};
 use crate::algo::task::EnvKind;
 use crate::algo::td3::{Td3Config, Td3Learner};
 use crate::algo::trpo::TrpoConfig;
@@ -252,17 +252,4 @@ pub fn export_model(
         "nn.Sequential of Linear/activation layers; see the algorithm's actor for its output",
     );
     Ok(())
-}
-
-impl Actor for sac::DeterministicPolicy {
-    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
-        sac::DeterministicPolicy::actions(self, obs, out);
-    }
-    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
-        self.mlp().save_to(store, prefix);
-        store.set_metadata(
-            &format!("{prefix}.output"),
-            "[mu, log_std] per action dim; action = max_torque * tanh(mu)",
-        );
-    }
 }

@@ -1,5 +1,7 @@
 //! The off-policy training loop (SAC, TD3): act, store in the replay buffer, update on a
-//! schedule, log each episode, checkpoint at episode boundaries, resume exactly.
+//! schedule, log each episode, checkpoint at episode boundaries, resume exactly. The learners
+//! implement [`OffPolicyAgent`]; this module knows none of them. May import `algo::run`,
+//! `algo::task`, env, nn and ground.
 
 use anyhow::{Context, Result};
 use rand::Rng as _;
@@ -10,7 +12,6 @@ use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
-use crate::algo::sac::SacLearner;
 use crate::algo::task::{AcrobotTask, EnvKind, Task};
 use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::nn::{StoreError, TensorStore};
@@ -43,48 +44,6 @@ pub trait OffPolicyAgent {
     fn take_stats(&mut self) -> Vec<f64>;
     fn save_to(&self, store: &mut TensorStore);
     fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError>;
-}
-
-impl OffPolicyAgent for SacLearner {
-    fn stat_columns(&self) -> Vec<&'static str> {
-        vec![
-            "q_loss",
-            "v_loss",
-            "policy_loss",
-            "entropy",
-            "alpha",
-            "updates",
-        ]
-    }
-    fn explore(&mut self, obs: &[f32], rng: &mut Rng, action: &mut [f32]) {
-        self.act(obs, rng, false, action);
-    }
-    fn update(&mut self, batch: &Batch, rng: &mut Rng) {
-        SacLearner::update(self, batch, rng);
-    }
-    fn take_stats(&mut self) -> Vec<f64> {
-        let s = SacLearner::take_stats(self);
-        let nan_if_idle = |v: f64| if s.updates == 0 { f64::NAN } else { v };
-        let v_loss = if self.config().value_network {
-            nan_if_idle(s.v_loss)
-        } else {
-            f64::NAN
-        };
-        vec![
-            nan_if_idle(s.q_loss),
-            v_loss,
-            nan_if_idle(s.policy_loss),
-            nan_if_idle(s.entropy),
-            s.alpha,
-            s.updates as f64,
-        ]
-    }
-    fn save_to(&self, store: &mut TensorStore) {
-        SacLearner::save_to(self, store, "sac");
-    }
-    fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError> {
-        SacLearner::load_from(self, store, "sac")
-    }
 }
 
 /// The loop's own state, saved in every checkpoint.

@@ -11,6 +11,10 @@
 //!    labels from every episode in which it handed over, and is refit periodically.
 
 pub mod gate;
+pub mod replay;
+pub mod switch;
+
+pub use switch::{Switch, SwitchedPolicy, hysteresis};
 
 use std::path::Path;
 use std::time::Instant;
@@ -19,21 +23,22 @@ use anyhow::{Context, Result};
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use crate::algo::offpolicy::buffer::{Batch, ReplayBuffer};
+use crate::algo::offpolicy::buffer::Batch;
 use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
 use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::algo::task::Task;
-use crate::control::{Lqr, Policy};
-use crate::env::{Acrobot, AcrobotConfig, Command, LinearFeedback, write_obs};
+use crate::control::Lqr;
+use crate::env::{Acrobot, AcrobotConfig, LinearFeedback, write_obs};
 use crate::eval::Criterion;
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
 use crate::report::plots;
 use crate::rng::{self, Rng};
 use gate::{Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis};
+use replay::SplitReplay;
 
 /// SSAC's hyperparameters (SPEC §4; the appendix of the paper).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -100,80 +105,6 @@ impl SsacConfig {
     }
 }
 
-/// The hysteresis of SPEC §4: on above `on`, off below `off`, else unchanged.
-#[inline]
-pub fn hysteresis(active: bool, g: f64, on: f64, off: f64) -> bool {
-    if active { g >= off } else { g > on }
-}
-
-/// The switched policy as an evaluation [`Policy`]: gate + hysteresis + LQR + the
-/// deterministic swing-up policy (`25 tanh(mu)`).
-pub struct SwitchedPolicy {
-    pub gate: Gate,
-    pub swingup: DeterministicPolicy,
-    pub balance: LinearFeedback,
-    pub limit: f64,
-    pub on: f64,
-    pub off: f64,
-    active: Vec<bool>,
-    obs: Vec<f32>,
-    g: Vec<f32>,
-    a: Vec<f32>,
-}
-
-impl SwitchedPolicy {
-    pub fn new(
-        gate: Gate,
-        swingup: DeterministicPolicy,
-        balance: LinearFeedback,
-        limit: f64,
-        cfg: &SsacConfig,
-    ) -> Self {
-        Self {
-            gate,
-            swingup,
-            balance,
-            limit,
-            on: cfg.hysteresis_on,
-            off: cfg.hysteresis_off,
-            active: Vec::new(),
-            obs: Vec::new(),
-            g: Vec::new(),
-            a: Vec::new(),
-        }
-    }
-}
-
-impl Policy for SwitchedPolicy {
-    fn name(&self) -> String {
-        "ssac".into()
-    }
-    fn reset(&mut self, n: usize) {
-        // Each episode starts with the swing-up controller in charge (SPEC §4).
-        self.active = vec![false; n];
-    }
-    fn act(&mut self, obs: &[[f64; 4]], commands: &mut [Command]) {
-        let n = obs.len();
-        self.active.resize(n, false);
-        self.obs.resize(4 * n, 0.0);
-        self.g.resize(n, 0.0);
-        self.a.resize(n, 0.0);
-        for (k, o) in obs.iter().enumerate() {
-            write_obs(o, &mut self.obs[4 * k..4 * k + 4]);
-        }
-        self.gate.probabilities(&self.obs, &mut self.g);
-        self.swingup.actions(&self.obs, &mut self.a);
-        for k in 0..n {
-            self.active[k] = hysteresis(self.active[k], self.g[k] as f64, self.on, self.off);
-            commands[k] = if self.active[k] {
-                Command::Feedback(self.balance)
-            } else {
-                Command::Hold(self.limit * self.a[k] as f64)
-            };
-        }
-    }
-}
-
 /// The gate's pre-training record (`gate.json`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct GateReport {
@@ -236,8 +167,7 @@ struct State {
     learner: SacLearner,
     gate: Gate,
     gate_data: GateData,
-    d_all: ReplayBuffer,
-    d_bal: ReplayBuffer,
+    replay: SplitReplay,
     metrics: Metrics,
     env_steps: usize,
     /// SSAC steps after the pre-training (exploration counted in).
@@ -269,6 +199,7 @@ pub fn train(
     let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
     let mut env = Acrobot::new(env_cfg.clone());
     let limit = env_cfg.max_torque;
+    let switch = Switch::new(lqr, limit, cfg);
     let mut batch = Batch::new(4, 1, cfg.sac.replay_batch);
     let mut g = [0.0f32];
     let mut o32 = [0.0f32; 4];
@@ -297,17 +228,15 @@ pub fn train(
         loop {
             write_obs(&obs, &mut o32);
             st.gate.probabilities(&o32, &mut g);
-            active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
-            let command = if active {
-                Command::Feedback(lqr)
-            } else {
+            active = switch.balancing(active, g[0] as f64);
+            if !active {
                 if exploring {
                     a[0] = st.rng.random_range(-1.0..1.0);
                 } else {
                     st.learner.act(&o32, &mut st.rng, false, &mut a);
                 }
-                Command::Hold(limit * a[0] as f64)
-            };
+            }
+            let command = switch.command(active, a[0]);
             let r = env.step(command);
             // Under the LQR the stored action is its mean torque over the step, scaled.
             let action = if active {
@@ -345,10 +274,8 @@ pub fn train(
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
             for _ in 0..cfg.sac.gradient_steps {
-                let from_all =
-                    st.d_bal.is_empty() || st.rng.random::<f64>() < cfg.needle_lookup_prob;
-                let source = if from_all { &st.d_all } else { &st.d_bal };
-                source.sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
+                st.replay
+                    .sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
                 st.learner.update(&batch, &mut st.rng);
             }
         }
@@ -391,8 +318,8 @@ pub fn train(
             lqr_steps as f64 / ep.on.len().max(1) as f64,
             (lqr_steps > 0) as u8 as f64,
             st.balanced_episodes as f64,
-            st.d_all.len() as f64,
-            st.d_bal.len() as f64,
+            st.replay.d_all.len() as f64,
+            st.replay.d_bal.len() as f64,
             st.gate_data.len() as f64,
             gate_loss,
             idle(stats.q_loss),
@@ -486,8 +413,7 @@ fn pretrain(
         learner,
         gate,
         gate_data: data,
-        d_all: ReplayBuffer::new(4, 1, cfg.sac.buffer_size),
-        d_bal: ReplayBuffer::new(4, 1, cfg.sac.buffer_size),
+        replay: SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob),
         metrics: Metrics::new(COLUMNS),
         env_steps: data_steps,
         ssac_steps: 0,
@@ -511,10 +437,7 @@ fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balan
         write_obs(&ep.next_obs[k], &mut n);
         let (a, r) = ([ep.actions[k]], ep.rewards[k] as f32);
         // Time limits are not terminal (SPEC §1): the last step is a truncation.
-        st.d_all.push(&o, &a, r, &n, false, k == last);
-        if balanced {
-            st.d_bal.push(&o, &a, r, &n, false, k == last);
-        }
+        st.replay.push(&o, &a, r, &n, k == last, balanced);
     }
 }
 
@@ -569,8 +492,7 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     st.learner.save_to(&mut store, "sac");
     st.gate.save_to(&mut store, "gate");
     st.gate_data.save_to(&mut store, "gate_data");
-    st.d_all.save_to(&mut store, "d_all");
-    st.d_bal.save_to(&mut store, "d_bal");
+    st.replay.save_to(&mut store);
     st.metrics.save_to(&mut store);
     let counters = [
         st.env_steps,
@@ -599,10 +521,8 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
     let mut gate = Gate::new(&cfg.gate, &mut init);
     learner.load_from(&store, "sac")?;
     gate.load_from(&store, "gate")?;
-    let mut d_all = ReplayBuffer::new(4, 1, cfg.sac.buffer_size);
-    let mut d_bal = ReplayBuffer::new(4, 1, cfg.sac.buffer_size);
-    d_all.load_from(&store, "d_all")?;
-    d_bal.load_from(&store, "d_bal")?;
+    let mut replay = SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob);
+    replay.load_from(&store)?;
     let c: Vec<u64> = store.get("loop.counters", &[6])?;
     let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
     let report = restore_report(&store)?;
@@ -611,8 +531,7 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
         learner,
         gate,
         gate_data: GateData::load_from(&store, "gate_data")?,
-        d_all,
-        d_bal,
+        replay,
         metrics: Metrics::load_from(&store)?,
         env_steps: c[0] as usize,
         ssac_steps: c[1] as usize,

@@ -1,0 +1,116 @@
+//! Who is in charge: the hysteresis on the gate's output G(s), the command of the controller
+//! in charge, and the switched policy that evaluation runs. SSAC's training loop steps
+//! through the same [`Switch`]. May import the rest of `algo`, control, env and ground.
+
+use super::SsacConfig;
+use super::gate::Gate;
+use crate::algo::sac::DeterministicPolicy;
+use crate::control::Policy;
+use crate::env::{Command, LinearFeedback, write_obs};
+
+/// The hysteresis of SPEC §4: on above `on`, off below `off`, else unchanged.
+#[inline]
+pub fn hysteresis(active: bool, g: f64, on: f64, off: f64) -> bool {
+    if active { g >= off } else { g > on }
+}
+
+/// The switch of one agent step: who is in charge after the gate's output (the hysteresis),
+/// and the command that controller gives. Training and evaluation both step through this.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Switch {
+    /// The balance controller (the LQR), evaluated at every substep while in charge.
+    pub balance: LinearFeedback,
+    /// Torque limit: the swing-up action `a` in [-1, 1] is the torque `limit * a`, held.
+    pub limit: f64,
+    /// Hand over to the balance controller when G > `on`...
+    pub on: f64,
+    /// ...and back to the swing-up when G < `off`.
+    pub off: f64,
+}
+
+impl Switch {
+    pub fn new(balance: LinearFeedback, limit: f64, cfg: &SsacConfig) -> Self {
+        Self {
+            balance,
+            limit,
+            on: cfg.hysteresis_on,
+            off: cfg.hysteresis_off,
+        }
+    }
+
+    /// Whether the balance controller is in charge for this step, given whether it was in the
+    /// last one and the gate's output `g`.
+    #[inline]
+    pub fn balancing(&self, was_balancing: bool, g: f64) -> bool {
+        hysteresis(was_balancing, g, self.on, self.off)
+    }
+
+    /// The command of the controller in charge; `swingup_action` (in [-1, 1]) is ignored while
+    /// balancing.
+    #[inline]
+    pub fn command(&self, balancing: bool, swingup_action: f32) -> Command {
+        if balancing {
+            Command::Feedback(self.balance)
+        } else {
+            Command::Hold(self.limit * swingup_action as f64)
+        }
+    }
+}
+
+/// The switched policy as an evaluation [`Policy`]: gate + [`Switch`] (hysteresis, LQR) + the
+/// deterministic swing-up policy (`25 tanh(mu)`).
+pub struct SwitchedPolicy {
+    pub gate: Gate,
+    pub swingup: DeterministicPolicy,
+    pub switch: Switch,
+    active: Vec<bool>,
+    obs: Vec<f32>,
+    g: Vec<f32>,
+    a: Vec<f32>,
+}
+
+impl SwitchedPolicy {
+    pub fn new(
+        gate: Gate,
+        swingup: DeterministicPolicy,
+        balance: LinearFeedback,
+        limit: f64,
+        cfg: &SsacConfig,
+    ) -> Self {
+        Self {
+            gate,
+            swingup,
+            switch: Switch::new(balance, limit, cfg),
+            active: Vec::new(),
+            obs: Vec::new(),
+            g: Vec::new(),
+            a: Vec::new(),
+        }
+    }
+}
+
+impl Policy for SwitchedPolicy {
+    fn name(&self) -> String {
+        "ssac".into()
+    }
+    fn reset(&mut self, n: usize) {
+        // Each episode starts with the swing-up controller in charge (SPEC §4).
+        self.active = vec![false; n];
+    }
+    fn act(&mut self, obs: &[[f64; 4]], commands: &mut [Command]) {
+        let n = obs.len();
+        self.active.resize(n, false);
+        self.obs.resize(4 * n, 0.0);
+        self.g.resize(n, 0.0);
+        self.a.resize(n, 0.0);
+        for (k, o) in obs.iter().enumerate() {
+            write_obs(o, &mut self.obs[4 * k..4 * k + 4]);
+        }
+        self.gate.probabilities(&self.obs, &mut self.g);
+        self.swingup.actions(&self.obs, &mut self.a);
+        for k in 0..n {
+            self.active[k] = self.switch.balancing(self.active[k], self.g[k] as f64);
+            commands[k] = self.switch.command(self.active[k], self.a[k]);
+        }
+    }
+}
