@@ -1,5 +1,6 @@
 //! The one configuration of the project: every parameter of the environment, the controllers,
 //! the evaluation and the learning algorithms, with SPEC's values as defaults.
+//! Config layer: above the algorithms (it aggregates their sections), imported only by `cli`.
 //!
 //! A run's configuration is built as: defaults, then a TOML file (`--config FILE`), then
 //! `--set section.key=value` overrides, then validation. Unknown keys and wrong types are

@@ -1,5 +1,6 @@
 //! Small file helpers: atomic writes (a kill never leaves a half-written file) and JSON/TOML
 //! reading with the path in every error.
+//! Ground layer: imports nothing of the crate.
 
 use std::path::Path;
 

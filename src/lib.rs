@@ -2,18 +2,19 @@
 //!
 //! Switched Soft Actor-Critic (Gillen, Molnar, Byl) for the acrobot swing-up and balance task.
 //!
-//! - [`env`](mod@env): the acrobot of SPEC §1 (scalar and SIMD-batched) and Pendulum-v1, behind [`env::Env`].
-//! - [`control`]: the LQR balance controller (linearisation, Riccati solver) and the
-//!   energy-pumping swing-up; [`control::Command`] is what a controller hands the environment.
-//! - [`eval`]: the success criterion T(s), rollouts of any [`eval::Policy`], the balance map,
-//!   the final-reward evaluation and trajectories (SPEC §3, §6).
-//! - [`nn`]: the network core (MLP with hand-written backward over `gemm`, Gaussian heads,
-//!   losses, Adam/RMSprop, safetensors checkpoints).
-//! - [`algo`]: the learning algorithms (SAC, the gate and SSAC, TD3, PPO, A2C, TRPO) over shared
-//!   machinery (replay buffer, off- and on-policy loops, run directories, the registry).
-//! - [`report`]: pictures (PNG and SVG).
-//! - [`config`]: the one TOML configuration, its defaults (= SPEC), presets and validation.
-//! - [`cli`]: the `ssac` command line.
+//! The modules are layered; each imports only the layers below it (`tests/layers.rs` checks
+//! this, with the table written out there):
+//!
+//! | layer | modules | may import |
+//! |---|---|---|
+//! | ground | [`rng`] (every random draw), [`io`] (atomic files, JSON), [`check`] (range checks), [`nn`] (MLP, [`nn::Net`], optimisers, checkpoints) | each other only as `nn` → `rng`, `io` |
+//! | report | [`report`]: figures and tables from plain data | `io` |
+//! | env | [`env`](mod@env): the acrobot (scalar and SIMD-batched), Pendulum-v1, the [`env::Env`] interface and the per-step [`env::Command`] | ground |
+//! | control | [`control`]: the [`control::Policy`] trait and simple policies, the LQR, the energy swing-up | env, ground |
+//! | eval | [`eval`]: T(s), rollouts, the balance map, the reward evaluation, trajectories, [`eval::protocol`] (every `eval.json`), the energy tuner | control, env, report, ground |
+//! | algo | [`algo`]: run machinery, off-policy (buffer, loop, SAC, TD3), `ssac/` (loop, gate, switch, split replay), `onpolicy/` (vec env, normalisation, actor-critic, rollouts) with PPO, A2C, TRPO | eval, control, env, report, ground |
+//! | config | [`config`]: the aggregate configuration, presets, `--set` | algo and below |
+//! | cli | [`cli`]: the subcommands, `reproduce`, the algorithm registry | everything |
 
 // Numeric loops index several parallel arrays by the same row; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]

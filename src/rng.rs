@@ -1,4 +1,5 @@
 //! Every random draw in the project goes through one seeded generator type.
+//! Ground layer: imports nothing of the crate.
 
 use rand::SeedableRng;
 

@@ -4,6 +4,8 @@
 //! `-mean(A log pi(a|s)) - ent_coef H + vf_coef mean((V - R)^2)` with n-step returns
 //! bootstrapped from V (GAE with λ = 1), the joint gradient norm clipped, and TensorFlow's
 //! RMSprop. Rollouts, normalisation and the loop are the shared ones (`onpolicy.rs`).
+//! Algo layer: imports `algo::onpolicy`, `algo::run`, `algo::task` and the layers below `algo`; no
+//! other algorithm.
 
 use anyhow::Result;
 use serde::{Deserialize, Serialize};

@@ -1,4 +1,6 @@
 //! The learning algorithms, one module each, over shared machinery:
+//! Algo layer, shared machinery: imports `eval`, `control`, `env`, `report`, `nn` and ground; no
+//! algorithm.
 //!
 //! - [`buffer`]: the replay buffer; [`run`]: run directory, metrics, progress, checkpoints;
 //! - [`sac`]: SAC's learner (V network or twin targets, fixed or tuned α, per-step or batched

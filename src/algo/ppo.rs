@@ -3,6 +3,8 @@
 //! epochs of shuffled minibatches, the clipped surrogate (eq. 7), a clipped value loss, an
 //! entropy bonus, one Adam over policy, `log_std` and value with the joint gradient norm
 //! clipped. Rollouts, normalisation and the loop are the shared ones (`onpolicy.rs`).
+//! Algo layer: imports `algo::onpolicy`, `algo::run`, `algo::task` and the layers below `algo`; no
+//! other algorithm.
 
 use anyhow::Result;
 use rand::seq::SliceRandom;

@@ -1,5 +1,7 @@
 //! What every training run shares: the run directory, the metrics log (CSV, and JSON lines on
 //! request), the progress bar, and checkpoints (atomic safetensors files with the RNG state).
+//! Algo layer, shared machinery: imports `eval`, `control`, `env`, `report`, `nn` and ground; no
+//! algorithm.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

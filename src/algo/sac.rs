@@ -1,5 +1,7 @@
 //! Soft Actor-Critic (Haarnoja et al. 2018) with the variants the paper needs, chosen by
 //! configuration:
+//! Algo layer: imports `algo::offpolicy`, the `Actor` trait and the layers below `algo`; no other
+//! algorithm.
 //!
 //! - a soft value network V with a Polyak target V̄ (SAC v1: the paper's §II-C, and
 //!   Stable-Baselines 2's SAC that Table I ran), or twin target Q networks (SAC v2, SB3);

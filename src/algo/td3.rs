@@ -1,5 +1,7 @@
 //! Twin Delayed DDPG, TD3 (Fujimoto, van Hoof & Meger 2018, "Addressing Function
 //! Approximation Error in Actor-Critic Methods"), as Stable-Baselines implements it:
+//! Algo layer: imports `algo::offpolicy`, the `Actor` trait and the layers below `algo`; no other
+//! algorithm.
 //!
 //! - a deterministic actor `π(s) = tanh(mlp(s))` in the [-1, 1]-scaled action space, explored
 //!   with Gaussian action noise `clip(π(s) + N(0, σ), -1, 1)`;

@@ -1,5 +1,7 @@
 //! Trust Region Policy Optimization (Schulman et al. 2015, "Trust Region Policy
 //! Optimization"), as Stable-Baselines 2's `trpo_mpi` that Table I ran:
+//! Algo layer: imports `algo::onpolicy`, `algo::run`, `algo::task` and the layers below `algo`; no
+//! other algorithm.
 //!
 //! 1. GAE(λ) advantages of one rollout, standardised over the whole batch;
 //! 2. `g`, the gradient of the surrogate `mean(A pi/pi_old) + ent_coef H` at the old policy;

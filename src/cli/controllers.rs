@@ -1,4 +1,5 @@
 //! The built-in controllers the CLI can run.
+//! CLI layer (the top): may import every other module.
 
 use anyhow::Result;
 use clap::ValueEnum;

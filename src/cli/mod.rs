@@ -1,5 +1,6 @@
 //! The `ssac` command line: argument definitions and one function per subcommand. `main.rs`
 //! only parses and calls [`run`].
+//! CLI layer (the top): may import every other module.
 
 mod controllers;
 pub mod registry;

@@ -1,6 +1,7 @@
 //! Which algorithms exist, their presets, and how each is trained and turned back into a
 //! policy from a checkpoint. Adding an algorithm means a variant of [`Algo`] and one arm in
 //! each function below; its module keeps everything else.
+//! CLI layer (the top): may import every other module.
 
 use anyhow::{Result, bail};
 use clap::ValueEnum;

@@ -1,6 +1,7 @@
 //! `ssac reproduce`: the paper's Table I from one command — every algorithm, several seeds, in
 //! parallel over the cores, resumable, shardable — and `--collect` to build the table, the
 //! learning curves and the balance maps from finished run directories.
+//! CLI layer (the top): may import every other module.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -1,4 +1,5 @@
 //! `ssac train`, `ssac train --resume`, and `ssac eval RUN_DIR`.
+//! CLI layer (the top): may import every other module.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -192,7 +193,10 @@ fn evaluate_into(
                 &config.criterion,
                 Some(facts),
             )?;
-            let (algo, seed) = (e.algo.clone().unwrap_or_default(), e.seed.unwrap_or_default());
+            let (algo, seed) = (
+                e.algo.clone().unwrap_or_default(),
+                e.seed.unwrap_or_default(),
+            );
             println!(
                 "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states ({:.2}% \
                  balanced); balance map {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode \

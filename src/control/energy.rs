@@ -3,6 +3,7 @@
 //! IEEE Control Systems 15(1), 1995; the energy term as in X. Xin and M. Kaneda, "Analysis of
 //! the energy-based swing-up control of the Acrobot", 2007), handing over to the LQR balance
 //! controller of SPEC §2 near the top.
+//! Control layer: imports `env` and ground.
 //!
 //! The controller reads top to bottom:
 //!

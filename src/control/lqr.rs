@@ -1,4 +1,5 @@
 //! The LQR balance controller of SPEC §2.
+//! Control layer: imports `env` and ground.
 //!
 //! The design reads top to bottom:
 //!

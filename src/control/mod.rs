@@ -1,4 +1,5 @@
 //! Controllers: what drives the acrobot's elbow during one agent step.
+//! Control layer: imports `env` and ground.
 //!
 //! A controller decides once per agent step (0.2 s) and hands the environment a [`Command`]:
 //! either a torque to hold for all substeps (a learned swing-up policy, random exploration,

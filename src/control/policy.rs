@@ -1,5 +1,6 @@
 //! The one abstraction every evaluation runs: a [`Policy`] decides, once per agent step, the
 //! [`Command`] for each of a batch of acrobots from their observations.
+//! Control layer: imports `env` and ground.
 //!
 //! Controllers (LQR, energy swing-up), fixed torque sequences and trained agents (SAC, SSAC,
 //! the baselines) all implement it, so the balance map, the final-reward evaluation and the

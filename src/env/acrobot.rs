@@ -1,5 +1,6 @@
 //! The realistic acrobot of SPEC §1: Spong's parameters, explicit Euler at dt = 0.01 s, an
 //! agent step of 20 substeps, torque clipped to ±25 N·m, 50-step episodes.
+//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 //!
 //! Two environments share one implementation of the dynamics ([`substep`], generic over
 //! [`Lane`]): [`Acrobot`], one environment on `f64`, and [`AcrobotBatch`], many environments

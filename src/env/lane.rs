@@ -1,4 +1,5 @@
 //! The number type the acrobot dynamics are written over.
+//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 //!
 //! The dynamics are written once, generic over [`Lane`], and run either on one `f64` (the
 //! scalar environment the learning algorithms step) or on `f64x4`/`f64x8` (several environments

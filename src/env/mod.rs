@@ -1,5 +1,6 @@
 //! Environments: the acrobot of the paper (scalar and batched) and Gymnasium's Pendulum-v1
 //! for validating the learning algorithms, behind one [`Env`] interface.
+//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 
 pub mod acrobot;
 pub mod command;

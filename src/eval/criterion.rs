@@ -1,5 +1,6 @@
 //! The success criterion T(s) of SPEC §3: a trajectory is balanced when each of its last
 //! `lookback` agent-step observations is within `threshold` of the goal.
+//! Eval layer: imports `control`, `env`, `report` and ground.
 
 use serde::{Deserialize, Serialize};
 

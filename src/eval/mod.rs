@@ -1,6 +1,7 @@
 //! The evaluation protocol of SPEC §3 and §6, for any [`Policy`]: the success criterion
 //! T(s), the final-reward evaluation over a fixed seeded set of initial states, the balance
 //! map, and the trajectory from hanging straight down.
+//! Eval layer: imports `control`, `env`, `report` and ground.
 
 pub mod criterion;
 pub mod protocol;

@@ -1,5 +1,6 @@
 //! Rollouts of a [`Policy`] on the batched acrobot, recorded per agent step (and per substep
 //! for trajectory plots).
+//! Eval layer: imports `control`, `env`, `report` and ground.
 
 use crate::env::Command;
 use crate::env::{AcrobotBatch, AcrobotConfig, StepResult};

@@ -1,4 +1,5 @@
 //! Writing evaluation results: JSON and CSV for tools, PNG and SVG for papers.
+//! Eval layer: imports `control`, `env`, `report` and ground.
 
 use std::fmt::Write as _;
 use std::path::Path;

@@ -1,5 +1,6 @@
 //! Action distributions: SAC's tanh-squashed Gaussian, whose parameters are a network's
 //! output, and the on-policy baselines' diagonal Gaussian with a state-independent `log_std`.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 
 use super::real::Real;
 

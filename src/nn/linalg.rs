@@ -1,5 +1,6 @@
 //! The three matrix products of a fully connected layer, on row-major `batch x features` data
 //! and PyTorch-layout weights `W[out, in]`.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 //!
 //! All products go through the `gemm` crate, single-threaded (`Parallelism::None`): at 32-unit
 //! layers threads cost more than they save, and seeds run in parallel processes anyway. `gemm`

@@ -1,4 +1,5 @@
 //! Losses with their gradients, mean reduction as PyTorch's defaults.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 
 use super::real::Real;
 

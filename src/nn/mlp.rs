@@ -1,4 +1,5 @@
 //! The multilayer perceptron: `Linear -> act -> ... -> Linear`, identity output.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 //!
 //! All parameters of one network live in ONE flat vector, layer after layer, each layer's
 //! weight `W[out, in]` (row-major, PyTorch's layout) followed by its bias `b[out]`; the

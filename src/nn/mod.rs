@@ -1,6 +1,7 @@
 //! The neural-network core: MLPs with hand-written backward and forward-mode JVP, the SAC and
 //! on-policy action distributions, losses, optimisers with PyTorch semantics, and safetensors
 //! checkpoints.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 //!
 //! - [`mlp`]: [`Mlp`] (all parameters in one flat vector, PyTorch `nn.Linear` layout and
 //!   initialisation) and its preallocated [`MlpWorkspace`].

@@ -1,6 +1,7 @@
 //! Optimisers and the other loops over flat parameter/gradient vectors, with PyTorch's
 //! semantics (torch.optim.Adam, torch.optim.RMSprop, torch.nn.utils.clip_grad_norm_) so that
 //! hyperparameters taken from PyTorch/Stable-Baselines code mean the same thing here.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 
 use super::real::Real;
 use super::store::{StoreError, TensorStore};

@@ -1,4 +1,5 @@
 //! The scalar type of the networks.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 //!
 //! Training runs in `f32`; the gradient checks run the very same code in `f64`, where central
 //! finite differences are accurate to ~1e-8 and a wrong gradient cannot hide in rounding noise.

@@ -1,5 +1,6 @@
 //! Named tensors and string metadata in one safetensors file: networks, optimiser state and
 //! anything else a checkpoint needs (replay buffers, RNG states as `u64` tensors).
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 //!
 //! Files load in Python with `safetensors.torch.load_file` (or `safetensors.numpy.load_file`).
 //! Writes are atomic: a temporary file in the same directory, synced, then renamed over the

@@ -2,6 +2,7 @@
 //! (in f64, where they are accurate to ~1e-9, so the tolerance 1e-6 still catches a wrong
 //! gradient, see `gradient_check_rejects_a_wrong_gradient`), optimisers against hand-computed
 //! steps, closed forms, and checkpoint round trips.
+//! Ground layer (`nn`): imports only `rng`, `io` and the rest of `nn`.
 
 use rand_distr::{Distribution, StandardNormal};
 

@@ -1,5 +1,7 @@
 //! What every figure shares: the embedded font, text styles, colours, axis ranges and tick
 //! labels, and [`render`], which draws one figure to both `<stem>.png` and `<stem>.svg`.
+//! Report layer (figures from plain data): imports only `io` and the rest of `report`, never an
+//! algorithm.
 //!
 //! The font is compiled into the binary and rendered by `ab_glyph` (pure Rust), so plotting
 //! needs no fontconfig or freetype on the machine: CI runners have only the Rust toolchain.

@@ -1,5 +1,7 @@
 //! Learning-curve aggregation (SPEC §6): "episode return against environment steps, smoothed
 //! mean over seeds with the best and worst seed shaded".
+//! Report layer (figures from plain data): imports only `io` and the rest of `report`, never an
+//! algorithm.
 //!
 //! Seeds log episodes at different environment steps, so they are first smoothed on their own
 //! time base, then resampled onto one common grid, and only then combined.
@@ -155,6 +157,24 @@ fn interpolate(x: &[f64], y: &[f64], g: f64) -> f64 {
     y0 + (y1 - y0) * (g - x0) / (x1 - x0)
 }
 
+/// `learning_curve.{png,svg}` of one run: episode return (`y`) against environment steps
+/// (`x`), smoothed over a window of a fiftieth of the episodes (1 to 100). Nothing is written
+/// for fewer than two episodes.
+pub fn learning_curve(dir: &Path, label: &str, x: Vec<f64>, y: Vec<f64>) -> Result<()> {
+    if x.len() < 2 {
+        return Ok(());
+    }
+    let window = (x.len() / 50).clamp(1, 100);
+    let series = aggregate_runs(label, &[(x, y)], 400, window, 0.0)?;
+    super::plots::learning_curves(
+        dir.join("learning_curve"),
+        &[series],
+        &format!("Learning curve: {label}"),
+        "environment steps",
+        "episode return",
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -176,22 +196,4 @@ mod tests {
         assert_eq!(interpolate(&x, &y, 2.0), 6.0);
         assert_eq!(interpolate(&x, &y, 3.0), 8.0);
     }
-}
-
-/// `learning_curve.{png,svg}` of one run: episode return (`y`) against environment steps
-/// (`x`), smoothed over a window of a fiftieth of the episodes (1 to 100). Nothing is written
-/// for fewer than two episodes.
-pub fn learning_curve(dir: &Path, label: &str, x: Vec<f64>, y: Vec<f64>) -> Result<()> {
-    if x.len() < 2 {
-        return Ok(());
-    }
-    let window = (x.len() / 50).clamp(1, 100);
-    let series = aggregate_runs(label, &[(x, y)], 400, window, 0.0)?;
-    super::plots::learning_curves(
-        dir.join("learning_curve"),
-        &[series],
-        &format!("Learning curve: {label}"),
-        "environment steps",
-        "episode return",
-    )
 }

@@ -1,5 +1,7 @@
 //! The paper's figures (SPEC §6): balance map, gate map (heatmap), trajectory, learning curves,
 //! and plain line plots for losses and counters.
+//! Report layer (figures from plain data): imports only `io` and the rest of `report`, never an
+//! algorithm.
 //!
 //! Every function writes `<stem>.png` (for READMEs and quick looks) and `<stem>.svg` (for the
 //! paper), and nothing else. Input is checked before any file is created: empty or mismatched

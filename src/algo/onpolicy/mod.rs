@@ -21,7 +21,7 @@ pub mod normalize;
 pub mod rollout;
 #[cfg(test)]
 mod tests;
-pub mod vecenv;
+mod vecenv;
 
 pub use actor_critic::{ActorCritic, orthogonal_init};
 use normalize::normalize_with;
