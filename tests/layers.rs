@@ -17,10 +17,10 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("io", &[]),
     ("check", &[]),
     ("nn", &["rng", "io"]),
-    // Figures and tables from plain data.
-    ("report", &["io"]),
     // The systems and the Env interface, incl. the per-step Command.
     ("env", &["rng", "io", "check"]),
+    // Figures, tables and animations from plain data (and the systems' poses).
+    ("report", &["env", "io"]),
     // Policy trait, simple policies, LQR, energy swing-up.
     ("control", &["env", "rng", "io", "check"]),
     // T(s), rollouts, balance map, reward evaluation, eval.json, the energy tuner.

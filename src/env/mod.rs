@@ -6,6 +6,7 @@ pub mod acrobot;
 pub mod command;
 pub mod lane;
 pub mod pendulum;
+pub mod pose;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
 pub use command::{Command, LinearFeedback};

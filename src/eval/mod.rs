@@ -3,6 +3,7 @@
 //! map, and the trajectory from hanging straight down.
 //! Eval layer: imports `control`, `env`, `report` and ground.
 
+pub mod animation;
 pub mod criterion;
 pub mod protocol;
 pub mod rollout;

@@ -1,5 +1,5 @@
 //! The evaluate-everything protocol: the final-reward evaluation, the balance maps (the run's
-//! criterion and the authors' looser figure criterion) and the trajectory of a policy, written
+//! criterion and the authors' looser figure criterion) and the trajectory (CSV, figure, GIF) of a policy, written
 //! with `eval.json` — the one place that file is assembled, for trained agents and
 //! controllers alike. Eval layer: imports control, env, report, io and ground.
 
@@ -75,6 +75,13 @@ pub fn evaluate_acrobot(
     write::write_balance_map(dir, &map, "balance_map")?;
     write::write_balance_map(dir, &map_loose, "balance_map_l1_0.2")?;
     write::write_trajectory(dir, &rec)?;
+    super::animation::write_trajectory_gif(
+        &dir.join("trajectory.gif"),
+        &rec,
+        env,
+        super::animation::RUN_GIF_SIZE,
+        1.0,
+    )?;
     let policy_name = run.is_none().then(|| policy.name());
     let report = AcrobotEval {
         policy: policy_name,

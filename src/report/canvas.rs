@@ -1,7 +1,7 @@
 //! What every figure shares: the embedded font, text styles, colours, axis ranges and tick
 //! labels, and [`render`], which draws one figure to both `<stem>.png` and `<stem>.svg`.
-//! Report layer (figures from plain data): imports only `io` and the rest of `report`, never an
-//! algorithm.
+//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
+//! and the rest of `report`, never an algorithm.
 //!
 //! The font is compiled into the binary and rendered by `ab_glyph` (pure Rust), so plotting
 //! needs no fontconfig or freetype on the machine: CI runners have only the Rust toolchain.
@@ -33,7 +33,7 @@ pub(crate) const LEGEND_PX: f64 = 15.0;
 ///
 /// plotters' `ab_glyph` backend looks fonts up by family name in a global table; a text style
 /// naming an unregistered family fails at draw time, so every public plot calls this first.
-fn register_font() -> Result<()> {
+pub(crate) fn register_font() -> Result<()> {
     static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {

@@ -1,7 +1,7 @@
 //! Learning-curve aggregation (SPEC §6): "episode return against environment steps, smoothed
 //! mean over seeds with the best and worst seed shaded".
-//! Report layer (figures from plain data): imports only `io` and the rest of `report`, never an
-//! algorithm.
+//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
+//! and the rest of `report`, never an algorithm.
 //!
 //! Seeds log episodes at different environment steps, so they are first smoothed on their own
 //! time base, then resampled onto one common grid, and only then combined.
