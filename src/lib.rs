@@ -8,8 +8,9 @@
 //! | layer | modules | may import |
 //! |---|---|---|
 //! | ground | [`rng`] (every random draw), [`io`] (atomic files, JSON), [`check`] (range checks), [`nn`] (MLP, [`nn::Net`], optimisers, checkpoints) | each other only as `nn` → `rng`, `io` |
-//! | report | [`report`]: figures and tables from plain data | `io` |
-//! | env | [`env`](mod@env): the acrobot (scalar and SIMD-batched), Pendulum-v1, the [`env::Env`] interface and the per-step [`env::Command`] | ground |
+//! | env | [`env`](mod@env): the acrobot (scalar and SIMD-batched), Pendulum-v1, the [`env::Env`] interface, the per-step [`env::Command`], poses | ground |
+//! | report | [`report`]: figures, tables and animations from plain data | env, `io` |
+//! | realaigym | [`realaigym`]: the DFKI plant and the RealAIGym leaderboards' protocols and scores | `rng`, `io` |
 //! | control | [`control`]: the [`control::Policy`] trait and simple policies, the LQR, the energy swing-up | env, ground |
 //! | eval | [`eval`]: T(s), rollouts, the balance map, the reward evaluation, trajectories, [`eval::protocol`] (every `eval.json`), the energy tuner | control, env, report, ground |
 //! | algo | [`algo`]: run machinery, off-policy (buffer, loop, SAC, TD3), `ssac/` (loop, gate, switch, split replay), `onpolicy/` (vec env, normalisation, actor-critic, rollouts) with PPO, A2C, TRPO | eval, control, env, report, ground |
@@ -28,5 +29,6 @@ pub mod env;
 pub mod eval;
 pub mod io;
 pub mod nn;
+pub mod realaigym;
 pub mod report;
 pub mod rng;

@@ -19,6 +19,8 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("nn", &["rng", "io"]),
     // The systems and the Env interface, incl. the per-step Command.
     ("env", &["rng", "io", "check"]),
+    // The DFKI plant and the RealAIGym leaderboards' protocols and scores.
+    ("realaigym", &["rng", "io"]),
     // Figures, tables and animations from plain data (and the systems' poses).
     ("report", &["env", "io"]),
     // Policy trait, simple policies, LQR, energy swing-up.
@@ -38,7 +40,17 @@ const LAYERS: &[(&str, &[&str])] = &[
     (
         "cli",
         &[
-            "config", "algo", "eval", "control", "env", "report", "nn", "rng", "io", "check",
+            "config",
+            "algo",
+            "eval",
+            "control",
+            "realaigym",
+            "env",
+            "report",
+            "nn",
+            "rng",
+            "io",
+            "check",
         ],
     ),
 ];

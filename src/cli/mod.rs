@@ -4,6 +4,7 @@
 
 mod animate;
 mod controllers;
+mod realaigym;
 pub mod registry;
 mod reproduce;
 mod train;
@@ -22,6 +23,7 @@ use crate::io::{create_dir, read_json};
 
 pub use animate::AnimateArgs;
 pub use controllers::ControllerKind;
+pub use realaigym::RealaigymArgs;
 pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
 
@@ -121,6 +123,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
+    Realaigym(RealaigymArgs),
 }
 
 /// Which policy a command runs: a built-in controller or a trained agent.
@@ -202,6 +206,7 @@ pub fn run(cli: Cli) -> Result<()> {
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),
         },
+        Command::Realaigym(args) => realaigym::run(&args),
     }
 }
 
