@@ -1,4 +1,5 @@
 //! Every random draw in the project goes through one seeded generator type.
+//! Ground layer: imports nothing of the crate.
 
 use rand::SeedableRng;
 
@@ -20,4 +21,12 @@ pub fn stream(seed: u64, tag: &str) -> Rng {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     Rng::seed_from_u64(seed ^ h.rotate_left(17))
+}
+
+/// Standard-normal noise.
+pub fn fill_normal(rng: &mut Rng, out: &mut [f32]) {
+    use rand_distr::{Distribution, StandardNormal};
+    for x in out {
+        *x = StandardNormal.sample(rng);
+    }
 }
