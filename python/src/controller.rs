@@ -14,11 +14,13 @@ use serde_json::json;
 use ssac::algo::run::{RunInfo, checkpoint_path};
 use ssac::algo::ssac::{SwitchedPolicy, policy_from_store};
 use ssac::algo::task::EnvKind;
-use ssac::algo::{Actor, ActorPolicy, Algo, registry};
+use ssac::algo::{Actor, ActorPolicy};
+use ssac::cli::registry::{self, Algo};
 use ssac::cli::{ControllerKind, PolicyArgs};
 use ssac::config::Config;
-use ssac::control::Command;
-use ssac::eval::{self, Policy, TorqueSequence};
+use ssac::control::{Policy, TorqueSequence};
+use ssac::env::Command;
+use ssac::eval;
 use ssac::nn::TensorStore;
 
 use crate::{SsacError, load_config, py_err};
@@ -119,7 +121,7 @@ impl Controller {
         let limit = match &mut self.source {
             Source::Switched(p) => {
                 p.swingup.actions(&x, &mut a);
-                p.limit
+                p.switch.limit
             }
             Source::Actor(p) => {
                 p.actor.actions(&x, &mut a);
@@ -154,7 +156,7 @@ impl Controller {
     #[getter]
     fn hysteresis(&self) -> Option<(f64, f64)> {
         match &self.source {
-            Source::Switched(p) => Some((p.on, p.off)),
+            Source::Switched(p) => Some((p.switch.on, p.switch.off)),
             _ => None,
         }
     }
@@ -163,7 +165,7 @@ impl Controller {
     #[getter]
     fn lqr(&self) -> Option<([f64; 4], [f64; 4])> {
         match &self.source {
-            Source::Switched(p) => Some((p.balance.gain, p.balance.goal)),
+            Source::Switched(p) => Some((p.switch.balance.gain, p.switch.balance.goal)),
             _ => None,
         }
     }
@@ -211,7 +213,11 @@ fn load_run(dir: &Path) -> anyhow::Result<Controller> {
         EnvKind::Pendulum => ssac::env::PendulumConfig::default().max_torque,
     };
     let source = match algo {
-        Algo::Ssac => Source::Switched(Box::new(policy_from_store(&store, &config, &config.ssac)?)),
+        Algo::Ssac => Source::Switched(Box::new(policy_from_store(
+            &store,
+            &config.task(env),
+            &config.ssac,
+        )?)),
         _ => {
             let actor = registry::actor_from_checkpoint(algo, env, &config, &store)?;
             Source::Actor(ActorPolicy::new(actor, max_torque, algo.name()))

@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 
 use ssac::config::Config;
-use ssac::control::Command;
+use ssac::env::Command;
 use ssac::env::acrobot::observe;
 use ssac::env::pose::Pose;
 use ssac::env::{
