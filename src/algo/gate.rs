@@ -79,6 +79,17 @@ pub struct GateConfig {
     pub min_negative_steps: usize,
     /// Held-out labelled states for the gate's precision and recall.
     pub test_states: usize,
+    /// A floor under the gate from a region-of-attraction estimate of the LQR: G = 1 where
+    /// `(obs - goal)' P (obs - goal) < rho` (P the Riccati solution), with rho the largest
+    /// level below which no sampled LQR rollout fails (see [`RoaFloor`]). Off by default.
+    pub roa_floor: bool,
+    /// Near-top LQR rollouts sampled (from a fixed stream, the same for every run) to
+    /// estimate rho.
+    pub roa_samples: usize,
+    /// Labelled LQR rollouts added at every online gate update, started at states drawn from
+    /// `D_all` (the states the swing-up policy actually visits); labelled like the
+    /// pre-training data (T of a whole LQR episode). 0: off (the default).
+    pub rollout_labels: usize,
 }
 
 impl Default for GateConfig {
@@ -100,6 +111,9 @@ impl Default for GateConfig {
             min_negative_steps: 20,
             pos_weight_basis: PosWeightBasis::Pretrain,
             test_states: 10_000,
+            roa_floor: false,
+            roa_samples: 20_000,
+            rollout_labels: 0,
         }
     }
 }
@@ -130,6 +144,8 @@ pub enum OnlineLabels {
     #[default]
     Observed,
     Spec,
+    /// No labels from SSAC's episodes (with `rollout_labels`, only rollout labels).
+    None,
 }
 
 /// See [`GateConfig::pos_weight_basis`].
@@ -289,6 +305,8 @@ pub fn class_weight(data: &GateData, w: f64) -> f64 {
 #[derive(Clone, Debug)]
 pub struct Gate {
     pub mlp: Mlp,
+    /// G = 1 inside the LQR's estimated region of attraction (`roa_floor`).
+    pub floor: Option<RoaFloor>,
     opt: Adam,
     ws: MlpWorkspace,
     grad: Vec<f32>,
@@ -316,6 +334,7 @@ impl Gate {
             ws,
             grad: vec![0.0; cfg.batch_size],
             mlp,
+            floor: None,
         }
     }
 
@@ -328,6 +347,13 @@ impl Gate {
             let logits = self.mlp.forward(&mut self.ws, &obs[4 * start..4 * end]);
             for (o, &l) in out[start..end].iter_mut().zip(logits) {
                 *o = 1.0 / (1.0 + (-l).exp());
+            }
+        }
+        if let Some(floor) = &self.floor {
+            for (o, x) in out[..n].iter_mut().zip(obs.chunks_exact(4)) {
+                if floor.contains(x) {
+                    *o = 1.0;
+                }
             }
         }
     }
@@ -542,4 +568,136 @@ pub fn test_set(
         cfg.test_states * env.episode_steps,
         &mut rng,
     )
+}
+
+/// An estimate of the LQR's region of attraction, `{obs : (obs - goal)' P (obs - goal) <
+/// rho}` with P the Riccati solution (the LQR's quadratic Lyapunov function). rho is the
+/// smallest level of any sampled near-top state from which the LQR episode fails T(s): the
+/// largest sublevel set that holds no observed failure. Sampled from a fixed stream, so the
+/// estimate is a function of the model, the LQR and the criterion alone (a run and its
+/// evaluation compute the same one).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RoaFloor {
+    pub p: [[f64; 4]; 4],
+    pub goal: [f64; 4],
+    pub rho: f64,
+    /// Sampled states, and of those inside the level set the fraction the LQR balances
+    /// (1 by construction) and of the balanced ones the fraction inside (its recall).
+    pub samples: usize,
+    pub recall: f64,
+}
+
+impl RoaFloor {
+    pub fn level(&self, obs: &[f32]) -> f64 {
+        let x: [f64; 4] = std::array::from_fn(|i| obs[i] as f64 - self.goal[i]);
+        let mut v = 0.0;
+        for i in 0..4 {
+            for j in 0..4 {
+                v += x[i] * self.p[i][j] * x[j];
+            }
+        }
+        v
+    }
+
+    pub fn contains(&self, obs: &[f32]) -> bool {
+        self.level(obs) < self.rho
+    }
+
+    pub fn estimate(
+        cfg: &GateConfig,
+        env: &AcrobotConfig,
+        lqr: &crate::control::Lqr,
+        criterion: &Criterion,
+    ) -> Self {
+        let mut rng = rng::stream(0, "lqr-region-of-attraction");
+        // Twice the samples, of which sample_states puts the first half near the top.
+        let states: Vec<[f64; 4]> = sample_states(cfg, 2 * cfg.roa_samples, &mut rng)
+            .into_iter()
+            .take(cfg.roa_samples)
+            .collect();
+        let labels = label_states(&states, env, lqr.feedback(), criterion);
+        let p: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| lqr.p[(i, j)]));
+        let mut floor = Self {
+            p,
+            goal: lqr.goal,
+            rho: f64::INFINITY,
+            samples: states.len(),
+            recall: 0.0,
+        };
+        let levels: Vec<f64> = states
+            .iter()
+            .map(|s| {
+                let mut o = [0.0f32; 4];
+                write_obs(&crate::env::acrobot::observe(s), &mut o);
+                floor.level(&o)
+            })
+            .collect();
+        floor.rho = levels
+            .iter()
+            .zip(&labels)
+            .filter(|(_, ok)| !**ok)
+            .map(|(v, _)| *v)
+            .fold(f64::INFINITY, f64::min);
+        let positives = labels.iter().filter(|&&b| b).count();
+        let inside = levels.iter().filter(|&&v| v < floor.rho).count();
+        floor.recall = inside as f64 / positives.max(1) as f64;
+        floor
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{Lqr, LqrConfig};
+
+    #[test]
+    fn roa_floor_holds_only_states_the_lqr_balances() {
+        let (cfg, env, criterion) = (
+            GateConfig {
+                roa_samples: 4000,
+                ..GateConfig::default()
+            },
+            AcrobotConfig::default(),
+            Criterion::default(),
+        );
+        let lqr = Lqr::design(&env, &LqrConfig::default()).expect("LQR");
+        let floor = RoaFloor::estimate(&cfg, &env, &lqr, &criterion);
+        assert_eq!(floor, RoaFloor::estimate(&cfg, &env, &lqr, &criterion));
+        assert!(
+            floor.rho.is_finite() && floor.rho > 0.0,
+            "rho {}",
+            floor.rho
+        );
+        let goal = lqr.goal.map(|x| x as f32);
+        assert!(floor.contains(&goal));
+        assert!(
+            !floor.contains(&[3.0 * PI as f32 / 2.0, 0.0, 0.0, 0.0]),
+            "hanging down"
+        );
+        // Independent near-top states: inside the level set, the LQR balances.
+        let mut rng = rng::stream(7, "test");
+        let states: Vec<[f64; 4]> = sample_states(&cfg, 8000, &mut rng)[..4000].to_vec();
+        let labels = label_states(&states, &env, lqr.feedback(), &criterion);
+        let (mut inside, mut ok) = (0, 0);
+        for (s, &l) in states.iter().zip(&labels) {
+            let o = crate::env::acrobot::observe(s).map(|x| x as f32);
+            if floor.contains(&o) {
+                inside += 1;
+                ok += l as usize;
+            }
+        }
+        assert!(inside > 100, "{inside} of 4000 inside");
+        assert!(
+            ok as f64 >= 0.99 * inside as f64,
+            "{ok} of {inside} balanced"
+        );
+        // The floor lifts the gate to 1 inside, and leaves it alone outside.
+        let mut gate = Gate::new(&cfg, &mut rng::seeded(1));
+        let obs = [goal, [3.0 * PI as f32 / 2.0, 0.0, 0.0, 0.0]].concat();
+        let (mut plain, mut floored) = ([0.0f32; 2], [0.0f32; 2]);
+        gate.probabilities(&obs, &mut plain);
+        gate.floor = Some(floor);
+        gate.probabilities(&obs, &mut floored);
+        assert_eq!(floored, [1.0, plain[1]]);
+    }
 }

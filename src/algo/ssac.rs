@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::buffer::{Batch, ReplayBuffer};
 use super::gate::{
-    self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis,
+    self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis, RoaFloor,
 };
 use super::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
@@ -28,7 +28,7 @@ use super::run::{
 use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::config::Config;
 use crate::control::{Command, LinearFeedback, Lqr};
-use crate::env::{Acrobot, write_obs};
+use crate::env::{Acrobot, AcrobotConfig, write_obs};
 use crate::eval::{Criterion, Policy};
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
@@ -59,6 +59,13 @@ pub struct SsacConfig {
     pub sac: SacConfig,
     /// The gate: network, data, training.
     pub gate: GateConfig,
+    /// Domain randomisation of the training episodes: each episode's plant has m1 and m2
+    /// scaled by independent factors U(1 - w, 1 + w). 0 (the default): the nominal plant. The
+    /// LQR and the gate's pre-training data stay nominal.
+    pub randomize_masses: f64,
+    /// Half-widths of uniform initial velocities (th1dot, th2dot) of the training episodes'
+    /// resets, on top of `env.reset_spread`. 0 (the default): the reset of SPEC §1.
+    pub randomize_velocity: [f64; 2],
 }
 
 impl Default for SsacConfig {
@@ -72,6 +79,8 @@ impl Default for SsacConfig {
             train_criterion: Criterion::default(),
             sac: SacConfig::paper(),
             gate: GateConfig::default(),
+            randomize_masses: 0.0,
+            randomize_velocity: [0.0, 0.0],
         }
     }
 }
@@ -95,6 +104,22 @@ impl SsacConfig {
         self.train_criterion
             .validate()
             .map_err(|e| format!("{section}.train_{e}"))?;
+        if !(0.0..1.0).contains(&self.randomize_masses) {
+            return Err(format!(
+                "{section}.randomize_masses = {}, expected a relative half-width in [0, 1)",
+                self.randomize_masses
+            ));
+        }
+        if self
+            .randomize_velocity
+            .iter()
+            .any(|w| !(w.is_finite() && *w >= 0.0))
+        {
+            return Err(format!(
+                "{section}.randomize_velocity = {:?}, expected finite half-widths >= 0",
+                self.randomize_velocity
+            ));
+        }
         self.sac.validate(&format!("{section}.sac"))?;
         self.gate.validate(&format!("{section}.gate"))
     }
@@ -189,6 +214,9 @@ pub struct GateReport {
     pub final_samples: usize,
     pub final_positives: usize,
     pub online_updates: usize,
+    /// The LQR region-of-attraction floor under the gate (`ssac.gate.roa_floor`), if on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub roa_floor: Option<RoaFloor>,
 }
 
 /// What SSAC's training returns.
@@ -257,15 +285,23 @@ pub fn train(
     opts: &RunOptions,
     resume: bool,
 ) -> Result<SsacOutcome> {
-    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
+    let design = Lqr::design(&config.env, &config.lqr)?;
+    let lqr = design.feedback();
     let env_cfg = &config.env;
     let criterion = &cfg.train_criterion;
     let test = gate::test_set(&cfg.gate, env_cfg, lqr, criterion, opts.seed);
+    let floor = cfg
+        .gate
+        .roa_floor
+        .then(|| RoaFloor::estimate(&cfg.gate, env_cfg, &design, criterion));
     let mut st = if resume {
         load_state(cfg, opts)?
     } else {
-        pretrain(config, cfg, opts, lqr, &test)?
+        pretrain(config, cfg, opts, lqr, &test, floor)?
     };
+    st.gate.floor = floor;
+    st.report.roa_floor = floor;
+    let randomized = cfg.randomize_masses > 0.0 || cfg.randomize_velocity.iter().any(|&w| w > 0.0);
     let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
     let mut env = Acrobot::new(env_cfg.clone());
     let limit = env_cfg.max_torque;
@@ -286,6 +322,9 @@ pub fn train(
 
     while st.env_steps < opts.total_steps {
         // One switched episode (Algorithm 1 of the paper).
+        if randomized {
+            env = Acrobot::new(randomized_plant(env_cfg, cfg, &mut st.rng));
+        }
         let mut obs = env.reset(&mut st.rng);
         let mut active = false;
         ep.obs.clear();
@@ -355,6 +394,9 @@ pub fn train(
         let mut gate_loss = f64::NAN;
         if cfg.gate.online_updates && st.ssac_steps >= st.next_gate_update {
             st.next_gate_update += cfg.gate.update_every;
+            if cfg.gate.rollout_labels > 0 && !st.d_all.is_empty() {
+                add_rollout_labels(&mut st, cfg, env_cfg, lqr);
+            }
             let pos_weight = match cfg.gate.pos_weight_basis {
                 PosWeightBasis::Pretrain => st.report.pretrain.pos_weight,
                 PosWeightBasis::All => gate::class_weight(&st.gate_data, cfg.gate.positive_weight),
@@ -443,11 +485,13 @@ fn pretrain(
     opts: &RunOptions,
     lqr: LinearFeedback,
     test: &GateData,
+    floor: Option<RoaFloor>,
 ) -> Result<State> {
     let mut rng = rng::seeded(opts.seed);
     let mut init = rng::stream(opts.seed, "network-initialisation");
     let learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
     let mut gate = Gate::new(&cfg.gate, &mut init);
+    gate.floor = floor;
     let t = Instant::now();
     let data = gate::generate(
         &cfg.gate,
@@ -560,8 +604,38 @@ fn add_gate_labels(
                 }
             }
         }
-        OnlineLabels::Observed => {}
+        OnlineLabels::Observed | OnlineLabels::None => {}
     }
+}
+
+/// `rollout_labels` states drawn from `D_all` (where the swing-up policy and the LQR have
+/// been), each labelled by T of a whole LQR episode from it, as the pre-training data.
+fn add_rollout_labels(st: &mut State, cfg: &SsacConfig, env: &AcrobotConfig, lqr: LinearFeedback) {
+    let n = cfg.gate.rollout_labels;
+    let mut batch = Batch::new(4, 1, n);
+    st.d_all.sample_into(&mut st.rng, n, &mut batch);
+    let states: Vec<[f64; 4]> = batch.obs[..4 * n]
+        .chunks_exact(4)
+        .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
+        .collect();
+    let labels = gate::label_states(&states, env, lqr, &cfg.train_criterion);
+    for (s, &l) in states.iter().zip(&labels) {
+        st.gate_data.push(s, l);
+    }
+}
+
+/// The plant of one randomised training episode (`randomize_masses`, `randomize_velocity`).
+fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng) -> AcrobotConfig {
+    let mut plant = nominal.clone();
+    let w = cfg.randomize_masses;
+    if w > 0.0 {
+        plant.m1 *= 1.0 + rng.random_range(-w..w);
+        plant.m2 *= 1.0 + rng.random_range(-w..w);
+    }
+    for (k, &v) in cfg.randomize_velocity.iter().enumerate() {
+        plant.reset_spread[2 + k] = plant.reset_spread[2 + k].max(v);
+    }
+    plant
 }
 
 fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
@@ -659,6 +733,7 @@ fn restore_report(store: &TensorStore) -> Result<GateReport> {
         final_samples: get("final_samples") as usize,
         final_positives: get("final_positives") as usize,
         online_updates: get("online_updates") as usize,
+        roa_floor: None,
     })
 }
 
@@ -706,10 +781,15 @@ pub fn policy_from_store(
     config: &Config,
     cfg: &SsacConfig,
 ) -> Result<SwitchedPolicy> {
-    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
+    let design = Lqr::design(&config.env, &config.lqr)?;
+    let lqr = design.feedback();
     let policy = Mlp::from_store(store, "sac.policy")?;
     let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
     gate.mlp.load_from(store, "gate")?;
+    gate.floor = cfg
+        .gate
+        .roa_floor
+        .then(|| RoaFloor::estimate(&cfg.gate, &config.env, &design, &cfg.train_criterion));
     Ok(SwitchedPolicy::new(
         gate,
         DeterministicPolicy::new(policy, 1),
@@ -717,4 +797,41 @@ pub fn policy_from_store(
         config.env.max_torque,
         cfg,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn randomized_plants_stay_in_range_and_default_to_nominal() {
+        let nominal = AcrobotConfig::default();
+        let cfg = SsacConfig {
+            randomize_masses: 0.1,
+            randomize_velocity: [1.0, 0.5],
+            ..SsacConfig::default()
+        };
+        let mut rng = rng::seeded(3);
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for _ in 0..1000 {
+            let p = randomized_plant(&nominal, &cfg, &mut rng);
+            for m in [p.m1, p.m2] {
+                assert!((0.9..1.1).contains(&m), "mass {m}");
+                (lo, hi) = (lo.min(m), hi.max(m));
+            }
+            assert_eq!(p.reset_spread[2..], [1.0, 0.5]);
+            assert_eq!((p.l1, p.i2), (nominal.l1, nominal.i2));
+        }
+        assert!(lo < 0.91 && hi > 1.09, "the range is covered: {lo}..{hi}");
+        let off = randomized_plant(&nominal, &SsacConfig::default(), &mut rng);
+        assert_eq!(off, nominal);
+        assert!(
+            SsacConfig {
+                randomize_masses: 1.0,
+                ..SsacConfig::default()
+            }
+            .validate("ssac")
+            .is_err()
+        );
+    }
 }
