@@ -1,5 +1,7 @@
 //! Trust Region Policy Optimization (Schulman et al. 2015, "Trust Region Policy
 //! Optimization"), as Stable-Baselines 2's `trpo_mpi` that Table I ran:
+//! Algo layer: imports `algo::onpolicy`, `algo::run`, `algo::task` and the layers below `algo`; no
+//! other algorithm.
 //!
 //! 1. GAE(λ) advantages of one rollout, standardised over the whole batch;
 //! 2. `g`, the gradient of the surrogate `mean(A pi/pi_old) + ent_coef H` at the old policy;
@@ -22,10 +24,9 @@ use serde::{Deserialize, Serialize};
 use super::onpolicy::{
     self, ActorCritic, Check, NetSettings, OnPolicyAgent, RolloutBuffer, RolloutSettings,
 };
-use super::ppo::{normalize_advantages, reset_permutation};
+use super::onpolicy::{normalize_advantages, reset_permutation};
 use super::run::{Metrics, RunOptions};
-use super::task::EnvKind;
-use crate::config::Config;
+use super::task::Task;
 use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, Real, StoreError, TensorStore};
 use crate::rng::{self, Rng};
 
@@ -207,20 +208,10 @@ impl TrpoConfig {
     }
 }
 
-/// The preset `ssac train --algo trpo [--env ENV]` runs.
-pub fn preset(config: &Config, env: EnvKind) -> &TrpoConfig {
-    match env {
-        EnvKind::Acrobot => &config.trpo,
-        EnvKind::Pendulum => &config.trpo_pendulum,
-    }
-}
-
-/// Trains TRPO on `env` with its preset.
-pub fn train(env: EnvKind, config: &Config, opts: &RunOptions, resume: bool) -> Result<Metrics> {
-    let cfg = preset(config, env);
+pub fn train(task: &Task, cfg: &TrpoConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = Trpo::new(env.obs_dim(), 1, cfg, &mut init);
-    onpolicy::train_on(env, config, &mut agent, &cfg.rollout(), opts, resume)
+    let mut agent = Trpo::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
 //! `ssac train`, `ssac train --resume`, and `ssac eval RUN_DIR`.
+//! CLI layer (the top): may import every other module.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -7,11 +8,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 
-use crate::algo::Algo;
-use crate::algo::registry;
 use crate::algo::run::{Metrics, RunInfo, RunOptions, WALL_TIME, checkpoint_path};
-use crate::algo::task::{self, EnvKind};
+use crate::algo::task::EnvKind;
+use crate::cli::registry;
+use crate::cli::registry::Algo;
 use crate::config::Config;
+use crate::eval::protocol::{self, AcrobotEval, RunFacts};
 use crate::io::{create_dir, write_json};
 use crate::nn::TensorStore;
 
@@ -159,22 +161,48 @@ fn evaluate_into(
     info: &RunInfo,
     metrics: &Metrics,
     store: &TensorStore,
-) -> Result<Option<task::AcrobotEval>> {
+) -> Result<Option<AcrobotEval>> {
     let (algo, env) = parse_info(info)?;
     let wall = last(metrics, WALL_TIME);
     let counters_shape = store.shape("loop.counters").unwrap_or(&[2]).to_vec();
     let counters: Vec<u64> = store.get("loop.counters", &counters_shape)?;
-    let run_info = (info.algo.as_str(), info.seed, counters[0] as usize);
+    let facts = RunFacts {
+        algo: info.algo.clone(),
+        seed: info.seed,
+        env_steps: counters[0] as usize,
+        last_episode_return: metrics
+            .column("episode_return")
+            .and_then(|r| r.last().copied())
+            .unwrap_or(f64::NAN),
+        wall_time_s: wall,
+    };
+    if let (Some(x), Some(y)) = (
+        metrics.column("env_steps"),
+        metrics.column("episode_return"),
+    ) {
+        crate::report::learning_curve(out, &info.algo, x, y)?;
+    }
     match env {
         EnvKind::Acrobot => {
             let mut policy = registry::acrobot_policy_from_checkpoint(algo, trained, store)?;
-            let e = task::finish_acrobot(out, config, policy.as_mut(), run_info, metrics, wall)?;
+            let e = protocol::evaluate_acrobot(
+                out,
+                policy.as_mut(),
+                &config.env,
+                &config.eval,
+                &config.criterion,
+                Some(facts),
+            )?;
+            let (algo, seed) = (
+                e.algo.clone().unwrap_or_default(),
+                e.seed.unwrap_or_default(),
+            );
             println!(
                 "{} seed {}: return {:.2} ± {:.2} over {} fixed initial states ({:.2}% \
                  balanced); balance map {:.1}% ({}), {:.1}% (L1 < 0.2); last training episode \
                  {:.2}; {:.0} s; wrote {}",
-                e.algo,
-                e.seed,
+                algo,
+                seed,
                 e.mean_return,
                 e.std_return,
                 e.episodes,
@@ -182,8 +210,8 @@ fn evaluate_into(
                 100.0 * e.map_balanced_fraction,
                 e.criterion.description,
                 100.0 * e.map_balanced_fraction_l1_0_2,
-                e.last_episode_return,
-                e.wall_time_s,
+                e.last_episode_return.unwrap_or(f64::NAN),
+                e.wall_time_s.unwrap_or(f64::NAN),
                 out.display()
             );
             Ok(Some(e))
@@ -191,8 +219,7 @@ fn evaluate_into(
         EnvKind::Pendulum => {
             let mut actor = registry::actor_from_checkpoint(algo, env, trained, store)?;
             let mut act = |obs: &[f32], a: &mut [f32]| actor.actions(obs, a);
-            let e =
-                task::finish_pendulum(out, &mut act, run_info, config.eval.seed, metrics, wall)?;
+            let e = protocol::evaluate_pendulum(out, &mut act, facts, config.eval.seed)?;
             println!(
                 "{} seed {} on pendulum: return {:.1} ± {:.1} over {} episodes; {:.0} s; wrote {}",
                 e.algo,
@@ -217,7 +244,7 @@ const EVAL_SECTIONS: &[&str] = &["eval", "env", "criterion"];
 #[derive(Serialize)]
 struct EvalElsewhere<'a> {
     #[serde(flatten)]
-    eval: &'a task::AcrobotEval,
+    eval: &'a AcrobotEval,
     /// The run directory whose trained policy was evaluated.
     run_dir: String,
     /// The `--set` overrides applied on top of the run's configuration.
@@ -299,7 +326,7 @@ pub fn eval_run(dir: &Path, global: &GlobalArgs, out: Option<&Path>) -> Result<(
 }
 
 /// The trained acrobot policy of a run directory (its networks, built with its own config).
-pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::eval::Policy>> {
+pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::control::Policy>> {
     let info = RunInfo::read(dir)?;
     let (algo, env) = parse_info(&info)?;
     if env != EnvKind::Acrobot {

@@ -1,18 +1,22 @@
 //! The off-policy training loop (SAC, TD3): act, store in the replay buffer, update on a
-//! schedule, log each episode, checkpoint at episode boundaries, resume exactly.
+//! schedule, log each episode, checkpoint at episode boundaries, resume exactly. The learners
+//! implement [`OffPolicyAgent`]; this module knows none of them. May import `algo::run`,
+//! `algo::task`, env, nn and ground.
 
 use anyhow::{Context, Result};
 use rand::Rng as _;
 
-use super::buffer::{Batch, ReplayBuffer};
-use super::run::{
+pub mod buffer;
+
+use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
     save_rng,
 };
-use super::sac::SacLearner;
-use crate::env::Env;
+use crate::algo::task::{AcrobotTask, EnvKind, Task};
+use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::nn::{StoreError, TensorStore};
 use crate::rng::{self, Rng};
+use buffer::{Batch, ReplayBuffer};
 
 /// When an off-policy agent acts randomly, and when and how much it learns.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -42,48 +46,6 @@ pub trait OffPolicyAgent {
     fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError>;
 }
 
-impl OffPolicyAgent for SacLearner {
-    fn stat_columns(&self) -> Vec<&'static str> {
-        vec![
-            "q_loss",
-            "v_loss",
-            "policy_loss",
-            "entropy",
-            "alpha",
-            "updates",
-        ]
-    }
-    fn explore(&mut self, obs: &[f32], rng: &mut Rng, action: &mut [f32]) {
-        self.act(obs, rng, false, action);
-    }
-    fn update(&mut self, batch: &Batch, rng: &mut Rng) {
-        SacLearner::update(self, batch, rng);
-    }
-    fn take_stats(&mut self) -> Vec<f64> {
-        let s = SacLearner::take_stats(self);
-        let nan_if_idle = |v: f64| if s.updates == 0 { f64::NAN } else { v };
-        let v_loss = if self.config().value_network {
-            nan_if_idle(s.v_loss)
-        } else {
-            f64::NAN
-        };
-        vec![
-            nan_if_idle(s.q_loss),
-            v_loss,
-            nan_if_idle(s.policy_loss),
-            nan_if_idle(s.entropy),
-            s.alpha,
-            s.updates as f64,
-        ]
-    }
-    fn save_to(&self, store: &mut TensorStore) {
-        SacLearner::save_to(self, store, "sac");
-    }
-    fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError> {
-        SacLearner::load_from(self, store, "sac")
-    }
-}
-
 /// The loop's own state, saved in every checkpoint.
 struct LoopState {
     rng: Rng,
@@ -91,6 +53,24 @@ struct LoopState {
     episodes: usize,
     metrics: Metrics,
     wall_before: f64,
+}
+
+/// Builds the environment of `task` (the acrobot with the run's settings, or Pendulum-v1) and
+/// runs [`train`] on it.
+pub fn train_on(
+    task: &Task,
+    agent: &mut dyn OffPolicyAgent,
+    schedule: Schedule,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<Metrics> {
+    match task.kind {
+        EnvKind::Acrobot => train(&mut AcrobotTask::new(task), agent, schedule, opts, resume),
+        EnvKind::Pendulum => {
+            let mut pendulum = Pendulum::new(PendulumConfig::default());
+            train(&mut pendulum, agent, schedule, opts, resume)
+        }
+    }
 }
 
 /// Trains `agent` on `env` for `opts.total_steps` steps; with `resume`, continues from the
@@ -251,4 +231,14 @@ fn save_checkpoint(
     st.metrics.save_to(&mut store);
     store.save(checkpoint_path(&opts.out))?;
     st.metrics.write(&opts.out, opts.jsonl)
+}
+
+/// `[obs_k, action_k]` rows: the critic input of SAC and TD3.
+pub fn fill_q_input(q_in: &mut [f32], obs: &[f32], actions: &[f32], o: usize, d: usize) {
+    let n = obs.len() / o;
+    for k in 0..n {
+        let row = &mut q_in[k * (o + d)..(k + 1) * (o + d)];
+        row[..o].copy_from_slice(&obs[k * o..(k + 1) * o]);
+        row[o..].copy_from_slice(&actions[k * d..(k + 1) * d]);
+    }
 }
