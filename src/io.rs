@@ -1,5 +1,6 @@
 //! Small file helpers: atomic writes (a kill never leaves a half-written file), JSON/TOML
 //! reading with the path in every error, and printing that survives a closed stdout.
+//! Ground layer: imports nothing of the crate.
 
 use std::io::Write;
 use std::path::Path;

@@ -1,5 +1,7 @@
 //! Soft Actor-Critic (Haarnoja et al. 2018) with the variants the paper needs, chosen by
 //! configuration:
+//! Algo layer: imports `algo::offpolicy`, the `Actor` trait and the layers below `algo`; no other
+//! algorithm.
 //!
 //! - a soft value network V with a Polyak target V̄ (SAC v1: the paper's §II-C, and
 //!   Stable-Baselines 2's SAC that Table I ran), or twin target Q networks (SAC v2, SB3);
@@ -9,15 +11,18 @@
 //!   128 for Q, then V, then the policy, then one Polyak update.
 //!
 //! [`SacLearner`] holds the networks and does the updates; the training loops (plain SAC here,
-//! SSAC in `ssac.rs`) collect experience and hand it replay batches.
+//! SSAC in `ssac/`) collect experience and hand it replay batches.
 
 use serde::{Deserialize, Serialize};
 
-use super::buffer::{Batch, BatchView};
-use crate::config::Check;
-use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
-use crate::nn::{TensorStore, mse};
+use super::Actor;
+use super::offpolicy::buffer::{Batch, BatchView};
+use super::offpolicy::{OffPolicyAgent, Schedule, fill_q_input};
+use crate::check::Check;
+use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
+use crate::nn::{Net, TensorStore, mse};
 use crate::rng::Rng;
+use crate::rng::fill_normal;
 
 /// SAC's hyperparameters. Defaults are Table I's SAC row: Stable-Baselines 2's SAC with the
 /// authors' zoo entry (SPEC §5).
@@ -67,6 +72,17 @@ impl Default for SacConfig {
 }
 
 impl SacConfig {
+    /// The off-policy loop's schedule.
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            learning_starts: self.learning_starts,
+            train_freq: self.train_freq,
+            gradient_steps: self.gradient_steps,
+            replay_batch: self.replay_batch,
+            buffer_size: self.buffer_size,
+        }
+    }
+
     /// Table I's SAC: SB2 defaults + `learning_starts 1000` (SPEC §5).
     pub fn table1() -> Self {
         Self {
@@ -168,38 +184,6 @@ pub struct SacStats {
     pub entropy: f64,
     pub alpha: f64,
     pub updates: usize,
-}
-
-/// A network with its optimiser and workspace (shared with TD3's learner).
-#[derive(Clone, Debug)]
-pub(super) struct Net {
-    pub(super) mlp: Mlp,
-    pub(super) opt: Adam,
-    pub(super) ws: MlpWorkspace,
-}
-
-impl Net {
-    pub(super) fn new(sizes: &[usize], lr: f64, max_batch: usize, rng: &mut Rng) -> Self {
-        let mlp = Mlp::new(sizes, Activation::Relu, rng);
-        let opt = Adam::new(mlp.n_params(), lr);
-        let ws = mlp.workspace(max_batch);
-        Self { mlp, opt, ws }
-    }
-
-    pub(super) fn step(&mut self) {
-        let (params, grads) = self.mlp.params_and_grads_mut();
-        self.opt.step(params, grads);
-    }
-
-    pub(super) fn save(&self, store: &mut TensorStore, name: &str) {
-        self.mlp.save_to(store, name);
-        self.opt.save_to(store, &format!("{name}.adam"));
-    }
-
-    pub(super) fn load(&mut self, store: &TensorStore, name: &str) -> Result<(), StoreError> {
-        self.mlp.load_from(store, name)?;
-        self.opt.load_from(store, &format!("{name}.adam"))
-    }
 }
 
 /// The learning side of SAC: policy, critics, entropy coefficient, and the update.
@@ -588,21 +572,45 @@ impl SacLearner {
     }
 }
 
-/// `[obs_k, action_k]` rows.
-pub(super) fn fill_q_input(q_in: &mut [f32], obs: &[f32], actions: &[f32], o: usize, d: usize) {
-    let n = obs.len() / o;
-    for k in 0..n {
-        let row = &mut q_in[k * (o + d)..(k + 1) * (o + d)];
-        row[..o].copy_from_slice(&obs[k * o..(k + 1) * o]);
-        row[o..].copy_from_slice(&actions[k * d..(k + 1) * d]);
+impl OffPolicyAgent for SacLearner {
+    fn stat_columns(&self) -> Vec<&'static str> {
+        vec![
+            "q_loss",
+            "v_loss",
+            "policy_loss",
+            "entropy",
+            "alpha",
+            "updates",
+        ]
     }
-}
-
-/// Standard-normal noise.
-pub fn fill_normal(rng: &mut Rng, out: &mut [f32]) {
-    use rand_distr::{Distribution, StandardNormal};
-    for x in out {
-        *x = StandardNormal.sample(rng);
+    fn explore(&mut self, obs: &[f32], rng: &mut Rng, action: &mut [f32]) {
+        self.act(obs, rng, false, action);
+    }
+    fn update(&mut self, batch: &Batch, rng: &mut Rng) {
+        SacLearner::update(self, batch, rng);
+    }
+    fn take_stats(&mut self) -> Vec<f64> {
+        let s = SacLearner::take_stats(self);
+        let nan_if_idle = |v: f64| if s.updates == 0 { f64::NAN } else { v };
+        let v_loss = if self.config().value_network {
+            nan_if_idle(s.v_loss)
+        } else {
+            f64::NAN
+        };
+        vec![
+            nan_if_idle(s.q_loss),
+            v_loss,
+            nan_if_idle(s.policy_loss),
+            nan_if_idle(s.entropy),
+            s.alpha,
+            s.updates as f64,
+        ]
+    }
+    fn save_to(&self, store: &mut TensorStore) {
+        SacLearner::save_to(self, store, "sac");
+    }
+    fn load_from(&mut self, store: &TensorStore) -> Result<(), StoreError> {
+        SacLearner::load_from(self, store, "sac")
     }
 }
 
@@ -642,5 +650,18 @@ impl DeterministicPolicy {
                 out[k * d + j] = head[k * 2 * d + j].tanh();
             }
         }
+    }
+}
+
+impl Actor for DeterministicPolicy {
+    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
+        DeterministicPolicy::actions(self, obs, out);
+    }
+    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
+        self.mlp().save_to(store, prefix);
+        store.set_metadata(
+            &format!("{prefix}.output"),
+            "[mu, log_std] per action dim; action = max_torque * tanh(mu)",
+        );
     }
 }

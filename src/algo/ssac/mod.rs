@@ -10,6 +10,12 @@
 //!    batches are drawn from `D_all` with probability p, else from `D_bal`; the gate gets
 //!    labels from every episode in which it handed over, and is refit periodically.
 
+pub mod gate;
+pub mod replay;
+pub mod switch;
+
+pub use switch::{Switch, SwitchedPolicy, hysteresis};
+
 use std::path::Path;
 use std::time::Instant;
 
@@ -17,23 +23,24 @@ use anyhow::{Context, Result};
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
-use super::buffer::{Batch, ReplayBuffer};
-use super::gate::{
-    self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis,
-};
-use super::run::{
+use crate::algo::offpolicy::buffer::Batch;
+use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
     recent_mean, save_rng, stop_requested,
 };
-use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
-use crate::config::Config;
-use crate::control::{Command, LinearFeedback, Lqr};
-use crate::env::{Acrobot, write_obs};
-use crate::eval::{Criterion, Policy};
+use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
+use crate::algo::task::Task;
+use crate::control::Lqr;
+use crate::env::{Acrobot, AcrobotConfig, LinearFeedback, write_obs};
+use crate::eval::Criterion;
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
 use crate::report::plots;
 use crate::rng::{self, Rng};
+use gate::{
+    Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis, RoaFloor,
+};
+use replay::SplitReplay;
 
 /// SSAC's hyperparameters (SPEC §4; the appendix of the paper).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -59,6 +66,13 @@ pub struct SsacConfig {
     pub sac: SacConfig,
     /// The gate: network, data, training.
     pub gate: GateConfig,
+    /// Domain randomisation of the training episodes: each episode's plant has m1 and m2
+    /// scaled by independent factors U(1 - w, 1 + w). 0 (the default): the nominal plant. The
+    /// LQR and the gate's pre-training data stay nominal.
+    pub randomize_masses: f64,
+    /// Half-widths of uniform initial velocities (th1dot, th2dot) of the training episodes'
+    /// resets, on top of `env.reset_spread`. 0 (the default): the reset of SPEC §1.
+    pub randomize_velocity: [f64; 2],
 }
 
 impl Default for SsacConfig {
@@ -72,6 +86,8 @@ impl Default for SsacConfig {
             train_criterion: Criterion::default(),
             sac: SacConfig::paper(),
             gate: GateConfig::default(),
+            randomize_masses: 0.0,
+            randomize_velocity: [0.0, 0.0],
         }
     }
 }
@@ -95,82 +111,24 @@ impl SsacConfig {
         self.train_criterion
             .validate()
             .map_err(|e| format!("{section}.train_{e}"))?;
+        if !(0.0..1.0).contains(&self.randomize_masses) {
+            return Err(format!(
+                "{section}.randomize_masses = {}, expected a relative half-width in [0, 1)",
+                self.randomize_masses
+            ));
+        }
+        if self
+            .randomize_velocity
+            .iter()
+            .any(|w| !(w.is_finite() && *w >= 0.0))
+        {
+            return Err(format!(
+                "{section}.randomize_velocity = {:?}, expected finite half-widths >= 0",
+                self.randomize_velocity
+            ));
+        }
         self.sac.validate(&format!("{section}.sac"))?;
         self.gate.validate(&format!("{section}.gate"))
-    }
-}
-
-/// The hysteresis of SPEC §4: on above `on`, off below `off`, else unchanged.
-#[inline]
-pub fn hysteresis(active: bool, g: f64, on: f64, off: f64) -> bool {
-    if active { g >= off } else { g > on }
-}
-
-/// The switched policy as an evaluation [`Policy`]: gate + hysteresis + LQR + the
-/// deterministic swing-up policy (`25 tanh(mu)`).
-pub struct SwitchedPolicy {
-    pub gate: Gate,
-    pub swingup: DeterministicPolicy,
-    pub balance: LinearFeedback,
-    pub limit: f64,
-    pub on: f64,
-    pub off: f64,
-    active: Vec<bool>,
-    obs: Vec<f32>,
-    g: Vec<f32>,
-    a: Vec<f32>,
-}
-
-impl SwitchedPolicy {
-    pub fn new(
-        gate: Gate,
-        swingup: DeterministicPolicy,
-        balance: LinearFeedback,
-        limit: f64,
-        cfg: &SsacConfig,
-    ) -> Self {
-        Self {
-            gate,
-            swingup,
-            balance,
-            limit,
-            on: cfg.hysteresis_on,
-            off: cfg.hysteresis_off,
-            active: Vec::new(),
-            obs: Vec::new(),
-            g: Vec::new(),
-            a: Vec::new(),
-        }
-    }
-}
-
-impl Policy for SwitchedPolicy {
-    fn name(&self) -> String {
-        "ssac".into()
-    }
-    fn reset(&mut self, n: usize) {
-        // Each episode starts with the swing-up controller in charge (SPEC §4).
-        self.active = vec![false; n];
-    }
-    fn act(&mut self, obs: &[[f64; 4]], commands: &mut [Command]) {
-        let n = obs.len();
-        self.active.resize(n, false);
-        self.obs.resize(4 * n, 0.0);
-        self.g.resize(n, 0.0);
-        self.a.resize(n, 0.0);
-        for (k, o) in obs.iter().enumerate() {
-            write_obs(o, &mut self.obs[4 * k..4 * k + 4]);
-        }
-        self.gate.probabilities(&self.obs, &mut self.g);
-        self.swingup.actions(&self.obs, &mut self.a);
-        for k in 0..n {
-            self.active[k] = hysteresis(self.active[k], self.g[k] as f64, self.on, self.off);
-            commands[k] = if self.active[k] {
-                Command::Feedback(self.balance)
-            } else {
-                Command::Hold(self.limit * self.a[k] as f64)
-            };
-        }
     }
 }
 
@@ -189,6 +147,9 @@ pub struct GateReport {
     pub final_samples: usize,
     pub final_positives: usize,
     pub online_updates: usize,
+    /// The LQR region-of-attraction floor under the gate (`ssac.gate.roa_floor`), if on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub roa_floor: Option<RoaFloor>,
 }
 
 /// What SSAC's training returns.
@@ -236,8 +197,7 @@ struct State {
     learner: SacLearner,
     gate: Gate,
     gate_data: GateData,
-    d_all: ReplayBuffer,
-    d_bal: ReplayBuffer,
+    replay: SplitReplay,
     metrics: Metrics,
     env_steps: usize,
     /// SSAC steps after the pre-training (exploration counted in).
@@ -252,19 +212,24 @@ struct State {
 
 /// Trains SSAC; with `resume`, continues from the checkpoint in `opts.out`.
 pub fn train(
-    config: &Config,
+    task: &Task,
     cfg: &SsacConfig,
     opts: &RunOptions,
     resume: bool,
 ) -> Result<SsacOutcome> {
-    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
-    let env_cfg = &config.env;
+    let design = Lqr::design(&task.acrobot, &task.lqr)?;
+    let lqr = design.feedback();
+    let env_cfg = &task.acrobot;
     let criterion = &cfg.train_criterion;
     let test = gate::test_set(&cfg.gate, env_cfg, lqr, criterion, opts.seed);
+    let floor = cfg
+        .gate
+        .roa_floor
+        .then(|| RoaFloor::estimate(&cfg.gate, env_cfg, &design, criterion));
     let mut st = if resume {
         load_state(cfg, opts)?
     } else {
-        let st = pretrain(config, cfg, opts, lqr, &test)?;
+        let st = pretrain(env_cfg, cfg, opts, lqr, &test, floor)?;
         if stop_requested().is_some() {
             // Stopped during the gate's data or pre-training: keep what is done.
             save_state(&st, opts, st.wall_before)?;
@@ -272,9 +237,13 @@ pub fn train(
         }
         st
     };
+    st.gate.floor = floor;
+    st.report.roa_floor = floor;
+    let randomized = cfg.randomize_masses > 0.0 || cfg.randomize_velocity.iter().any(|&w| w > 0.0);
     let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
     let mut env = Acrobot::new(env_cfg.clone());
     let limit = env_cfg.max_torque;
+    let switch = Switch::new(lqr, limit, cfg);
     let mut batch = Batch::new(4, 1, cfg.sac.replay_batch);
     let mut g = [0.0f32];
     let mut o32 = [0.0f32; 4];
@@ -292,6 +261,9 @@ pub fn train(
 
     while st.env_steps < opts.total_steps {
         // One switched episode (Algorithm 1 of the paper).
+        if randomized {
+            env = Acrobot::new(randomized_plant(env_cfg, cfg, &mut st.rng));
+        }
         let mut obs = env.reset(&mut st.rng);
         let mut active = false;
         ep.obs.clear();
@@ -303,17 +275,15 @@ pub fn train(
         loop {
             write_obs(&obs, &mut o32);
             st.gate.probabilities(&o32, &mut g);
-            active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
-            let command = if active {
-                Command::Feedback(lqr)
-            } else {
+            active = switch.balancing(active, g[0] as f64);
+            if !active {
                 if exploring {
                     a[0] = st.rng.random_range(-1.0..1.0);
                 } else {
                     st.learner.act(&o32, &mut st.rng, false, &mut a);
                 }
-                Command::Hold(limit * a[0] as f64)
-            };
+            }
+            let command = switch.command(active, a[0]);
             let r = env.step(command);
             // Under the LQR the stored action is its mean torque over the step, scaled.
             let action = if active {
@@ -351,16 +321,17 @@ pub fn train(
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
             for _ in 0..cfg.sac.gradient_steps {
-                let from_all =
-                    st.d_bal.is_empty() || st.rng.random::<f64>() < cfg.needle_lookup_prob;
-                let source = if from_all { &st.d_all } else { &st.d_bal };
-                source.sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
+                st.replay
+                    .sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
                 st.learner.update(&batch, &mut st.rng);
             }
         }
         let mut gate_loss = f64::NAN;
         if cfg.gate.online_updates && st.ssac_steps >= st.next_gate_update {
             st.next_gate_update += cfg.gate.update_every;
+            if cfg.gate.rollout_labels > 0 && !st.replay.d_all.is_empty() {
+                add_rollout_labels(&mut st, cfg, env_cfg, lqr);
+            }
             let pos_weight = match cfg.gate.pos_weight_basis {
                 PosWeightBasis::Pretrain => st.report.pretrain.pos_weight,
                 PosWeightBasis::All => gate::class_weight(&st.gate_data, cfg.gate.positive_weight),
@@ -397,8 +368,8 @@ pub fn train(
             lqr_steps as f64 / ep.on.len().max(1) as f64,
             (lqr_steps > 0) as u8 as f64,
             st.balanced_episodes as f64,
-            st.d_all.len() as f64,
-            st.d_bal.len() as f64,
+            st.replay.d_all.len() as f64,
+            st.replay.d_bal.len() as f64,
             st.gate_data.len() as f64,
             gate_loss,
             idle(stats.q_loss),
@@ -450,20 +421,22 @@ pub fn train(
 
 /// Gate data, gate pre-training, and the state at the start of SSAC.
 fn pretrain(
-    config: &Config,
+    env_cfg: &AcrobotConfig,
     cfg: &SsacConfig,
     opts: &RunOptions,
     lqr: LinearFeedback,
     test: &GateData,
+    floor: Option<RoaFloor>,
 ) -> Result<State> {
     let mut rng = rng::seeded(opts.seed);
     let mut init = rng::stream(opts.seed, "network-initialisation");
     let learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
     let mut gate = Gate::new(&cfg.gate, &mut init);
+    gate.floor = floor;
     let t = Instant::now();
     let data = gate::generate(
         &cfg.gate,
-        &config.env,
+        env_cfg,
         lqr,
         &cfg.train_criterion,
         cfg.gate.data_steps,
@@ -482,7 +455,7 @@ fn pretrain(
     let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
     let maps = gate::gate_maps(&mut gate, &cfg.gate, 101);
     gate::write_gate_maps(&opts.out, &maps, "before")?;
-    let data_steps = data.len() * config.env.episode_steps;
+    let data_steps = data.len() * env_cfg.episode_steps;
     let report = GateReport {
         data_steps,
         rollouts: data.len(),
@@ -498,8 +471,7 @@ fn pretrain(
         learner,
         gate,
         gate_data: data,
-        d_all: ReplayBuffer::new(4, 1, cfg.sac.buffer_size),
-        d_bal: ReplayBuffer::new(4, 1, cfg.sac.buffer_size),
+        replay: SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob),
         metrics: Metrics::new(COLUMNS),
         env_steps: data_steps,
         ssac_steps: 0,
@@ -523,10 +495,7 @@ fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balan
         write_obs(&ep.next_obs[k], &mut n);
         let (a, r) = ([ep.actions[k]], ep.rewards[k] as f32);
         // Time limits are not terminal (SPEC §1): the last step is a truncation.
-        st.d_all.push(&o, &a, r, &n, false, k == last);
-        if balanced {
-            st.d_bal.push(&o, &a, r, &n, false, k == last);
-        }
+        st.replay.push(&o, &a, r, &n, k == last, balanced);
     }
 }
 
@@ -572,8 +541,38 @@ fn add_gate_labels(
                 }
             }
         }
-        OnlineLabels::Observed => {}
+        OnlineLabels::Observed | OnlineLabels::None => {}
     }
+}
+
+/// `rollout_labels` states drawn from `D_all` (where the swing-up policy and the LQR have
+/// been), each labelled by T of a whole LQR episode from it, as the pre-training data.
+fn add_rollout_labels(st: &mut State, cfg: &SsacConfig, env: &AcrobotConfig, lqr: LinearFeedback) {
+    let n = cfg.gate.rollout_labels;
+    let mut batch = Batch::new(4, 1, n);
+    st.replay.d_all.sample_into(&mut st.rng, n, &mut batch);
+    let states: Vec<[f64; 4]> = batch.obs[..4 * n]
+        .chunks_exact(4)
+        .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
+        .collect();
+    let labels = gate::label_states(&states, env, lqr, &cfg.train_criterion);
+    for (s, &l) in states.iter().zip(&labels) {
+        st.gate_data.push(s, l);
+    }
+}
+
+/// The plant of one randomised training episode (`randomize_masses`, `randomize_velocity`).
+fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng) -> AcrobotConfig {
+    let mut plant = nominal.clone();
+    let w = cfg.randomize_masses;
+    if w > 0.0 {
+        plant.m1 *= 1.0 + rng.random_range(-w..w);
+        plant.m2 *= 1.0 + rng.random_range(-w..w);
+    }
+    for (k, &v) in cfg.randomize_velocity.iter().enumerate() {
+        plant.reset_spread[2 + k] = plant.reset_spread[2 + k].max(v);
+    }
+    plant
 }
 
 fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
@@ -581,8 +580,7 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     st.learner.save_to(&mut store, "sac");
     st.gate.save_to(&mut store, "gate");
     st.gate_data.save_to(&mut store, "gate_data");
-    st.d_all.save_to(&mut store, "d_all");
-    st.d_bal.save_to(&mut store, "d_bal");
+    st.replay.save_to(&mut store);
     st.metrics.save_to(&mut store);
     let counters = [
         st.env_steps,
@@ -611,10 +609,8 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
     let mut gate = Gate::new(&cfg.gate, &mut init);
     learner.load_from(&store, "sac")?;
     gate.load_from(&store, "gate")?;
-    let mut d_all = ReplayBuffer::new(4, 1, cfg.sac.buffer_size);
-    let mut d_bal = ReplayBuffer::new(4, 1, cfg.sac.buffer_size);
-    d_all.load_from(&store, "d_all")?;
-    d_bal.load_from(&store, "d_bal")?;
+    let mut replay = SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob);
+    replay.load_from(&store)?;
     let c: Vec<u64> = store.get("loop.counters", &[6])?;
     let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
     let report = restore_report(&store)?;
@@ -623,8 +619,7 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
         learner,
         gate,
         gate_data: GateData::load_from(&store, "gate_data")?,
-        d_all,
-        d_bal,
+        replay,
         metrics: Metrics::load_from(&store)?,
         env_steps: c[0] as usize,
         ssac_steps: c[1] as usize,
@@ -671,6 +666,7 @@ fn restore_report(store: &TensorStore) -> Result<GateReport> {
         final_samples: get("final_samples") as usize,
         final_positives: get("final_positives") as usize,
         online_updates: get("online_updates") as usize,
+        roa_floor: None,
     })
 }
 
@@ -715,18 +711,60 @@ fn write_training_plots(dir: &Path, metrics: &Metrics) -> Result<()> {
 /// tensors.
 pub fn policy_from_store(
     store: &TensorStore,
-    config: &Config,
+    task: &Task,
     cfg: &SsacConfig,
 ) -> Result<SwitchedPolicy> {
-    let lqr = Lqr::design(&config.env, &config.lqr)?.feedback();
+    let design = Lqr::design(&task.acrobot, &task.lqr)?;
+    let lqr = design.feedback();
     let policy = Mlp::from_store(store, "sac.policy")?;
     let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
     gate.mlp.load_from(store, "gate")?;
+    gate.floor = cfg
+        .gate
+        .roa_floor
+        .then(|| RoaFloor::estimate(&cfg.gate, &task.acrobot, &design, &cfg.train_criterion));
     Ok(SwitchedPolicy::new(
         gate,
         DeterministicPolicy::new(policy, 1),
         lqr,
-        config.env.max_torque,
+        task.acrobot.max_torque,
         cfg,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn randomized_plants_stay_in_range_and_default_to_nominal() {
+        let nominal = AcrobotConfig::default();
+        let cfg = SsacConfig {
+            randomize_masses: 0.1,
+            randomize_velocity: [1.0, 0.5],
+            ..SsacConfig::default()
+        };
+        let mut rng = rng::seeded(3);
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for _ in 0..1000 {
+            let p = randomized_plant(&nominal, &cfg, &mut rng);
+            for m in [p.m1, p.m2] {
+                assert!((0.9..1.1).contains(&m), "mass {m}");
+                (lo, hi) = (lo.min(m), hi.max(m));
+            }
+            assert_eq!(p.reset_spread[2..], [1.0, 0.5]);
+            assert_eq!((p.l1, p.i2), (nominal.l1, nominal.i2));
+        }
+        assert!(lo < 0.91 && hi > 1.09, "the range is covered: {lo}..{hi}");
+        let off = randomized_plant(&nominal, &SsacConfig::default(), &mut rng);
+        assert_eq!(off, nominal);
+        assert!(
+            SsacConfig {
+                randomize_masses: 1.0,
+                ..SsacConfig::default()
+            }
+            .validate("ssac")
+            .is_err()
+        );
+    }
 }
