@@ -46,10 +46,10 @@ def cli(ssac_bin):
     """Runs `ssac ARGS...`; returns stdout (parsed when `--json` is among the arguments)."""
 
     def run(*args: str):
-        out = subprocess.run(
-            [str(ssac_bin), *args], check=True, capture_output=True, text=True
-        ).stdout
-        return json.loads(out) if "--json" in args else out
+        p = subprocess.run([str(ssac_bin), *args], capture_output=True, text=True)
+        if p.returncode != 0:
+            pytest.fail(f"ssac {' '.join(args)} exited {p.returncode}: {p.stderr.strip()}")
+        return json.loads(p.stdout) if "--json" in args else p.stdout
 
     return run
 
