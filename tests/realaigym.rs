@@ -160,3 +160,113 @@ fn score_command_rejects_malformed_csv() {
         "reading /nonexistent/x.csv",
     );
 }
+
+#[test]
+fn performance_protocol_writes_a_scorable_trajectory() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("perf");
+    let printed = common::ok(&[
+        "realaigym",
+        "performance",
+        "--controller",
+        "energy",
+        "--system",
+        "acrobot",
+        "--out",
+        common::path(&out),
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&printed).unwrap();
+    // The energy swing-up swings the DFKI acrobot up and balances it.
+    assert_eq!(v["success"], true);
+    let score = v["score"].as_f64().unwrap();
+    assert!(score > 0.0 && score < 1.0);
+    // The CSV we wrote, in the leaderboard's format, scores the same when read back.
+    let traj = Trajectory::read_csv(&out.join("sim_swingup.csv")).unwrap();
+    assert_eq!(traj.len(), 5000);
+    assert_eq!(traj.x[0], [0.0; 4]);
+    let m = metrics(&traj, DfkiParams::leaderboard(System::Acrobot).l);
+    close(score_v2(&m), score, "re-scored CSV");
+    assert!(traj.tau.iter().all(|u| u[0] == 0.0 && u[1].abs() <= 6.0));
+    for f in ["scores.csv", "performance.json", "table.md", "config.json"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+}
+
+#[test]
+fn robustness_protocol_runs_722_runs_with_the_contract_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rob");
+    let printed = common::ok(&[
+        "realaigym",
+        "robustness",
+        "--controller",
+        "energy",
+        "--out",
+        common::path(&out),
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&printed).unwrap();
+    assert_eq!(v["runs_per_seed"], 722);
+    let mut sum = 0.0;
+    for key in [
+        "model",
+        "velocity_noise",
+        "torque_noise",
+        "torque_step_response",
+        "time_delay",
+        "perturbation",
+    ] {
+        let c = v["categories"][key].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&c), "{key} = {c}");
+        sum += c;
+    }
+    close(
+        v["score"].as_f64().unwrap(),
+        sum / 6.0,
+        "score = mean of categories",
+    );
+    // Zero noise is the nominal run, which succeeds: the first level of each noise category
+    // passes, so both are above 0.
+    assert!(v["categories"]["velocity_noise"].as_f64().unwrap() > 0.0);
+    let full = common::read_json(&out.join("robustness.json"));
+    assert_eq!(
+        full["results"][0]["delay_steps"].as_array().unwrap().len(),
+        21
+    );
+    assert!(out.join("sim_swingup.csv").is_file() && out.join("table.md").is_file());
+}
+
+#[test]
+fn global_protocol_is_seeded_and_reports_uptime() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, seed: &str| {
+        let out = dir.path().join(name);
+        let printed = common::ok(&[
+            "realaigym",
+            "global",
+            "--controller",
+            "energy",
+            "--seed",
+            seed,
+            "--out",
+            common::path(&out),
+            "--json",
+        ]);
+        let v: serde_json::Value = serde_json::from_str(&printed).unwrap();
+        (v, out)
+    };
+    let (a, out) = run("a", "5");
+    let (b, _) = run("b", "5");
+    assert_eq!(a, b, "same seed, same result");
+    let uptime = a["uptime_s"].as_f64().unwrap();
+    close(
+        a["score"].as_f64().unwrap(),
+        uptime / 60.0,
+        "score = uptime / 60",
+    );
+    let traj = Trajectory::read_csv(&out.join("sim_global.csv")).unwrap();
+    assert_eq!(traj.len(), 30_000);
+    let g = common::read_json(&out.join("global.json"));
+    assert_eq!(g["results"][0]["resets"].as_array().unwrap().len(), 15);
+}

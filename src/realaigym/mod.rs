@@ -7,8 +7,15 @@
 //! - [`plant`]: the plant (design C.1, motor inertia, friction, per-joint limits).
 //! - [`sim`]: the 2 ms loop (delay, noise, controller, motor response, torque noise, clip,
 //!   pulses, RK4).
+//! - [`control`]: controllers on the DFKI plant (LQR, SPEC-form policies through the change
+//!   of coordinates, DFKI's SAC-LQR switch).
+//! - [`protocol`]: performance v2, robustness v2 (and v1) and the ICRA 2025 global-policy test.
+//! - [`leaderboard`]: the published entries, printed beside ours.
 
+pub mod control;
+pub mod leaderboard;
 pub mod plant;
+pub mod protocol;
 pub mod score;
 pub mod sim;
 

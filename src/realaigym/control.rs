@@ -1,0 +1,349 @@
+//! Controllers on the DFKI plant (docs/realaigym.md "Controllers"):
+//!
+//! - [`DfkiLqr`]: the LQR designed from the DFKI model at [π, 0, 0, 0] (analytic
+//!   linearisation, the project's Riccati solver), u = −K x̃ on the actuated joint, x̃ the state
+//!   error with wrapped angles, clipped to the torque limit;
+//! - [`SpongAdapter`]: any of the project's [`Policy`]s (written for SPEC's Spong-form acrobot,
+//!   th1 from the horizontal, I about the centre of mass) on the DFKI acrobot, through the exact
+//!   change of coordinates th1 = q1 − π/2 and the model [`spong_model`] (the same equations);
+//!   this is how the energy swing-up runs here;
+//! - [`RoaSwitch`]: DFKI's SAC-LQR switch: any swing-up controller until x̃ᵀ S x̃ < 1.5 ρ, then
+//!   the LQR for the rest of the run (never switching back).
+
+use std::f64::consts::PI;
+
+use anyhow::{Context, Result};
+use nalgebra::{DMatrix, Matrix4, Vector4};
+
+use super::plant::{DfkiParams, GOAL, Plant, System};
+use super::sim::Controller;
+use crate::control::Command;
+use crate::control::lqr::{check_controllable, solve_care};
+use crate::env::acrobot::{AcrobotConfig, Integrator, wrap};
+use crate::eval::Policy;
+
+/// DFKI's LQR weights (the SAC-LQR controller of the v1 robustness board):
+/// Q = diag(0.97, 0.93, 0.39, 0.26), R = 0.11.
+pub const DFKI_Q: [f64; 4] = [0.97, 0.93, 0.39, 0.26];
+pub const DFKI_R: f64 = 0.11;
+/// ρ of DFKI's acrobot SAC-LQR switch (x̃ᵀ S x̃ < 1.5 ρ).
+pub const DFKI_ACROBOT_RHO: f64 = 0.2349853516578003;
+
+/// The state error from the goal with angles wrapped to [−π, π).
+pub fn goal_error(x: &[f64; 4]) -> [f64; 4] {
+    [
+        wrap(x[0] - GOAL[0], -PI, PI),
+        wrap(x[1] - GOAL[1], -PI, PI),
+        x[2],
+        x[3],
+    ]
+}
+
+/// `dx/dt ≈ A (x − goal) + B u` at the upright, u the torque of the actuated joint:
+/// A = [[0, I], [M⁻¹ ∂G/∂q, −M⁻¹ diag(b + 100 cf)]], B = [0; M⁻¹ D e_act] (the velocity terms
+/// C q̇ are quadratic and vanish at rest).
+pub fn linearize(plant: &Plant, system: System) -> (Matrix4<f64>, Vector4<f64>) {
+    let p = &plant.p;
+    let m = plant.mass_matrix(GOAL[1]);
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    let minv = [
+        [m[1][1] / det, -m[0][1] / det],
+        [-m[1][0] / det, m[0][0] / det],
+    ];
+    let (c1, c12) = (GOAL[0].cos(), (GOAL[0] + GOAL[1]).cos());
+    let g2 = -p.g * p.m[1] * p.r[1] * c12;
+    let dg = [
+        [
+            -p.g * p.m[0] * p.r[0] * c1 - p.g * p.m[1] * p.l[0] * c1 + g2,
+            g2,
+        ],
+        [g2, g2],
+    ];
+    let damp = [p.b[0] + 100.0 * p.cf[0], p.b[1] + 100.0 * p.cf[1]];
+    let mut a = Matrix4::zeros();
+    a[(0, 2)] = 1.0;
+    a[(1, 3)] = 1.0;
+    for i in 0..2 {
+        for j in 0..2 {
+            a[(2 + i, j)] = minv[i][0] * dg[0][j] + minv[i][1] * dg[1][j];
+            a[(2 + i, 2 + j)] = -minv[i][j] * damp[j];
+        }
+    }
+    let act = system.actuated();
+    let d = plant.d[act];
+    let b = Vector4::new(0.0, 0.0, minv[0][act] * d, minv[1][act] * d);
+    (a, b)
+}
+
+/// The LQR balance controller on the DFKI plant.
+#[derive(Clone, Debug)]
+pub struct DfkiLqr {
+    pub system: System,
+    /// u = −K x̃.
+    pub k: [f64; 4],
+    /// The Riccati solution (the cost-to-go x̃ᵀ S x̃).
+    pub s: Matrix4<f64>,
+    pub limit: f64,
+}
+
+impl DfkiLqr {
+    /// Designs the LQR for `params` (the nominal model) with state weight diag(q) and torque
+    /// weight r.
+    pub fn design(params: &DfkiParams, system: System, q: [f64; 4], r: f64) -> Result<Self> {
+        let plant = Plant::new(params.clone(), system.actuation());
+        let (a, b) = linearize(&plant, system);
+        let to_dyn = |rows: usize, cols: usize, f: &dyn Fn(usize, usize) -> f64| {
+            DMatrix::from_fn(rows, cols, f)
+        };
+        let a_d = to_dyn(4, 4, &|i, j| a[(i, j)]);
+        let b_d = to_dyn(4, 1, &|i, _| b[i]);
+        let q_d = to_dyn(4, 4, &|i, j| if i == j { q[i] } else { 0.0 });
+        let r_d = DMatrix::from_element(1, 1, r);
+        check_controllable(&a_d, &b_d).context("LQR on the DFKI plant")?;
+        let s_d = solve_care(&a_d, &b_d, &q_d, &r_d).context("LQR on the DFKI plant")?;
+        let s = Matrix4::from_fn(|i, j| s_d[(i, j)]);
+        let kv = s * b / r;
+        Ok(Self {
+            system,
+            k: [kv[0], kv[1], kv[2], kv[3]],
+            s,
+            limit: params.torque_limit[system.actuated()],
+        })
+    }
+
+    /// With DFKI's weights.
+    pub fn dfki_weights(params: &DfkiParams, system: System) -> Result<Self> {
+        Self::design(params, system, DFKI_Q, DFKI_R)
+    }
+
+    pub fn cost_to_go(&self, x: &[f64; 4]) -> f64 {
+        let e = Vector4::from(goal_error(x));
+        (e.transpose() * self.s * e)[(0, 0)]
+    }
+
+    pub fn torque(&self, x: &[f64; 4]) -> [f64; 2] {
+        let e = goal_error(x);
+        let u = -(0..4).map(|i| self.k[i] * e[i]).sum::<f64>();
+        let mut tau = [0.0; 2];
+        tau[self.system.actuated()] = u.clamp(-self.limit, self.limit);
+        tau
+    }
+}
+
+impl Controller for DfkiLqr {
+    fn name(&self) -> String {
+        "lqr".into()
+    }
+    fn reset(&mut self) {}
+    fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
+        self.torque(x)
+    }
+}
+
+/// SPEC's Spong-form acrobot model with the DFKI acrobot's parameters: th1 = q1 − π/2,
+/// I_com = I_DFKI − m r², one 2 ms RK4 substep per agent step (so a [`Policy`] is asked every
+/// control step), the actuated joint's limit. Motor inertia and friction are not in the Spong
+/// form: errors unless they are zero.
+pub fn spong_model(p: &DfkiParams) -> Result<AcrobotConfig> {
+    if p.ir != 0.0 || p.b != [0.0; 2] || p.cf != [0.0; 2] {
+        anyhow::bail!(
+            "the Spong-form model has no motor inertia or friction (Ir = {}, b = {:?}, cf = {:?})",
+            p.ir,
+            p.b,
+            p.cf
+        );
+    }
+    let cfg = AcrobotConfig {
+        m1: p.m[0],
+        m2: p.m[1],
+        l1: p.l[0],
+        l2: p.l[1],
+        lc1: p.r[0],
+        lc2: p.r[1],
+        i1: p.i[0] - p.m[0] * p.r[0] * p.r[0],
+        i2: p.i[1] - p.m[1] * p.r[1] * p.r[1],
+        g: p.g,
+        max_torque: p.torque_limit[1],
+        dt: 0.002,
+        substeps: 1,
+        episode_steps: 5000,
+        integrator: Integrator::Rk4,
+        reset_center: [-PI / 2.0, 0.0, 0.0, 0.0],
+        reset_spread: [0.0; 4],
+    };
+    cfg.validate()
+        .map_err(|e| anyhow::anyhow!("Spong-form model: {e}"))?;
+    Ok(cfg)
+}
+
+/// DFKI state → SPEC's wrapped observation (th1 in [0, 2π), th2 in [−π, π)).
+pub fn spong_observation(x: &[f64; 4]) -> [f64; 4] {
+    [
+        wrap(x[0] - PI / 2.0, 0.0, 2.0 * PI),
+        wrap(x[1], -PI, PI),
+        x[2],
+        x[3],
+    ]
+}
+
+/// A SPEC-form [`Policy`] driving the DFKI acrobot's elbow. The policy is asked every
+/// `hold` control steps (1 for controllers built on [`spong_model`]); a held torque is kept
+/// in between, a feedback law is evaluated at every step.
+pub struct SpongAdapter {
+    policy: Box<dyn Policy + Send>,
+    name: String,
+    hold: usize,
+    limit: f64,
+    step: usize,
+    command: Command,
+}
+
+impl SpongAdapter {
+    pub fn new(policy: Box<dyn Policy + Send>, hold: usize, limit: f64) -> Self {
+        let name = policy.name();
+        Self {
+            policy,
+            name,
+            hold: hold.max(1),
+            limit,
+            step: 0,
+            command: Command::Hold(0.0),
+        }
+    }
+}
+
+impl Controller for SpongAdapter {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn reset(&mut self) {
+        self.policy.reset(1);
+        self.step = 0;
+    }
+    fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
+        let obs = spong_observation(x);
+        if self.step.is_multiple_of(self.hold) {
+            let mut cmd = [Command::Hold(0.0)];
+            self.policy.act(&[obs], &mut cmd);
+            self.command = cmd[0];
+        }
+        self.step += 1;
+        let u = match self.command {
+            Command::Hold(u) => u,
+            Command::Feedback(law) => law.torque(&obs),
+        };
+        [0.0, u.clamp(-self.limit, self.limit)]
+    }
+}
+
+/// DFKI's SAC-LQR switch: `swing` until x̃ᵀ S x̃ < `factor` ρ on the measured state, then the
+/// LQR for the rest of the run.
+pub struct RoaSwitch {
+    pub swing: Box<dyn Controller>,
+    pub lqr: DfkiLqr,
+    pub threshold: f64,
+    latched: bool,
+}
+
+impl RoaSwitch {
+    pub fn new(swing: Box<dyn Controller>, lqr: DfkiLqr, rho: f64, factor: f64) -> Self {
+        Self {
+            swing,
+            lqr,
+            threshold: factor * rho,
+            latched: false,
+        }
+    }
+}
+
+impl Controller for RoaSwitch {
+    fn name(&self) -> String {
+        format!("{}+lqr-roa", self.swing.name())
+    }
+    fn reset(&mut self) {
+        self.latched = false;
+        self.swing.reset();
+    }
+    fn control(&mut self, x: &[f64; 4], t: f64) -> [f64; 2] {
+        if !self.latched && self.lqr.cost_to_go(x) < self.threshold {
+            self.latched = true;
+        }
+        if self.latched {
+            self.lqr.torque(x)
+        } else {
+            self.swing.control(x, t)
+        }
+    }
+}
+
+/// Zero torque.
+pub struct Zero;
+
+impl Controller for Zero {
+    fn name(&self) -> String {
+        "zero".into()
+    }
+    fn reset(&mut self) {}
+    fn control(&mut self, _x: &[f64; 4], _t: f64) -> [f64; 2] {
+        [0.0; 2]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::acrobot::derivative;
+
+    #[test]
+    fn spong_model_is_the_dfki_plant() {
+        let p = DfkiParams::leaderboard(System::Acrobot);
+        let plant = Plant::new(p.clone(), [0.0, 1.0]);
+        let c = spong_model(&p).unwrap().coeffs();
+        for (x, u) in [
+            ([0.3, -1.2, 2.0, -0.5], 1.5),
+            ([3.0, 0.1, -4.0, 7.0], -6.0),
+            ([-2.0, 2.5, 0.0, 1.0], 0.0),
+        ] {
+            let f = plant.derivative(&x, &[0.0, u]);
+            let s = [x[0] - PI / 2.0, x[1], x[2], x[3]];
+            let g = derivative::<f64>(&c, &s, u);
+            for i in 0..4 {
+                assert!(
+                    (f[i] - g[i]).abs() < 1e-10 * (1.0 + f[i].abs()),
+                    "{f:?} {g:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn lqr_matches_a_finite_difference_linearisation_and_balances() {
+        for system in [System::Acrobot, System::Pendubot] {
+            let p = DfkiParams::leaderboard(system);
+            let plant = Plant::new(p.clone(), system.actuation());
+            let (a, b) = linearize(&plant, system);
+            let h = 1e-6;
+            for j in 0..4 {
+                let (mut xp, mut xm) = (GOAL, GOAL);
+                xp[j] += h;
+                xm[j] -= h;
+                let (fp, fm) = (
+                    plant.derivative(&xp, &[0.0; 2]),
+                    plant.derivative(&xm, &[0.0; 2]),
+                );
+                for i in 0..4 {
+                    let fd = (fp[i] - fm[i]) / (2.0 * h);
+                    assert!((fd - a[(i, j)]).abs() < 1e-5 * (1.0 + fd.abs()));
+                }
+            }
+            let mut lqr = DfkiLqr::dfki_weights(&p, system).unwrap();
+            assert!(b.norm() > 0.0);
+            let mut x = [PI + 0.05, -0.05, 0.0, 0.0];
+            for k in 0..2500 {
+                let u = lqr.control(&x, k as f64 * 0.002);
+                plant.rk4(&mut x, &u, 0.002);
+            }
+            assert!(lqr.cost_to_go(&x) < 1e-6, "{system:?}: {x:?}");
+        }
+    }
+}
