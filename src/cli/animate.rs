@@ -1,4 +1,5 @@
 //! `ssac animate`: one episode of a controller or trained agent as a GIF, drawn to scale.
+//! CLI layer (the top): may import every other module.
 
 use std::path::{Path, PathBuf};
 
@@ -6,9 +7,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use super::{ControllerKind, PolicyArgs, parse_init};
-use crate::algo::registry;
 use crate::algo::run::{RunInfo, checkpoint_path};
 use crate::algo::task::EnvKind;
+use crate::cli::registry;
 use crate::config::Config;
 use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::eval::{self, TrajectoryRecord, animation};

@@ -1,6 +1,7 @@
 //! `ssac reproduce`: the paper's Table I from one command — every algorithm, several seeds, in
 //! parallel over the cores, resumable, shardable — and `--collect` to build the table, the
 //! learning curves and the balance maps from finished run directories.
+//! CLI layer (the top): may import every other module.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,9 +12,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 
-use crate::algo::Algo;
 use crate::algo::run::{RunInfo, checkpoint_path};
 use crate::algo::task::EnvKind;
+use crate::cli::registry::Algo;
 use crate::config::Config;
 use crate::eval::mean_std;
 use crate::io::{create_dir, read_json, write_atomic, write_json};

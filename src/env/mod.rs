@@ -1,15 +1,17 @@
 //! Environments: the acrobot of the paper (scalar and batched) and Gymnasium's Pendulum-v1
 //! for validating the learning algorithms, behind one [`Env`] interface.
+//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 
 pub mod acrobot;
+pub mod command;
 pub mod lane;
 pub mod pendulum;
 pub mod pose;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
+pub use command::{Command, LinearFeedback};
 pub use pendulum::{Pendulum, PendulumConfig};
 
-use crate::control::Command;
 use crate::rng::Rng;
 
 /// What a learning algorithm sees of one environment step.

@@ -1,11 +1,13 @@
 //! The evaluation protocol of SPEC §3 and §6, for any [`Policy`]: the success criterion
 //! T(s), the final-reward evaluation over a fixed seeded set of initial states, the balance
 //! map, and the trajectory from hanging straight down.
+//! Eval layer: imports `control`, `env`, `report` and ground.
 
 pub mod animation;
 pub mod criterion;
-pub mod policy;
+pub mod protocol;
 pub mod rollout;
+pub mod tune;
 pub mod write;
 
 use std::f64::consts::PI;
@@ -13,9 +15,9 @@ use std::f64::consts::PI;
 use serde::{Deserialize, Serialize};
 
 pub use criterion::{Criterion, CriterionReport, Norm};
-pub use policy::{FeedbackOnly, Policy, TorqueSequence, ZeroTorque};
 pub use rollout::{Episode, SubstepTrace, run_episodes, run_traced};
 
+use crate::control::Policy;
 use crate::env::AcrobotConfig;
 use crate::rng;
 
@@ -204,8 +206,9 @@ pub fn trajectory(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::LinearFeedback;
+    use crate::control::FeedbackOnly;
     use crate::env::GOAL;
+    use crate::env::LinearFeedback;
 
     const PAPER_K: [f64; 4] = [-1649.86567367, -460.15780461, -716.07110032, -278.15312267];
 

@@ -2,6 +2,7 @@
 //! cart and rail where there is one; who is in charge by colour; time and torque as text), and
 //! [`write_gif`] plays a sequence of frames back at real-time speed. Imports `env::pose` (plain
 //! data) and the shared font.
+//! Report layer: imports only `env` (poses), `io` and the rest of `report`, never an algorithm.
 //!
 //! Frames are drawn with plotters' bitmap backend into memory and mapped onto one fixed 256-colour
 //! palette (the figure colours, a grey ramp for the anti-aliased text, a 6x6x6 colour cube for

@@ -1,4 +1,6 @@
 //! Pictures of the results (SPEC §6), as PNG (for a quick look, READMEs) and SVG (for the paper).
+//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
+//! and the rest of `report`, never an algorithm.
 //!
 //! - [`plots`]: the figures: [`balance_map`], [`heatmap`] (gate maps), [`trajectory`],
 //!   [`learning_curves`] and [`line_plot`].
@@ -14,5 +16,5 @@ mod canvas;
 pub mod curves;
 pub mod plots;
 
-pub use curves::{CurveSeries, aggregate_runs};
+pub use curves::{CurveSeries, aggregate_runs, learning_curve};
 pub use plots::{TrajectorySeries, balance_map, heatmap, learning_curves, line_plot, trajectory};
