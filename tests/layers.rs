@@ -19,12 +19,13 @@ const LAYERS: &[(&str, &[&str])] = &[
     ("nn", &["rng", "io"]),
     // The systems and the Env interface, incl. the per-step Command.
     ("env", &["rng", "io", "check"]),
-    // The DFKI plant and the RealAIGym leaderboards' protocols and scores.
-    ("realaigym", &["rng", "io"]),
     // Figures, tables and animations from plain data (and the systems' poses).
     ("report", &["env", "io"]),
     // Policy trait, simple policies, LQR, energy swing-up.
     ("control", &["env", "rng", "io", "check"]),
+    // The DFKI plant, its controllers (the project's LQR solver and policies through a change
+    // of coordinates) and the RealAIGym leaderboards' protocols and scores.
+    ("realaigym", &["control", "env", "rng", "io"]),
     // T(s), rollouts, balance map, reward evaluation, eval.json, the energy tuner.
     ("eval", &["control", "env", "report", "rng", "io", "check"]),
     // Learning algorithms and their run machinery.

@@ -17,10 +17,10 @@ use nalgebra::{DMatrix, Matrix4, Vector4};
 
 use super::plant::{DfkiParams, GOAL, Plant, System};
 use super::sim::Controller;
-use crate::control::Command;
+use crate::control::Policy;
 use crate::control::lqr::{check_controllable, solve_care};
+use crate::env::Command;
 use crate::env::acrobot::{AcrobotConfig, Integrator, wrap};
-use crate::eval::Policy;
 
 /// DFKI's LQR weights (the SAC-LQR controller of the v1 robustness board):
 /// Q = diag(0.97, 0.93, 0.39, 0.26), R = 0.11.
