@@ -88,12 +88,14 @@ fn count_pixels(img: &image::RgbImage, pred: impl Fn([u8; 3]) -> bool) -> usize 
     img.pixels().filter(|p| pred(p.0)).count()
 }
 
-fn is_red(p: [u8; 3]) -> bool {
-    p[0] > 200 && p[1] < 60 && p[2] < 60
+/// Okabe–Ito orange (230, 159, 0): not balanced.
+fn is_orange(p: [u8; 3]) -> bool {
+    p[0] > 200 && (130..190).contains(&p[1]) && p[2] < 50
 }
 
-fn is_black(p: [u8; 3]) -> bool {
-    p.iter().all(|&c| c < 40)
+/// Okabe–Ito blue (0, 114, 178): balanced.
+fn is_blue(p: [u8; 3]) -> bool {
+    p[0] < 40 && (90..140).contains(&p[1]) && p[2] > 150
 }
 
 fn linspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
@@ -133,18 +135,21 @@ fn balance_map_shows_both_colours() {
         &stem,
         &["Balance map (test)", "L2 &lt; 0.1", "not balanced"],
     );
-    let red_mixed = count_pixels(&img, is_red);
-    let black_mixed = count_pixels(&img, is_black);
-    assert!(red_mixed > 1_000, "only {red_mixed} red pixels");
-    assert!(black_mixed > 1_000, "only {black_mixed} black pixels");
+    let orange_mixed = count_pixels(&img, is_orange);
+    let blue_mixed = count_pixels(&img, is_blue);
+    assert!(orange_mixed > 1_000, "only {orange_mixed} orange pixels");
+    assert!(blue_mixed > 1_000, "only {blue_mixed} blue pixels");
 
     let stem = dir.join("all");
     balance_map(&stem, &th1, &th2, &all, "All balanced", "").unwrap();
     let img = read_png(&stem, (800, 600));
-    // Only the legend's red dot is left; every cell's black dot is added.
-    let red_all = count_pixels(&img, is_red);
-    assert!(red_all < red_mixed / 4, "{red_all} red vs {red_mixed}");
-    assert!(count_pixels(&img, is_black) > black_mixed);
+    // Only the legend's orange dot is left; every cell's blue dot is added.
+    let orange_all = count_pixels(&img, is_orange);
+    assert!(
+        orange_all < orange_mixed / 4,
+        "{orange_all} orange vs {orange_mixed}"
+    );
+    assert!(count_pixels(&img, is_blue) > blue_mixed);
 
     assert_only_files(&dir, &["mixed", "all"]);
 }
@@ -230,14 +235,18 @@ fn heatmap_gate_map() {
         &x,
         &y,
         &z,
-        "Gate output, th1dot = th2dot = 0",
-        "θ1 [rad]",
-        "θ2 [rad]",
+        "Gate output, dθ₁/dt = dθ₂/dt = 0",
+        "θ₁ [rad]",
+        "θ₂ [rad]",
+        "G(s)",
         (0.0, 1.0),
     )
     .unwrap();
     let img = read_png(&stem, (800, 600));
-    read_svg(&stem, &["Gate output, th1dot = th2dot = 0", "θ1 [rad]"]);
+    read_svg(
+        &stem,
+        &["Gate output, dθ₁/dt = dθ₂/dt = 0", "θ₁ [rad]", "G(s)"],
+    );
     // Both ends of viridis appear (the cells and the colour bar).
     let near = |p: [u8; 3], q: [u8; 3]| p.iter().zip(q).all(|(&a, b)| a.abs_diff(b) < 12);
     assert!(count_pixels(&img, |p| near(p, [0xfd, 0xe7, 0x25])) > 100);
@@ -258,6 +267,7 @@ fn heatmap_rejects_bad_input() {
         "t",
         "x",
         "y",
+        "z",
         (1.0, 1.0),
     )
     .unwrap_err();
@@ -270,11 +280,12 @@ fn heatmap_rejects_bad_input() {
         "t",
         "x",
         "y",
+        "z",
         (0.0, 1.0),
     )
     .unwrap_err();
     assert!(message(e).contains("strictly increasing"));
-    let e = heatmap(&stem, &[], &[0.0], &[], "t", "x", "y", (0.0, 1.0)).unwrap_err();
+    let e = heatmap(&stem, &[], &[0.0], &[], "t", "x", "y", "z", (0.0, 1.0)).unwrap_err();
     assert!(message(e).contains("x is empty"));
     assert_only_files(&dir, &[]);
 }
@@ -355,7 +366,7 @@ fn trajectory_two_panels() {
             "balance controller in charge",
             "torque [N·m]",
             "time [s]",
-            "θ1",
+            "θ₁",
         ],
     );
 
@@ -749,6 +760,7 @@ fn extreme_values_are_a_picture_or_an_error() {
             "t",
             "x",
             "y",
+            "z",
             (0.0, 1.0)
         )
         .is_err()
@@ -766,4 +778,80 @@ fn extreme_values_are_a_picture_or_an_error() {
         torque_sub: Some((&[0.0], &[-f64::MAX])),
     };
     assert!(trajectory(dir.join("t"), &traj, "t").is_err());
+}
+
+/// Points every pixel or so along the SVG's polylines and polygons (their outlines), so a test
+/// can see where lines run, not only where their vertices are.
+fn svg_points(svg: &str) -> Vec<(f64, f64)> {
+    let mut points = Vec::new();
+    for piece in svg.split("points=\"").skip(1) {
+        let list = piece.split('"').next().unwrap_or("");
+        let vertices: Vec<(f64, f64)> = list
+            .split_whitespace()
+            .filter_map(|pair| pair.split_once(','))
+            .map(|(x, y)| (x.parse().unwrap(), y.parse().unwrap()))
+            .collect();
+        for w in vertices.windows(2) {
+            let ((x0, y0), (x1, y1)) = (w[0], w[1]);
+            let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as usize).max(1);
+            for k in 0..=n {
+                let f = k as f64 / n as f64;
+                points.push((x0 + f * (x1 - x0), y0 + f * (y1 - y0)));
+            }
+        }
+    }
+    points
+}
+
+/// `(x, y)` of the `<text>` element whose content is `label`.
+fn svg_text_position(svg: &str, label: &str) -> (f64, f64) {
+    let end = svg.find(label).expect("label in the SVG");
+    let start = svg[..end].rfind("<text").unwrap();
+    let attr = |name: &str| -> f64 {
+        let tag = &svg[start..end];
+        let at = tag.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+        tag[at..].split('"').next().unwrap().parse().unwrap()
+    };
+    (attr("x"), attr("y"))
+}
+
+#[test]
+fn legends_cover_no_data() {
+    let (_guard, dir) = out_dir("legend_placement");
+    // Curves that fill the whole plot, corners included: no corner is free for a legend.
+    let x = linspace(0.0, 1e5, 200);
+    let zigzag = |phase: usize| -> Vec<f64> {
+        (0..x.len())
+            .map(|k| [0.0, 100.0][(k + phase) % 2])
+            .collect()
+    };
+    let series: Vec<CurveSeries> = (0..2)
+        .map(|k| CurveSeries {
+            label: format!("curve {k}"),
+            x: x.clone(),
+            mean: zigzag(k),
+            lo: vec![0.0; x.len()],
+            hi: vec![100.0; x.len()],
+        })
+        .collect();
+    let stem = dir.join("full");
+    learning_curves(&stem, &series, "Full", "steps", "return").unwrap();
+    let svg = read_svg(&stem, &["curve 0", "curve 1"]);
+    let points = svg_points(&svg);
+    for label in ["curve 0", "curve 1"] {
+        let (tx, ty) = svg_text_position(&svg, label);
+        // The entry: a 22 px line sample left of the text, the text about 60 px wide.
+        let in_entry =
+            |&(x, y): &(f64, f64)| (y - ty).abs() < 10.0 && x > tx - 30.0 && x < tx + 70.0;
+        let is_sample = |&(x, y): &(f64, f64)| y == ty && x >= tx - 28.0 && x <= tx - 6.0;
+        let covered: Vec<_> = points
+            .iter()
+            .filter(|p| in_entry(p) && !is_sample(p))
+            .collect();
+        assert!(
+            covered.is_empty(),
+            "{label} at ({tx}, {ty}) covers {covered:?}"
+        );
+    }
+    assert_only_files(&dir, &["full"]);
 }

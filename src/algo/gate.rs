@@ -505,9 +505,21 @@ pub fn gate_maps(gate: &mut Gate, cfg: &GateConfig, points: usize) -> [GateMap; 
 
 /// Writes `gate_map_{tag}_angles` and `gate_map_{tag}_velocities` (JSON, PNG, SVG).
 pub fn write_gate_maps(dir: &Path, maps: &[GateMap; 2], tag: &str) -> Result<()> {
-    for (map, name, units) in [
-        (&maps[0], "angles", ("th1 [rad]", "th2 [rad]")),
-        (&maps[1], "velocities", ("th1dot [rad/s]", "th2dot [rad/s]")),
+    // The figures name the slices in the paper's symbols (θ̇ as dθ/dt: the PNG renderer places a
+    // combining dot over the next glyph); the JSON keeps its ASCII names.
+    for (map, name, slice, units) in [
+        (
+            &maps[0],
+            "angles",
+            "dθ₁/dt = dθ₂/dt = 0",
+            ("θ₁ [rad]", "θ₂ [rad]"),
+        ),
+        (
+            &maps[1],
+            "velocities",
+            "θ₁ = π/2, θ₂ = 0",
+            ("dθ₁/dt [rad/s]", "dθ₂/dt [rad/s]"),
+        ),
     ] {
         let stem = dir.join(format!("gate_map_{tag}_{name}"));
         write_json(&stem.with_extension("json"), map)?;
@@ -516,9 +528,10 @@ pub fn write_gate_maps(dir: &Path, maps: &[GateMap; 2], tag: &str) -> Result<()>
             &map.x,
             &map.y,
             &map.g,
-            &format!("Gate G(s) {tag} training, slice {}", map.slice),
+            &format!("Gate G(s) {tag} training, slice {slice}"),
             units.0,
             units.1,
+            "G(s)",
             (0.0, 1.0),
         )?;
     }

@@ -2,10 +2,12 @@
 //! request), the progress bar, and checkpoints (atomic safetensors files with the RNG state).
 
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use indicatif::{
+    HumanCount, HumanDuration, ProgressBar, ProgressDrawTarget, ProgressState, ProgressStyle,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::io::{read_json, write_atomic, write_json};
@@ -176,6 +178,10 @@ pub fn checkpoint_path(dir: &Path) -> PathBuf {
 }
 
 /// Live progress: a bar on a terminal, JSON lines on request, nothing otherwise.
+///
+/// A run may have phases (SSAC: gate data, gate pre-training, SSAC); the bar covers one
+/// phase's steps, and its rate and ETA count only the steps made since this process opened
+/// the phase, so steps from an earlier phase or a checkpoint are not mistaken for speed.
 pub struct Progress {
     bar: Option<ProgressBar>,
     json: bool,
@@ -184,29 +190,77 @@ pub struct Progress {
     offset: f64,
     total: usize,
     last_json: usize,
+    /// The environment step at which this phase began (0 for a single-phase run).
+    phase_start: usize,
+}
+
+/// Steps per second and the time left, from the steps made since the bar opened. `None`
+/// while there is too little to measure (under a second, or no step yet).
+pub fn rate_and_eta(
+    steps_since_open: u64,
+    elapsed: Duration,
+    remaining: u64,
+) -> Option<(f64, Duration)> {
+    let secs = elapsed.as_secs_f64();
+    if steps_since_open == 0 || secs < 1.0 {
+        return None;
+    }
+    let rate = steps_since_open as f64 / secs;
+    Some((rate, Duration::from_secs_f64(remaining as f64 / rate)))
+}
+
+/// The bar's label: `phase i/n NAME` for a phase of several, the name alone otherwise.
+pub fn phase_label(index: usize, count: usize, name: &str) -> String {
+    if count > 1 {
+        format!("phase {index}/{count} {name}")
+    } else {
+        name.to_string()
+    }
 }
 
 impl Progress {
+    /// A single-phase run from step `done` (more than 0 after a resume) to `opts.total_steps`.
     pub fn new(opts: &RunOptions, done: usize, elapsed_before: f64) -> Self {
-        let bar = (opts.progress_bar && !opts.progress_json).then(|| {
-            let bar = ProgressBar::with_draw_target(
-                Some(opts.total_steps as u64),
-                ProgressDrawTarget::stderr_with_hz(4),
-            );
-            let style = ProgressStyle::with_template(
-                "{bar:30} {human_pos}/{human_len} steps | {rate} | ETA {eta} | {msg}",
+        Self::phase(opts, "training", 0, done, elapsed_before)
+    }
+
+    /// The phase of a run that covers environment steps `phase_start..opts.total_steps`,
+    /// continuing at `done`; `label` is shown in front of the bar (e.g. `phase 3/3 SSAC`).
+    pub fn phase(
+        opts: &RunOptions,
+        label: &str,
+        phase_start: usize,
+        done: usize,
+        elapsed_before: f64,
+    ) -> Self {
+        let bar =
+            (opts.progress_bar && !opts.progress_json).then(|| {
+                let len = opts.total_steps.saturating_sub(phase_start) as u64;
+                let base = done.saturating_sub(phase_start) as u64;
+                let bar =
+                    ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr_with_hz(4))
+                        .with_position(base)
+                        .with_prefix(label.to_string());
+                let style = ProgressStyle::with_template(
+                "{prefix} {bar:30} {human_pos}/{human_len} steps | {speed} | ETA {left} | {msg}",
             )
             .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .with_key(
-                "rate",
-                |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
-                    let _ = write!(w, "{:.0} steps/s", state.per_sec());
-                },
-            );
-            bar.set_style(style);
-            bar.set_position(done as u64);
-            bar
-        });
+            .with_key("speed", move |s: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let _ = match rate_and_eta(s.pos().saturating_sub(base), s.elapsed(), 0) {
+                    Some((rate, _)) => write!(w, "{} steps/s", HumanCount(rate.round() as u64)),
+                    None => write!(w, "measuring"),
+                };
+            })
+            .with_key("left", move |s: &ProgressState, w: &mut dyn std::fmt::Write| {
+                let remaining = s.len().unwrap_or(0).saturating_sub(s.pos());
+                let _ = match rate_and_eta(s.pos().saturating_sub(base), s.elapsed(), remaining) {
+                    Some((_, eta)) => write!(w, "{}", HumanDuration(eta)),
+                    None => write!(w, "-"),
+                };
+            });
+                bar.set_style(style);
+                bar
+            });
         Self {
             bar,
             json: opts.progress_json,
@@ -214,7 +268,22 @@ impl Progress {
             offset: elapsed_before,
             total: opts.total_steps,
             last_json: done,
+            phase_start,
         }
+    }
+
+    /// A phase without steps to count (SSAC's gate data and pre-training): a spinner with the
+    /// label and the elapsed time, left on screen with `done` when it ends.
+    pub fn spinner(opts: &RunOptions, label: &str) -> Option<ProgressBar> {
+        (opts.progress_bar && !opts.progress_json).then(|| {
+            let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr_with_hz(4));
+            let style = ProgressStyle::with_template("{spinner} {msg} ({elapsed})")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner());
+            bar.set_style(style);
+            bar.set_message(label.to_string());
+            bar.enable_steady_tick(Duration::from_millis(200));
+            bar
+        })
     }
 
     /// Wall time of the run, including the part before a resume.
@@ -224,7 +293,7 @@ impl Progress {
 
     pub fn update(&mut self, steps: usize, message: &str) {
         if let Some(bar) = &self.bar {
-            bar.set_position(steps as u64);
+            bar.set_position(steps.saturating_sub(self.phase_start) as u64);
             bar.set_message(message.to_string());
         }
         if self.json && (steps >= self.last_json + self.total / 100 || steps >= self.total) {
@@ -266,4 +335,31 @@ pub fn check_finite(name: &str, value: f64, steps: usize) -> Result<()> {
          is kept; lower the learning rate or check the configuration, then resume with \
          `ssac train --resume`"
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rate_counts_only_the_steps_made_since_the_bar_opened() {
+        // A resumed SSAC run at 1.2e6 of 2e6 steps (phase from 1e6): the bar opens at 2e5 of
+        // 1e6. Nothing is measured until a second has passed, however far the position is.
+        assert_eq!(rate_and_eta(0, Duration::from_secs(5), 800_000), None);
+        assert_eq!(
+            rate_and_eta(5_000, Duration::from_millis(300), 795_000),
+            None
+        );
+        // 40,000 steps in 10 s: 4,000 steps/s, 760,000 left = 190 s.
+        let (rate, eta) = rate_and_eta(40_000, Duration::from_secs(10), 760_000).unwrap();
+        assert_eq!(rate, 4_000.0);
+        assert_eq!(eta, Duration::from_secs(190));
+    }
+
+    #[test]
+    fn phases_are_labelled_with_their_number() {
+        assert_eq!(phase_label(1, 3, "gate data"), "phase 1/3 gate data");
+        assert_eq!(phase_label(3, 3, "SSAC"), "phase 3/3 SSAC");
+        assert_eq!(phase_label(1, 1, "training"), "training");
+    }
 }

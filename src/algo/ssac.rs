@@ -14,6 +14,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use indicatif::HumanCount;
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
@@ -22,8 +23,8 @@ use super::gate::{
     self, Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis,
 };
 use super::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, recent_mean,
-    save_rng,
+    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, load_rng, phase_label,
+    recent_mean, save_rng,
 };
 use super::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::config::Config;
@@ -266,7 +267,13 @@ pub fn train(
     } else {
         pretrain(config, cfg, opts, lqr, &test)?
     };
-    let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
+    let mut progress = Progress::phase(
+        opts,
+        &phase_label(3, 3, "SSAC"),
+        st.env_steps - st.ssac_steps,
+        st.env_steps,
+        st.wall_before,
+    );
     let mut env = Acrobot::new(env_cfg.clone());
     let limit = env_cfg.max_torque;
     let mut batch = Batch::new(4, 1, cfg.sac.replay_batch);
@@ -448,6 +455,7 @@ fn pretrain(
     let mut init = rng::stream(opts.seed, "network-initialisation");
     let learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
     let mut gate = Gate::new(&cfg.gate, &mut init);
+    let spinner = Progress::spinner(opts, &phase_label(1, 3, "gate data: LQR rollouts"));
     let t = Instant::now();
     let data = gate::generate(
         &cfg.gate,
@@ -458,6 +466,15 @@ fn pretrain(
         &mut rng,
     );
     let generation_seconds = t.elapsed().as_secs_f64();
+    if let Some(s) = spinner {
+        s.finish_with_message(format!(
+            "{}: {} rollouts, {} steps",
+            phase_label(1, 3, "gate data"),
+            HumanCount(data.len() as u64),
+            HumanCount((data.len() * config.env.episode_steps) as u64)
+        ));
+    }
+    let spinner = Progress::spinner(opts, &phase_label(2, 3, "gate pre-training"));
     let t = Instant::now();
     let fit = gate.fit(
         &data,
@@ -467,6 +484,14 @@ fn pretrain(
         &mut rng,
     );
     let pretrain_seconds = t.elapsed().as_secs_f64();
+    if let Some(s) = spinner {
+        s.finish_with_message(format!(
+            "{}: {} passes, loss {:.4}",
+            phase_label(2, 3, "gate pre-training"),
+            cfg.gate.pretrain_epochs,
+            fit.loss
+        ));
+    }
     let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
     let maps = gate::gate_maps(&mut gate, &cfg.gate, 101);
     gate::write_gate_maps(&opts.out, &maps, "before")?;

@@ -175,7 +175,9 @@ pub fn learning_curve(dir: &Path, label: &str, metrics: &Metrics, x_shift: f64) 
         return Ok(());
     }
     let window = (x.len() / 50).clamp(1, 100);
-    let series = crate::report::curves::aggregate_runs(label, &[(x, y)], 400, window, x_shift)?;
+    // The legend states the smoothing; the title names the run.
+    let smoothed = format!("episode return, trailing mean of {window} episodes");
+    let series = crate::report::curves::aggregate_runs(&smoothed, &[(x, y)], 400, window, x_shift)?;
     plots::learning_curves(
         dir.join("learning_curve"),
         &[series],

@@ -423,7 +423,8 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
         }
         if !seeds.is_empty() {
             let window = (seeds[0].0.len() / 200).clamp(1, 200);
-            if let Ok(c) = aggregate_runs(algo, &seeds, 300, window, 0.0) {
+            let label = format!("{algo} (trailing mean of {window} episodes)");
+            if let Ok(c) = aggregate_runs(&label, &seeds, 300, window, 0.0) {
                 curves.push(c);
             }
         }
@@ -550,8 +551,9 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
         &th2,
         &grid,
         &format!("{algo}: fraction of {n} seeds that balance from each initial state"),
-        "th1 initial [rad]",
-        "th2 initial [rad]",
+        "initial θ₁ [rad]",
+        "initial θ₂ [rad]",
+        "fraction of seeds balanced",
         (0.0, 1.0),
     )
 }

@@ -159,6 +159,11 @@ pub(crate) fn series_colour(i: usize) -> RGBColor {
     SERIES_COLOURS[i % SERIES_COLOURS.len()]
 }
 
+/// Balanced / not balanced on the balance maps: Okabe and Ito's blue and orange, a pair that
+/// stays distinct under every common colour-vision deficiency and, by lightness, in greyscale.
+pub(crate) const BALANCED: RGBColor = RGBColor(0, 114, 178);
+pub(crate) const NOT_BALANCED: RGBColor = RGBColor(230, 159, 0);
+
 /// Shading for the intervals where the balance controller is in charge.
 pub(crate) const BALANCE_SHADE: RGBColor = RGBColor(44, 160, 44);
 

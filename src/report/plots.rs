@@ -18,9 +18,9 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::canvas::{
-    AXIS_DESC_PX, BALANCE_SHADE, Figure, LEGEND_PX, TICK_PX, finite_bounds, finite_segments, font,
-    header, padded, padded_log, plottable_span, render, scientific_axis, series_colour, tick_label,
-    viridis,
+    AXIS_DESC_PX, BALANCE_SHADE, BALANCED, Figure, LEGEND_PX, NOT_BALANCED, TICK_PX, finite_bounds,
+    finite_segments, font, header, padded, padded_log, plottable_span, render, scientific_axis,
+    series_colour, tick_label, viridis,
 };
 use super::curves::CurveSeries;
 
@@ -30,6 +30,9 @@ const CURVE_SIZE: (u32, u32) = (800, 600);
 
 const GRID_LINE: RGBColor = RGBColor(225, 225, 225);
 
+/// Where a chart's plotting area starts: its margin (10) plus the y label area (70).
+const PLOT_LEFT_PX: i32 = 80;
+
 /// A 2-D chart with plain `f64` axes, the coordinate system of most figures here.
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
@@ -37,7 +40,7 @@ type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoor
 // Balance map
 
 /// The balance map (SPEC §6, the paper's "Balance map" figures): one marker per initial state
-/// `(th1[i], th2[j], 0, 0)`, black where the trajectory from it satisfied T(s), red where not.
+/// `(th1[i], th2[j], 0, 0)`, blue where the trajectory from it satisfied T(s), orange where not.
 ///
 /// `balanced` is indexed `[i][j]` like the grid. `subtitle` should state the criterion and the
 /// fraction balanced (SPEC §3: every report prints the criterion it used), e.g.
@@ -112,8 +115,8 @@ impl Figure for BalanceMap<'_> {
             .build_cartesian_2d(AngleAxis::new(self.x), AngleAxis::new(self.y))?;
         chart
             .configure_mesh()
-            .x_desc("θ1 initial [rad]")
-            .y_desc("θ2 initial [rad]")
+            .x_desc("initial θ₁ [rad]")
+            .y_desc("initial θ₂ [rad]")
             .x_label_formatter(&angle_label)
             .y_label_formatter(&angle_label)
             .label_style(font(TICK_PX))
@@ -134,7 +137,7 @@ impl Figure for BalanceMap<'_> {
             })
         };
         let finite_cells = || cells().filter(|(x, y, _)| x.is_finite() && y.is_finite());
-        for (want, colour) in [(false, RED), (true, BLACK)] {
+        for (want, colour) in [(false, NOT_BALANCED), (true, BALANCED)] {
             chart.draw_series(
                 finite_cells()
                     .filter(|&(_, _, b)| b == want)
@@ -146,8 +149,11 @@ impl Figure for BalanceMap<'_> {
         let n_balanced = finite_cells().filter(|&(_, _, b)| b).count();
         let n_total = finite_cells().count();
         let entries = [
-            (BLACK, format!("balanced ({n_balanced})")),
-            (RED, format!("not balanced ({})", n_total - n_balanced)),
+            (BALANCED, format!("balanced ({n_balanced})")),
+            (
+                NOT_BALANCED,
+                format!("not balanced ({})", n_total - n_balanced),
+            ),
         ];
         let left_middle = Pos::new(HPos::Left, VPos::Center);
         for (k, (colour, text)) in entries.iter().enumerate() {
@@ -280,13 +286,14 @@ fn cell_range(values: &[f64]) -> Option<(f64, f64)> {
 // =============================================================================================
 // Heatmap
 
-/// A heatmap of `z[ix][iy]` over the grid `x` × `y`, with a colour bar (viridis; perceptually
-/// uniform, so equal steps in the gate's output look like equal steps in colour).
+/// A heatmap of `z[ix][iy]` over the grid `x` × `y`, with a colour bar labelled `zlabel`
+/// (viridis; perceptually uniform, so equal steps in the gate's output look like equal steps in
+/// colour).
 ///
 /// Used for the gate maps of SPEC §6 with `zrange = (0.0, 1.0)`: the colours mean the same
 /// thing in every map. Values outside `zrange` get the end colours; NaN cells stay blank.
 /// `x` and `y` must be strictly increasing (cells are bounded halfway between grid points).
-// Mirrors the positional signature the figure scripts use; three of the arguments are labels.
+// Mirrors the positional signature the figure scripts use; four of the arguments are labels.
 #[allow(clippy::too_many_arguments)]
 pub fn heatmap(
     stem: impl AsRef<Path>,
@@ -296,18 +303,19 @@ pub fn heatmap(
     title: &str,
     xlabel: &str,
     ylabel: &str,
+    zlabel: &str,
     zrange: (f64, f64),
 ) -> Result<()> {
     let stem = stem.as_ref();
-    Heatmap::new(x, y, z, [title, xlabel, ylabel], zrange)
+    Heatmap::new(x, y, z, [title, xlabel, ylabel, zlabel], zrange)
         .and_then(|figure| render(stem, &figure))
         .with_context(|| format!("heatmap {}", stem.display()))
 }
 
 struct Heatmap<'a> {
     z: &'a [Vec<f64>],
-    /// `[title, xlabel, ylabel]`
-    labels: [&'a str; 3],
+    /// `[title, xlabel, ylabel, zlabel]`
+    labels: [&'a str; 4],
     zrange: (f64, f64),
     x_edges: Vec<f64>,
     y_edges: Vec<f64>,
@@ -318,7 +326,7 @@ impl<'a> Heatmap<'a> {
         x: &'a [f64],
         y: &'a [f64],
         z: &'a [Vec<f64>],
-        labels: [&'a str; 3],
+        labels: [&'a str; 4],
         zrange: (f64, f64),
     ) -> Result<Self> {
         check_grid(("x", x), ("y", y), ("z", z))?;
@@ -376,9 +384,9 @@ impl Figure for Heatmap<'_> {
         DB: DrawingBackend,
         DB::ErrorType: 'static,
     {
-        let [title, xlabel, ylabel] = self.labels;
+        let [title, xlabel, ylabel, zlabel] = self.labels;
         let body = header(root, title, None)?;
-        let bar_width = 110;
+        let bar_width = 130;
         let (plot, bar) = body.split_horizontally(body.dim_in_pixel().0.saturating_sub(bar_width));
         let (xe, ye) = (&self.x_edges, &self.y_edges);
         let (x0, x1) = (xe[0], xe[xe.len() - 1]);
@@ -418,14 +426,16 @@ impl Figure for Heatmap<'_> {
             .margin(margin)
             .margin_left(15)
             .x_label_area_size(bottom)
-            .set_label_area_size(LabelAreaPosition::Right, 60)
+            .set_label_area_size(LabelAreaPosition::Right, 80)
             .build_cartesian_2d(0.0..1.0, lo..hi)?;
         colour_bar
             .configure_mesh()
             .disable_mesh()
             .disable_x_axis()
+            .y_desc(zlabel)
             .y_label_formatter(&|v| tick_label(*v, scientific_axis(lo..hi)))
             .label_style(font(TICK_PX))
+            .axis_desc_style(font(AXIS_DESC_PX))
             .draw()?;
         let steps = 200;
         colour_bar.draw_series((0..steps).map(|k| {
@@ -610,6 +620,18 @@ impl Figure for TrajectoryFigure<'_> {
         let (t0, t1) = self.t_range;
 
         // Top: torque.
+        let substep_style = ShapeStyle::from(series_colour(1));
+        let step_style = series_colour(0).stroke_width(2);
+        let mut entries = Vec::new();
+        if !self.balance_intervals.is_empty() {
+            let key = Key::Patch(self.shade_style());
+            entries.push(("balance controller in charge".to_string(), key));
+        }
+        if self.s.torque_sub.is_some() {
+            entries.push(("torque per substep".to_string(), Key::Line(substep_style)));
+        }
+        entries.push(("torque per agent step".to_string(), Key::Line(step_style)));
+        let top = legend_strip(&top, &entries, PLOT_LEFT_PX)?;
         let (u0, u1) = self.torque_range;
         let mut chart = ChartBuilder::on(&top)
             .margin(10)
@@ -620,20 +642,18 @@ impl Figure for TrajectoryFigure<'_> {
         configure(&mut chart, "", "torque [N·m]")?;
         self.shade(&mut chart, (u0, u1))?;
         if let Some((t, u)) = self.s.torque_sub {
-            let colour = series_colour(1);
             let segments = finite_segments(t.iter().copied().zip(u.iter().copied()));
-            draw_curve(&mut chart, segments, colour.into(), "torque per substep")?;
+            draw_curve(&mut chart, segments, substep_style)?;
         }
-        let style = series_colour(0).stroke_width(2);
-        draw_curve(
-            &mut chart,
-            self.torque_steps(),
-            style,
-            "torque per agent step",
-        )?;
-        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        draw_curve(&mut chart, self.torque_steps(), step_style)?;
 
         // Bottom: angles.
+        let angles = [("θ₁", self.s.th1), ("θ₂", self.s.th2)];
+        let style = |k: usize| series_colour(k).stroke_width(2);
+        let entries: Vec<(String, Key)> = (angles.iter().enumerate())
+            .map(|(k, (name, _))| (name.to_string(), Key::Line(style(k))))
+            .collect();
+        let bottom = legend_strip(&bottom, &entries, PLOT_LEFT_PX)?;
         let (a0, a1) = self.angle_range;
         let mut chart = ChartBuilder::on(&bottom)
             .margin(10)
@@ -643,16 +663,10 @@ impl Figure for TrajectoryFigure<'_> {
             .build_cartesian_2d(t0..t1, a0..a1)?;
         configure(&mut chart, "time [s]", "angle [rad]")?;
         self.shade(&mut chart, (a0, a1))?;
-        for (k, (name, values)) in [("θ1", self.s.th1), ("θ2", self.s.th2)]
-            .into_iter()
-            .enumerate()
-        {
+        for (k, (_, values)) in angles.into_iter().enumerate() {
             let points = self.s.t_sub.iter().copied().zip(values.iter().copied());
-            let style = series_colour(k).stroke_width(2);
-            draw_curve(&mut chart, finite_segments(points), style, name)?;
+            draw_curve(&mut chart, finite_segments(points), style(k))?;
         }
-        // When balanced, th1 sits near pi/2 (top) and th2 near 0: the lower right is free.
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
 }
@@ -664,19 +678,17 @@ impl TrajectoryFigure<'_> {
         DB: DrawingBackend,
         DB::ErrorType: 'static,
     {
-        if self.balance_intervals.is_empty() {
-            return Ok(());
-        }
-        let fill = BALANCE_SHADE.mix(0.18).filled();
-        chart
-            .draw_series(
-                self.balance_intervals
-                    .iter()
-                    .map(|&(a, b)| Rectangle::new([(a, lo), (b, hi)], fill)),
-            )?
-            .label("balance controller in charge")
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
+        let fill = self.shade_style();
+        chart.draw_series(
+            self.balance_intervals
+                .iter()
+                .map(|&(a, b)| Rectangle::new([(a, lo), (b, hi)], fill)),
+        )?;
         Ok(())
+    }
+
+    fn shade_style(&self) -> ShapeStyle {
+        BALANCE_SHADE.mix(0.18).filled()
     }
 }
 
@@ -748,6 +760,10 @@ impl Figure for LearningCurves<'_> {
     {
         let [title, xlabel, ylabel] = self.labels;
         let body = header(root, title, None)?;
+        let entries: Vec<(String, Key)> = (self.series.iter().enumerate())
+            .map(|(k, s)| (s.label.clone(), Key::Line(series_colour(k).stroke_width(2))))
+            .collect();
+        let body = legend_strip(&body, &entries, PLOT_LEFT_PX)?;
         let mut chart = ChartBuilder::on(&body)
             .margin(10)
             .margin_right(25)
@@ -780,9 +796,8 @@ impl Figure for LearningCurves<'_> {
         }
         for (k, s) in self.series.iter().enumerate() {
             let line = finite_segments(s.x.iter().copied().zip(s.mean.iter().copied()));
-            draw_curve(&mut chart, line, series_colour(k).stroke_width(2), &s.label)?;
+            draw_curve(&mut chart, line, series_colour(k).stroke_width(2))?;
         }
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
 }
@@ -868,14 +883,18 @@ impl<'a> LinePlot<'a> {
         Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
         let [_, xlabel, ylabel] = self.labels;
-        let mut chart = ChartBuilder::on(area)
+        let entries: Vec<(String, Key)> = (self.series.iter().enumerate())
+            .map(|(k, (label, ..))| (label.clone(), Key::Line(series_colour(k).stroke_width(2))))
+            .collect();
+        let area = legend_strip(area, &entries, PLOT_LEFT_PX)?;
+        let mut chart = ChartBuilder::on(&area)
             .margin(10)
             .margin_right(25)
             .x_label_area_size(50)
             .y_label_area_size(70)
             .build_cartesian_2d(self.x_range.0..self.x_range.1, y_axis)?;
         configure(&mut chart, xlabel, ylabel)?;
-        for (k, (label, x, y)) in self.series.iter().enumerate() {
+        for (k, (_, x, y)) in self.series.iter().enumerate() {
             let log_y = self.log_y;
             let points = x.iter().zip(y).map(|(&x, &y)| {
                 if log_y && y <= 0.0 {
@@ -885,9 +904,8 @@ impl<'a> LinePlot<'a> {
                 }
             });
             let style = series_colour(k).stroke_width(2);
-            draw_curve(&mut chart, finite_segments(points), style, label)?;
+            draw_curve(&mut chart, finite_segments(points), style)?;
         }
-        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         Ok(())
     }
 }
@@ -944,14 +962,13 @@ where
     Ok(())
 }
 
-/// Draws a curve given as pieces between NaNs (see [`finite_segments`]) with a legend entry.
-/// A piece of a single point (or of one point repeated) is drawn as a dot: a lone finite value
+/// Draws a curve given as pieces between NaNs (see [`finite_segments`]); its legend entry is
+/// the caller's ([`legend_strip`]). A piece of a single point (or of one point repeated) is drawn as a dot: a lone finite value
 /// between NaNs, or a run of one episode, would otherwise be invisible.
 fn draw_curve<'a, DB, CT>(
     chart: &mut ChartContext<'a, DB, CT>,
     segments: Vec<Vec<(f64, f64)>>,
     style: ShapeStyle,
-    label: &str,
 ) -> Result<()>
 where
     DB: DrawingBackend + 'a,
@@ -961,10 +978,7 @@ where
     let (lines, dots): (Vec<_>, Vec<_>) = segments
         .into_iter()
         .partition(|s| s.iter().any(|p| *p != s[0]));
-    chart
-        .draw_series(lines.into_iter().map(|s| PathElement::new(s, style)))?
-        .label(label)
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    chart.draw_series(lines.into_iter().map(|s| PathElement::new(s, style)))?;
     let radius = style.stroke_width + 2;
     chart.draw_series(
         dots.into_iter()
@@ -973,24 +987,63 @@ where
     Ok(())
 }
 
-/// The series legend, on a translucent white box so curves behind it stay visible.
-fn legend<'a, DB, CT>(
-    chart: &mut ChartContext<'a, DB, CT>,
-    position: SeriesLabelPosition,
-) -> Result<()>
+/// What a legend entry shows next to its text.
+#[derive(Clone, Copy)]
+enum Key {
+    Line(ShapeStyle),
+    Patch(ShapeStyle),
+}
+
+const LEGEND_ROW_PX: u32 = 24;
+
+/// Draws the legend as rows of entries across the top of `area`, above the plot, so it can
+/// never cover data whatever the curves do; returns the area below it. The entries start at
+/// `left` pixels (the plot's left edge) and wrap onto further rows when the width runs out.
+fn legend_strip<DB>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, Key)],
+    left: i32,
+) -> Result<DrawingArea<DB, Shift>>
 where
-    DB: DrawingBackend + 'a,
+    DB: DrawingBackend,
     DB::ErrorType: 'static,
-    CT: CoordTranslate,
 {
-    chart
-        .configure_series_labels()
-        .position(position)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(180, 180, 180))
-        .label_font(font(LEGEND_PX))
-        .draw()?;
-    Ok(())
+    if entries.is_empty() {
+        return Ok(area.clone());
+    }
+    let width = area.dim_in_pixel().0 as i32;
+    let style = font(LEGEND_PX);
+    let (sample, gap) = (22, 24);
+    // Lay out first (the strip's height depends on the number of rows), then draw.
+    let mut placed = Vec::with_capacity(entries.len());
+    let (mut x, mut row) = (left, 0);
+    for (text, key) in entries {
+        let text_w = area
+            .estimate_text_size(text, &style)
+            .map_or(8 * text.len() as i32, |(w, _)| w as i32);
+        let w = sample + 6 + text_w;
+        if x > left && x + w > width - 10 {
+            (x, row) = (left, row + 1);
+        }
+        placed.push((x, row, text, *key));
+        x += w + gap;
+    }
+    let height = (row + 1) as u32 * LEGEND_ROW_PX + 6;
+    let (strip, rest) = area.split_vertically(height);
+    let left_middle = Pos::new(HPos::Left, VPos::Center);
+    for (x, row, text, key) in placed {
+        let y = 4 + row * LEGEND_ROW_PX as i32 + LEGEND_ROW_PX as i32 / 2;
+        match key {
+            Key::Line(s) => strip.draw(&PathElement::new(vec![(x, y), (x + sample, y)], s))?,
+            Key::Patch(s) => strip.draw(&Rectangle::new([(x, y - 7), (x + sample, y + 7)], s))?,
+        }
+        strip.draw(&Text::new(
+            text.clone(),
+            (x + sample + 6, y),
+            style.pos(left_middle),
+        ))?;
+    }
+    Ok(rest)
 }
 
 #[cfg(test)]
