@@ -112,12 +112,34 @@ fn shards_partition_the_runs_and_collect_joins_them() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // The collected table says which configuration it was made under: the shards' own.
+    let config = |dir: &std::path::Path| std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    assert_eq!(config(&all), config(&a));
+    assert!(
+        config(&all).contains("data_steps = 20000"),
+        "the --quick settings"
+    );
     let table = read_json(&all.join("table.json"));
     let sac = table
         .as_array()
         .and_then(|rows| rows.iter().find(|r| r["algo"] == "sac"))
         .expect("a sac row");
     assert_eq!(sac["seeds"], 2);
+    // Outputs made under different configurations are not mixed into one table.
+    let edited = config(&b).replace("data_steps = 20000", "data_steps = 30000");
+    std::fs::write(b.join("config.toml"), edited).unwrap();
+    let mixed = tmp.path().join("mixed");
+    fails_with(
+        &[
+            "reproduce",
+            "--collect",
+            path(&a),
+            path(&b),
+            "--out",
+            path(&mixed),
+        ],
+        "different configurations",
+    );
     fails_with(
         &["reproduce", "--shard", "2/2", "--out", path(&all)],
         "--shard",

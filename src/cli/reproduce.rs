@@ -354,7 +354,9 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
     if evals.is_empty() {
         bail!("no finished runs (eval.json) found to collect");
     }
+    let config = collected_config(dirs, &evals)?;
     create_dir(out)?;
+    config.write_to(out)?;
     let order: Vec<String> = TABLE1
         .iter()
         .map(|s| s.to_string())
@@ -556,6 +558,42 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
         "fraction of seeds balanced",
         (0.0, 1.0),
     )
+}
+
+/// The one configuration the collected runs were made under: each output's own `config.toml`
+/// (written by `reproduce`), or, where an output has none, its first run's. Outputs made under
+/// different configurations are refused: their table would mix them silently.
+fn collected_config(
+    dirs: &[PathBuf],
+    evals: &BTreeMap<String, Vec<(PathBuf, serde_json::Value)>>,
+) -> Result<Config> {
+    let first_run = evals
+        .values()
+        .flatten()
+        .map(|(run, _)| run.join("config.toml"));
+    let mut files: Vec<PathBuf> = dirs
+        .iter()
+        .map(|d| d.join("config.toml"))
+        .filter(|f| f.exists())
+        .collect();
+    if files.is_empty() {
+        files.extend(first_run.take(1));
+    }
+    let Some(first) = files.first() else {
+        bail!("no config.toml found in the collected outputs");
+    };
+    let config = Config::load(Some(first), &[])?;
+    for other in &files[1..] {
+        if Config::load(Some(other), &[])? != config {
+            bail!(
+                "{} and {} differ: the outputs were made under different configurations; \
+                 collect them separately",
+                first.display(),
+                other.display()
+            );
+        }
+    }
+    Ok(config)
 }
 
 fn table_markdown(rows: &[TableRow]) -> String {
