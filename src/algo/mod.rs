@@ -1,4 +1,6 @@
 //! The learning algorithms, one module each, over shared machinery:
+//! Algo layer, shared machinery: imports `eval`, `control`, `env`, `report`, `nn` and ground; no
+//! algorithm.
 //!
 //! - [`buffer`]: the replay buffer; [`run`]: run directory, metrics, progress, checkpoints;
 //! - [`sac`]: SAC's learner (V network or twin targets, fixed or tuned α, per-step or batched
@@ -9,12 +11,9 @@
 //!   Gaussian actor-critic, rollouts, GAE, the loop) that [`ppo`], [`a2c`] and [`trpo`] share.
 
 pub mod a2c;
-pub mod buffer;
-pub mod gate;
 pub mod offpolicy;
 pub mod onpolicy;
 pub mod ppo;
-pub mod registry;
 pub mod run;
 pub mod sac;
 pub mod ssac;
@@ -22,11 +21,9 @@ pub mod task;
 pub mod td3;
 pub mod trpo;
 
-pub use registry::Algo;
-
-use crate::control::Command;
+use crate::control::Policy;
+use crate::env::Command;
 use crate::env::write_obs;
-use crate::eval::Policy;
 use crate::nn::TensorStore;
 
 /// Anything that maps a batch of observations to actions in `[-1, 1]` (a trained actor in

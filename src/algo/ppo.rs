@@ -3,6 +3,8 @@
 //! epochs of shuffled minibatches, the clipped surrogate (eq. 7), a clipped value loss, an
 //! entropy bonus, one Adam over policy, `log_std` and value with the joint gradient norm
 //! clipped. Rollouts, normalisation and the loop are the shared ones (`onpolicy.rs`).
+//! Algo layer: imports `algo::onpolicy`, `algo::run`, `algo::task` and the layers below `algo`; no
+//! other algorithm.
 
 use anyhow::Result;
 use rand::seq::SliceRandom;
@@ -10,11 +12,10 @@ use serde::{Deserialize, Serialize};
 
 use super::onpolicy::{
     self, ActorCritic, Check, LrSchedule, NetSettings, OnPolicyAgent, RolloutBuffer,
-    RolloutSettings,
+    RolloutSettings, normalize_advantages, reset_permutation,
 };
 use super::run::{Metrics, RunOptions};
-use super::task::EnvKind;
-use crate::config::Config;
+use super::task::Task;
 use crate::nn::clip_grad_norm;
 use crate::nn::{Adam, DiagGaussian, GradMode, MlpWorkspace, Real, StoreError, TensorStore};
 use crate::rng::{self, Rng};
@@ -178,20 +179,10 @@ impl PpoConfig {
     }
 }
 
-/// The preset `ssac train --algo ppo [--env ENV]` runs.
-pub fn preset(config: &Config, env: EnvKind) -> &PpoConfig {
-    match env {
-        EnvKind::Acrobot => &config.ppo,
-        EnvKind::Pendulum => &config.ppo_pendulum,
-    }
-}
-
-/// Trains PPO on `env` with its preset.
-pub fn train(env: EnvKind, config: &Config, opts: &RunOptions, resume: bool) -> Result<Metrics> {
-    let cfg = preset(config, env);
+pub fn train(task: &Task, cfg: &PpoConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = Ppo::new(env.obs_dim(), 1, cfg, &mut init);
-    onpolicy::train_on(env, config, &mut agent, &cfg.rollout(), opts, resume)
+    let mut agent = Ppo::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -456,24 +447,6 @@ impl Ppo {
         let (p, g) = ac.vf.params_and_grads_mut();
         self.vf_opt.step(p, g);
         loss
-    }
-}
-
-/// `indices = [0, 1, 2, ...]`.
-pub fn reset_permutation(indices: &mut [usize]) {
-    for (i, x) in indices.iter_mut().enumerate() {
-        *x = i;
-    }
-}
-
-/// `(A - mean(A)) / (std(A) + 1e-8)` in place, population std (numpy's, as SB2).
-pub fn normalize_advantages(adv: &mut [f32]) {
-    let n = adv.len() as f64;
-    let mean = adv.iter().map(|&a| a as f64).sum::<f64>() / n;
-    let var = adv.iter().map(|&a| (a as f64 - mean).powi(2)).sum::<f64>() / n;
-    let scale = 1.0 / (var.sqrt() + 1e-8);
-    for a in adv.iter_mut() {
-        *a = ((*a as f64 - mean) * scale) as f32;
     }
 }
 

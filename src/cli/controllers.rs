@@ -1,11 +1,12 @@
 //! The built-in controllers the CLI can run.
+//! CLI layer (the top): may import every other module.
 
 use anyhow::Result;
 use clap::ValueEnum;
 
 use crate::config::Config;
 use crate::control::{EnergySwingUp, Lqr};
-use crate::eval::{FeedbackOnly, Policy, ZeroTorque};
+use crate::control::{FeedbackOnly, Policy, ZeroTorque};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum ControllerKind {

@@ -1,8 +1,12 @@
 //! Learning-curve aggregation (SPEC §6): "episode return against environment steps, smoothed
 //! mean over seeds with the best and worst seed shaded".
+//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
+//! and the rest of `report`, never an algorithm.
 //!
 //! Seeds log episodes at different environment steps, so they are first smoothed on their own
 //! time base, then resampled onto one common grid, and only then combined.
+
+use std::path::Path;
 
 use anyhow::{Result, bail, ensure};
 
@@ -151,6 +155,26 @@ fn interpolate(x: &[f64], y: &[f64], g: f64) -> f64 {
     }
     let (x0, x1, y0, y1) = (x[idx - 1], x[idx], y[idx - 1], y[idx]);
     y0 + (y1 - y0) * (g - x0) / (x1 - x0)
+}
+
+/// `learning_curve.{png,svg}` of one run: episode return (`y`) against environment steps
+/// (`x`), smoothed over a window of a fiftieth of the episodes (1 to 100). Nothing is written
+/// for fewer than two episodes.
+pub fn learning_curve(dir: &Path, label: &str, x: Vec<f64>, y: Vec<f64>) -> Result<()> {
+    if x.len() < 2 {
+        return Ok(());
+    }
+    let window = (x.len() / 50).clamp(1, 100);
+    // The legend states the smoothing; the title names the run.
+    let smoothed = format!("episode return, trailing mean of {window} episodes");
+    let series = aggregate_runs(&smoothed, &[(x, y)], 400, window, 0.0)?;
+    super::plots::learning_curves(
+        dir.join("learning_curve"),
+        &[series],
+        &format!("Learning curve: {label}"),
+        "environment steps",
+        "episode return",
+    )
 }
 
 #[cfg(test)]
