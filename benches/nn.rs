@@ -1,4 +1,4 @@
-//! Benchmarks of the `nn` core at the paper's sizes (SPEC §4), single-threaded:
+//! Benchmarks of the `nn` core at the paper's sizes (docs/algorithms.md#sac), single-threaded:
 //!
 //! - `policy_forward/batch_1`: one swing-up action per environment step (target <= 1 us);
 //! - `policy_forward/batch_64`;

@@ -1,8 +1,9 @@
-//! One SAC update of the real learner ([`SacLearner::update`]) at the paper's sizes (SPEC §4:
-//! policy 4-32-32-32-2, V 4-32-32-32-1, Q1/Q2 5-32-32-32-1, minibatch 128): targets, one
-//! minibatch each for Q1 and Q2, V and the policy (through Q1 into the action), and the Polyak
-//! update of V̄. Target on this machine class, one thread: <= 200 µs (PyTorch: 3.4–4.4 ms).
-//! Also Table I's SAC (SB2 settings: [64, 64], batch 64, auto α), one update per env step.
+//! One SAC update of the real learner ([`SacLearner::update`]) at the paper's sizes
+//! (docs/algorithms.md#sac: policy 4-32-32-32-2, V 4-32-32-32-1, Q1/Q2 5-32-32-32-1, minibatch
+//! 128): targets, one minibatch each for Q1 and Q2, V and the policy (through Q1 into the action),
+//! and the Polyak update of V̄. Target on this machine class, one thread: <= 200 µs (PyTorch:
+//! 3.4–4.4 ms). Also Table I's SAC (SB2 settings: [64, 64], batch 64, auto α), one update per env
+//! step.
 //!
 //! Besides criterion's estimate (contended on a shared machine), it prints the fastest of many
 //! single updates and the FLOP/s of the matrix products, to compare with `benches/nn.rs`'s

@@ -1,6 +1,7 @@
 //! The one configuration of the project: every parameter of the environment, the controllers,
-//! the evaluation and the learning algorithms, with SPEC's values as defaults.
-//! Config layer: above the algorithms (it aggregates their sections), imported only by `cli`.
+//! the evaluation and the learning algorithms, with the paper's values as defaults
+//! (docs/README.md). Config layer: above the algorithms (it aggregates their sections), imported
+//! only by `cli`.
 //!
 //! A run's configuration is built as: defaults, then a TOML file (`--config FILE`), then
 //! `--set section.key=value` overrides, then validation. Unknown keys and wrong types are
@@ -35,38 +36,45 @@ pub const PRESETS: &[(&str, &str)] = &[
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// The acrobot (SPEC §1).
+    /// The acrobot (docs/model.md).
     pub env: AcrobotConfig,
-    /// The LQR balance controller's design (SPEC §2).
+    /// The LQR balance controller's design (docs/control.md#lqr).
     pub lqr: LqrConfig,
     /// The energy-pumping swing-up (model-based reference).
     pub energy: EnergyConfig,
-    /// The success criterion T(s) (SPEC §3).
+    /// The success criterion T(s) (docs/evaluation.md#criterion).
     pub criterion: Criterion,
-    /// The evaluation protocol (SPEC §6).
+    /// The evaluation protocol (docs/evaluation.md).
     pub eval: EvalConfig,
-    /// `--algo ssac` (the default): Switched Soft Actor-Critic (SPEC §4).
+    /// `--algo ssac` (the default): Switched Soft Actor-Critic (docs/algorithms.md#ssac).
     pub ssac: SsacConfig,
-    /// `--algo sac`: Table I's SAC, Stable-Baselines 2 with the authors' zoo entry (SPEC §5).
+    /// `--algo sac`: Table I's SAC, Stable-Baselines 2 with the authors' zoo entry
+    /// (docs/algorithms.md#sac-table1).
     pub sac: SacConfig,
-    /// `--algo sac-paper`: the SAC inside SSAC without gate and LQR (SPEC §4), an ablation.
+    /// `--algo sac-paper`: the SAC inside SSAC without gate and LQR (docs/algorithms.md#sac), an
+    /// ablation.
     pub sac_paper: SacConfig,
-    /// `--algo sac --env pendulum`: rl-baselines3-zoo's Pendulum-v1 SAC (SPEC §5).
+    /// `--algo sac --env pendulum`: rl-baselines3-zoo's Pendulum-v1 SAC
+    /// (docs/algorithms.md#pendulum-validation).
     pub sac_pendulum: SacConfig,
-    /// `--algo td3`: Table I's TD3, Stable-Baselines 2 with the authors' zoo entry (SPEC §5).
+    /// `--algo td3`: Table I's TD3, Stable-Baselines 2 with the authors' zoo entry
+    /// (docs/algorithms.md#td3).
     pub td3: Td3Config,
-    /// `--algo td3 --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TD3 (SPEC §5).
+    /// `--algo td3 --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TD3
+    /// (docs/algorithms.md#pendulum-validation).
     pub td3_pendulum: Td3Config,
-    /// `--algo ppo`: Table I's PPO, Stable-Baselines 2 PPO2 with the authors' zoo entry (SPEC §5).
+    /// `--algo ppo`: Table I's PPO, Stable-Baselines 2 PPO2 with the authors' zoo entry
+    /// (docs/algorithms.md#ppo).
     pub ppo: PpoConfig,
     /// `--algo ppo --env pendulum`: rl-baselines3-zoo's Pendulum-v1 PPO, without gSDE.
     pub ppo_pendulum: PpoConfig,
-    /// `--algo a2c`: Table I's A2C, Stable-Baselines 2 A2C with the authors' zoo entry (SPEC §5).
+    /// `--algo a2c`: Table I's A2C, Stable-Baselines 2 A2C with the authors' zoo entry
+    /// (docs/algorithms.md#a2c).
     pub a2c: A2cConfig,
     /// `--algo a2c --env pendulum`: rl-baselines3-zoo's Pendulum-v1 A2C, without gSDE.
     pub a2c_pendulum: A2cConfig,
     /// `--algo trpo`: Table I's TRPO, Stable-Baselines 2 trpo_mpi with the authors' zoo entry
-    /// (SPEC §5).
+    /// (docs/algorithms.md#trpo).
     pub trpo: TrpoConfig,
     /// `--algo trpo --env pendulum`: rl-baselines3-zoo's Pendulum-v1 TRPO (sb3-contrib),
     /// without gSDE.
@@ -325,7 +333,7 @@ mod tests {
         assert_eq!(
             c,
             Config::default(),
-            "configs/paper.toml must list SPEC's defaults"
+            "configs/paper.toml must list the built-in defaults"
         );
     }
 }

@@ -205,7 +205,7 @@ fn balance_map_writes_the_contract_files() {
     assert_eq!(map["th1"].as_array().map(Vec::len), Some(41));
     assert_eq!(map["th2"].as_array().map(Vec::len), Some(41));
     let fraction = f(&map["fraction"]);
-    // SPEC §6: the LQR alone balances about 19% of the cells.
+    // docs/evaluation.md#orientation: the LQR alone balances about 19% of the cells.
     assert!((0.15..0.23).contains(&fraction), "fraction {fraction}");
     let counted = balanced
         .iter()

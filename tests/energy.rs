@@ -34,7 +34,7 @@ const MARGIN: f64 = 0.01;
 
 fn setup() -> (AcrobotConfig, Lqr) {
     let env = AcrobotConfig::default();
-    let lqr = Lqr::design(&env, &LqrConfig::default()).expect("the SPEC design works");
+    let lqr = Lqr::design(&env, &LqrConfig::default()).expect("the default design works");
     (env, lqr)
 }
 
@@ -134,7 +134,7 @@ fn balance_map_fraction_of_the_defaults() {
         "balance map {:.4}, measured {MAP_FRACTION}",
         map.fraction
     );
-    // SPEC §6 orientation: the independent reference balanced about 75% of the cells.
+    // docs/evaluation.md#orientation: the independent reference balanced about 75% of the cells.
     assert!(map.fraction > 0.75);
 }
 

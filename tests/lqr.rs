@@ -1,4 +1,4 @@
-//! The LQR balance controller (SPEC §2) against the independent reference in
+//! The LQR balance controller (docs/control.md#lqr) against the independent reference in
 //! `tests/data/lqr.json` (scipy's CARE solver), closed forms, random systems, and every way the
 //! design must refuse bad input.
 
@@ -36,7 +36,7 @@ fn reference() -> Reference {
 }
 
 fn design() -> Lqr {
-    Lqr::design(&AcrobotConfig::default(), &LqrConfig::default()).expect("the SPEC design works")
+    Lqr::design(&AcrobotConfig::default(), &LqrConfig::default()).expect("the default design works")
 }
 
 fn rel_close(x: f64, reference: f64, rtol: f64) -> bool {
@@ -149,7 +149,7 @@ fn upright_goal_is_an_equilibrium() {
     assert!(f.iter().all(|x| x.abs() < 1e-12), "f(goal, 0) = {f:?}");
 }
 
-// ----- the SPEC design against the reference ---------------------------------------------------
+// ----- the default design against the reference ------------------------------------------------
 
 #[test]
 fn gain_matches_reference() {
@@ -170,7 +170,7 @@ fn gain_matches_reference() {
             reference.K[i]
         );
     }
-    // SPEC §2's printed gain (the paper's and the authors' code's).
+    // The paper's printed gain (and the authors' code's), docs/control.md#lqr-design.
     let paper = [-1649.86567367, -460.15780461, -716.07110032, -278.15312267];
     for (k, p) in lqr.k.iter().zip(paper) {
         assert!(rel_close(*k, p, 1e-6), "{k} vs {p}");
@@ -213,11 +213,11 @@ fn riccati_residual_is_small() {
     let r = DMatrix::from_element(1, 1, reference.R);
     let p = DMatrix::from_column_slice(4, 4, lqr.p.as_slice());
     let residual = relative_residual(&a, &b, &q, &r, &p);
-    eprintln!("SPEC design: ||CARE residual|| / ||Q|| = {residual:e}");
+    eprintln!("default design: ||CARE residual|| / ||Q|| = {residual:e}");
     assert!(residual < 1e-9, "residual {residual:e}");
     // The library's own residual (summed in another order, so with other rounding) is as small.
     let own = lqr::care_residual(&a, &b, &q, &r, &p) / q.norm();
-    eprintln!("SPEC design: library's ||CARE residual|| / ||Q|| = {own:e}");
+    eprintln!("default design: library's ||CARE residual|| / ||Q|| = {own:e}");
     assert!(own < 1e-9, "library residual {own:e}");
 }
 
@@ -248,7 +248,7 @@ fn eigenvalues_match_reference() {
 fn closed_loop_is_stable_and_eigenvalues_are_sorted() {
     let lqr = design();
     assert!(lqr.closed_loop_eigenvalues.iter().all(|z| z.0 < 0.0));
-    // The upright is open-loop unstable (SPEC §2's reason for a controller).
+    // The upright is open-loop unstable (the reason for a controller, docs/control.md#lqr).
     assert!(lqr.open_loop_eigenvalues.iter().any(|z| z.0 > 0.0));
     for w in lqr.closed_loop_eigenvalues.windows(2) {
         assert!(w[0].0 < w[1].0 || (w[0].0 == w[1].0 && w[0].1 <= w[1].1));
@@ -270,7 +270,7 @@ fn feedback_is_the_gain_and_goal() {
     assert!((law.torque(&obs) + lqr.k[0] * 0.01).abs() < 1e-12);
 }
 
-/// SPEC §1 "Timing": the law recomputed every substep is stable (about 0.82 per 0.2 s), the
+/// docs/model.md#timing: the law recomputed every substep is stable (about 0.82 per 0.2 s), the
 /// same gain held for the whole agent step is not (about 45).
 #[test]
 fn discrete_spectral_radii_per_substep_and_held() {
@@ -317,7 +317,7 @@ fn discrete_spectral_radii_per_substep_and_held() {
 }
 
 /// The law balances the nonlinear acrobot at 100 Hz from a small perturbation, and the same gain
-/// held for an agent step loses it (SPEC §1 "Timing").
+/// held for an agent step loses it (docs/model.md#timing).
 #[test]
 fn feedback_balances_the_simulated_acrobot() {
     let lqr = design();

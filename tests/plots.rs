@@ -1,5 +1,5 @@
-//! The figures of SPEC §6 on hand-made data: each writes a decodable PNG and an SVG with its
-//! title, the balance map shows both of its colours, the learning-curve aggregation matches
+//! The figures of docs/evaluation.md on hand-made data: each writes a decodable PNG and an SVG with
+//! its title, the balance map shows both of its colours, the learning-curve aggregation matches
 //! hand-computed numbers, and bad input is an error naming the path, never a panic.
 //!
 //! Set `SSAC_KEEP_PLOTS=<dir>` to write the pictures there instead of a temporary directory,

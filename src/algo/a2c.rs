@@ -40,7 +40,7 @@ impl RmsPropKind {
     }
 }
 
-/// A2C's hyperparameters. Defaults are Table I's A2C row (SPEC §5).
+/// A2C's hyperparameters. Defaults are Table I's A2C row (docs/algorithms.md#a2c).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct A2cConfig {
@@ -91,7 +91,7 @@ impl Default for A2cConfig {
 impl A2cConfig {
     /// Table I's A2C: the authors' zoo entry (16 envs, normalize, ent_coef 0) over SB2 A2C's
     /// defaults (n_steps 5, vf_coef 0.25, lr 7e-4 constant, RMSprop alpha 0.99 eps 1e-5,
-    /// max_grad_norm 0.5, gamma 0.99), SPEC §5.
+    /// max_grad_norm 0.5, gamma 0.99), docs/algorithms.md#a2c.
     pub fn table1() -> Self {
         Self {
             total_steps: 2_000_000,

@@ -46,7 +46,7 @@ impl Actor for Box<dyn Actor> {
 }
 
 /// A trained acrobot actor as an evaluation [`Policy`]: torque `limit * a`, held for the agent
-/// step (SPEC §4: `a = 25 tanh(mu)` for the deterministic SAC policy).
+/// step (docs/algorithms.md#sac: `a = 25 tanh(mu)` for the deterministic SAC policy).
 pub struct ActorPolicy<A: Actor> {
     pub actor: A,
     pub limit: f64,

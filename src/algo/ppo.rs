@@ -24,7 +24,7 @@ use crate::rng::{self, Rng};
 /// policies (`optimizer_kwargs["eps"] = 1e-5`).
 pub const ADAM_EPS: f64 = 1e-5;
 
-/// PPO's hyperparameters. Defaults are Table I's PPO row (SPEC §5).
+/// PPO's hyperparameters. Defaults are Table I's PPO row (docs/algorithms.md#ppo).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PpoConfig {
@@ -77,7 +77,7 @@ impl Default for PpoConfig {
 impl PpoConfig {
     /// Table I's PPO: the authors' zoo entry (16 envs, normalize, n_steps 256, 8 minibatches,
     /// λ 0.94, γ 0.99, 4 epochs, ent_coef 0) over SB2 PPO2's defaults (lr 2.5e-4, clip 0.2 for
-    /// the ratio and the value, vf_coef 0.5, max_grad_norm 0.5), SPEC §5.
+    /// the ratio and the value, vf_coef 0.5, max_grad_norm 0.5), docs/algorithms.md#ppo.
     pub fn table1() -> Self {
         Self {
             total_steps: 2_000_000,
@@ -112,7 +112,7 @@ impl PpoConfig {
     pub fn pendulum() -> Self {
         Self {
             // The zoo trains 1e5 steps (with gSDE); without gSDE the validation budget is
-            // 3e5 (SPEC §5, issue: >= -250 after 300k steps).
+            // 3e5 (docs/algorithms.md#pendulum-validation: >= -250 after 300k steps).
             total_steps: 300_000,
             n_envs: 4,
             n_steps: 1024,

@@ -25,7 +25,7 @@ use crate::rng::Rng;
 use crate::rng::fill_normal;
 
 /// SAC's hyperparameters. Defaults are Table I's SAC row: Stable-Baselines 2's SAC with the
-/// authors' zoo entry (SPEC §5).
+/// authors' zoo entry (docs/algorithms.md#sac-table1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SacConfig {
@@ -83,7 +83,7 @@ impl SacConfig {
         }
     }
 
-    /// Table I's SAC: SB2 defaults + `learning_starts 1000` (SPEC §5).
+    /// Table I's SAC: SB2 defaults + `learning_starts 1000` (docs/algorithms.md#sac-table1).
     pub fn table1() -> Self {
         Self {
             total_steps: 2_000_000,
@@ -104,7 +104,7 @@ impl SacConfig {
         }
     }
 
-    /// The SAC inside SSAC without gate and LQR (SPEC §4), an ablation row.
+    /// The SAC inside SSAC without gate and LQR (docs/algorithms.md#sac), an ablation row.
     pub fn paper() -> Self {
         Self {
             total_steps: 2_000_000,
@@ -125,7 +125,8 @@ impl SacConfig {
         }
     }
 
-    /// rl-baselines3-zoo's Pendulum-v1 SAC: lr 1e-3 and SB3's defaults (SPEC §5).
+    /// rl-baselines3-zoo's Pendulum-v1 SAC: lr 1e-3 and SB3's defaults
+    /// (docs/algorithms.md#pendulum-validation).
     pub fn pendulum() -> Self {
         Self {
             total_steps: 20_000,
@@ -331,8 +332,8 @@ impl SacLearner {
     pub fn update(&mut self, batch: &Batch, rng: &mut Rng) {
         let n = batch.len;
         let m = self.cfg.batch_size;
-        // SPEC §4 (the authors' sac_switched): the regression targets of a replay batch are
-        // computed once, before any network of this iteration moves.
+        // docs/deviations.md#targets-once (the authors' sac_switched): the regression targets of a
+        // replay batch are computed once, before any network of this iteration moves.
         self.compute_targets(batch.view(), rng);
         for start in (0..n).step_by(m) {
             self.q_step(batch.rows(start, m), start);
@@ -365,7 +366,8 @@ impl SacLearner {
         let (o, d) = (self.obs_dim, self.act_dim);
         let s = &mut self.scratch;
         if self.v.is_some() {
-            // Q̂(s, a) = r + γ V̄(s')   (paper eq. for Q̂; time limits bootstrap, SPEC §1)
+            // Q̂(s, a) = r + γ V̄(s') (paper eq. for Q̂; time limits bootstrap,
+            // docs/model.md#episodes)
             let v_next = self.target1.forward(&mut self.target1_ws, b.next_obs);
             for k in 0..n {
                 s.q_hat[k] = b.rewards[k] + gamma * b.not_done[k] * v_next[k];

@@ -10,9 +10,9 @@ use crate::rng::Rng;
 /// Which environment a run trains on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum EnvKind {
-    /// The paper's acrobot (SPEC §1).
+    /// The paper's acrobot (docs/model.md).
     Acrobot,
-    /// Gymnasium's Pendulum-v1 (SPEC §5), for validating the algorithms.
+    /// Gymnasium's Pendulum-v1 (docs/model.md#pendulum), for validating the algorithms.
     Pendulum,
 }
 

@@ -27,7 +27,7 @@ use crate::rng::Rng;
 use crate::rng::fill_normal;
 
 /// TD3's hyperparameters. Defaults are Table I's TD3 row: Stable-Baselines 2's TD3 with the
-/// authors' zoo entry (SPEC §5).
+/// authors' zoo entry (docs/algorithms.md#td3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Td3Config {
@@ -73,7 +73,7 @@ impl Default for Td3Config {
 
 impl Td3Config {
     /// Table I's TD3: SB2's TD3 defaults + the authors' zoo entry (`learning_starts 1000`,
-    /// normal action noise σ = 0.1), SPEC §5.
+    /// normal action noise σ = 0.1), docs/algorithms.md#td3.
     pub fn table1() -> Self {
         Self {
             total_steps: 2_000_000,
@@ -338,7 +338,8 @@ impl Td3Learner {
         s.q_min[..n].copy_from_slice(&t1[..n]);
         let t2 = self.q2_target.forward(&mut self.q_target_ws, q_in);
         for k in 0..n {
-            // Clipped double Q-learning (TD3 paper eq. 10); time limits bootstrap (SPEC §1).
+            // Clipped double Q-learning (TD3 paper eq. 10); time limits bootstrap
+            // (docs/model.md#episodes).
             let next_q = s.q_min[k].min(t2[k]);
             s.q_hat[k] = b.rewards[k] + gamma * b.not_done[k] * next_q;
         }

@@ -33,7 +33,7 @@ use crate::rng::{self, Rng};
 /// SB2's conjugate gradient stops once the squared residual is below this.
 pub const CG_RESIDUAL_TOL: f64 = 1e-10;
 
-/// TRPO's hyperparameters. Defaults are Table I's TRPO row (SPEC §5).
+/// TRPO's hyperparameters. Defaults are Table I's TRPO row (docs/algorithms.md#trpo).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrpoConfig {
@@ -92,8 +92,8 @@ impl TrpoConfig {
     /// max_kl 1.93e-4, entcoeff 0.01118, cg_damping 2.35e-5, vf_iters 10, vf_stepsize
     /// 4.28e-3) over SB2 trpo_mpi's defaults (cg_iters 10, backtracking by halves up to 10
     /// times accepting KL <= 1.5 max_kl, Fisher on every 5th state), one environment (the
-    /// zoo ran one MPI worker), no normalisation. Value batch 64 as SPEC §5 says; SB2's
-    /// trpo_mpi.py itself iterates the value fit in batches of 128.
+    /// zoo ran one MPI worker), no normalisation. Value batch 64 as docs/algorithms.md#trpo says;
+    /// SB2's trpo_mpi.py itself iterates the value fit in batches of 128.
     pub fn table1() -> Self {
         Self {
             total_steps: 2_000_000,
@@ -129,7 +129,7 @@ impl TrpoConfig {
     pub fn pendulum() -> Self {
         Self {
             // The zoo trains 1e5 steps (with gSDE); without gSDE the validation budget is
-            // 3e5 (SPEC §5, issue: >= -250 after 300k steps).
+            // 3e5 (docs/algorithms.md#pendulum-validation: >= -250 after 300k steps).
             total_steps: 300_000,
             n_envs: 2,
             n_steps: 1024,

@@ -40,7 +40,7 @@ pub struct Cli {
 /// Options every subcommand takes.
 #[derive(Args, Debug, Clone)]
 pub struct GlobalArgs {
-    /// TOML configuration file (see configs/paper.toml); defaults are SPEC's values.
+    /// TOML configuration file (see configs/paper.toml); defaults are the paper's values.
     #[arg(long, global = true, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// A built-in configuration: `paper` (the defaults), `authors` (SSAC with the authors'
@@ -108,9 +108,9 @@ pub enum Command {
     /// The paper's Table I: every algorithm x seeds, in parallel, resumable; table.md,
     /// table.json, learning curves and balance maps.
     Reproduce(ReproduceArgs),
-    /// The whole evaluation (SPEC §6): final reward over the fixed initial states, balance map
-    /// and trajectory. Either of a trained run (`ssac eval RUN_DIR`, from its checkpoint) or of
-    /// a built-in controller (`ssac eval --controller lqr --out DIR`).
+    /// The whole evaluation (docs/evaluation.md): final reward over the fixed initial states,
+    /// balance map and trajectory. Either of a trained run (`ssac eval RUN_DIR`, from its
+    /// checkpoint) or of a built-in controller (`ssac eval --controller lqr --out DIR`).
     Eval {
         /// A run directory written by `ssac train`. `--set eval.*/env.*/criterion.*` change
         /// the evaluation (then --out DIR is required); only the plain `ssac eval RUN_DIR`

@@ -23,11 +23,11 @@ use crate::rng;
 /// The learning algorithms `ssac train` runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, ValueEnum)]
 pub enum Algo {
-    /// Switched Soft Actor-Critic (SPEC §4), `[ssac]`.
+    /// Switched Soft Actor-Critic (docs/algorithms.md#ssac), `[ssac]`.
     Ssac,
     /// Table I's SAC (Stable-Baselines 2 SAC with the authors' zoo settings), `[sac]`.
     Sac,
-    /// The SAC inside SSAC without gate and LQR (SPEC §4), `[sac_paper]`.
+    /// The SAC inside SSAC without gate and LQR (docs/algorithms.md#sac), `[sac_paper]`.
     SacPaper,
     /// Table I's TD3 (Stable-Baselines 2 TD3 with the authors' zoo settings), `[td3]`.
     Td3,

@@ -24,7 +24,7 @@ use crate::report::{aggregate_runs, heatmap, learning_curves};
 pub const TABLE1: &[&str] = &["ssac", "sac", "ppo", "td3", "trpo", "a2c"];
 
 /// The paper's Table I (2e6 interactions, 51-step episodes; mean ± population std over 4 seeds
-/// of the last training episode's return; TD3's std corrected to 6.19, SPEC §6).
+/// of the last training episode's return; TD3's std corrected to 6.19, docs/deviations.md#td3-std).
 pub fn paper_row(algo: &str) -> Option<(f64, f64)> {
     match algo {
         "ssac" => Some((92.12, 2.35)),
@@ -49,8 +49,9 @@ pub struct ReproduceArgs {
     /// rows are always added.
     #[arg(long, value_delimiter = ',')]
     pub algos: Option<Vec<String>>,
-    /// Environment: `pendulum` runs the validation protocol (SPEC §5: each algorithm's
-    /// Pendulum-v1 preset; no controller rows).
+    /// Environment: `pendulum` runs the validation protocol
+    /// (docs/algorithms.md#pendulum-validation: each algorithm's Pendulum-v1 preset; no controller
+    /// rows).
     #[arg(long, value_enum, default_value = "acrobot")]
     pub env: EnvKind,
     /// Runs in parallel (default: the number of cores).
@@ -306,7 +307,7 @@ fn run_job(
 pub struct TableRow {
     pub algo: String,
     pub seeds: usize,
-    /// Mean over seeds of each seed's final evaluation return (SPEC §6).
+    /// Mean over seeds of each seed's final evaluation return (docs/evaluation.md#table1).
     pub mean_return: f64,
     /// Population std over seeds of those returns.
     pub std_return: f64,

@@ -135,7 +135,7 @@ fn last(metrics: &Metrics, column: &str) -> f64 {
 }
 
 /// Rebuilds the trained policy from the run's checkpoint, writes `model.safetensors` (the
-/// networks a user deploys) and evaluates it (SPEC §6).
+/// networks a user deploys) and evaluates it (docs/evaluation.md).
 fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> Result<()> {
     let (algo, env) = parse_info(info)?;
     let store = load_checkpoint(dir)?;

@@ -2,7 +2,7 @@
 //! linearisation of the elbow (M. W. Spong, "The swing up control problem for the acrobot",
 //! IEEE Control Systems 15(1), 1995; the energy term as in X. Xin and M. Kaneda, "Analysis of
 //! the energy-based swing-up control of the Acrobot", 2007), handing over to the LQR balance
-//! controller of SPEC §2 near the top.
+//! controller of docs/control.md#lqr near the top.
 //! Control layer: imports `env` and ground.
 //!
 //! The controller reads top to bottom:
@@ -12,7 +12,7 @@
 //!    energy-pumping term `ke (E - E_top) th1dot`.
 //! 2. [`EnergySwingUp::pfl_torque`], the inner loop: Spong's collocated partial feedback
 //!    linearisation, the torque that makes `th2dd = v` under the model.
-//! 3. [`EnergySwingUp::swingup_torque`]: under SPEC §1 timing the torque is decided once per
+//! 3. [`EnergySwingUp::swingup_torque`]: under docs/model.md#timing the torque is decided once per
 //!    agent step (0.2 s) and held for its 20 substeps ([`Command::Hold`]), so the law is
 //!    evaluated at the model's prediction of the state `lookahead` seconds into the step; a
 //!    `kick` starts the swing from rest at the bottom.
@@ -34,7 +34,7 @@ use crate::env::acrobot::{AcrobotConfig, Coeffs, Integrator, observe, substep, w
 use crate::env::{Command, LinearFeedback};
 
 /// Gains of the swing-up and the hand-over thresholds. Defaults are the best values [`tune`]
-/// found on the default environment, LQR and criterion (SPEC §1-§3).
+/// found on the default environment, LQR and criterion (docs/control.md#energy).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnergyConfig {
@@ -54,7 +54,7 @@ pub struct EnergyConfig {
     pub ke: f64,
     /// How far into the held agent step the law is evaluated (s): 0 evaluates it at the
     /// observation; larger values at the model's prediction of the state that far into the
-    /// step, compensating for the torque being held for 0.2 s (SPEC §1 "Timing").
+    /// step, compensating for the torque being held for 0.2 s (docs/model.md#timing).
     pub lookahead: f64,
     /// The torque held to start the swing from rest at the bottom (N m): the hanging
     /// equilibrium is an equilibrium of the pumping law too (there is no motion to amplify).
@@ -62,16 +62,16 @@ pub struct EnergyConfig {
     /// The kick is held while the total energy is within this of the hanging equilibrium's
     /// (J) (0.05 J is a swing of the straight acrobot of about 0.07 rad).
     pub kick_energy: f64,
-    /// The LQR may take over only below this cost-to-go `(s - g)' P (s - g)` (P from SPEC §2,
-    /// angles wrapped about the goal); with `capture_horizon = 0` this ellipsoid is the whole
-    /// hand-over test.
+    /// The LQR may take over only below this cost-to-go `(s - g)' P (s - g)` (P from
+    /// docs/control.md#lqr-design, angles wrapped about the goal); with `capture_horizon = 0` this
+    /// ellipsoid is the whole hand-over test.
     pub handover: f64,
     /// The LQR hands back to the swing-up when its cost-to-go exceeds this (>= `handover`;
     /// the gap is the hysteresis).
     pub release: f64,
     /// With a horizon > 0 (s), a state below `handover` is handed over only if the model
-    /// predicts that the LQR, in charge from now on (every substep, clipped, SPEC §1), brings
-    /// the cost-to-go below `capture_cost` within this horizon without exceeding `release`.
+    /// predicts that the LQR, in charge from now on (every substep, clipped, docs/model.md#timing),
+    /// brings the cost-to-go below `capture_cost` within this horizon without exceeding `release`.
     /// 0: the ellipsoid test `cost-to-go < handover` alone.
     pub capture_horizon: f64,
     /// The cost-to-go at which the predicted LQR rollout counts as caught (see
@@ -81,7 +81,7 @@ pub struct EnergyConfig {
 
 impl Default for EnergyConfig {
     fn default() -> Self {
-        // The best of `tune(.., &TuneConfig::default(), ..)` on the SPEC defaults, rounded to
+        // The best of `tune(.., &TuneConfig::default(), ..)` on the default settings, rounded to
         // four digits and re-measured: 100% of the balance map, 100% of the evaluation states.
         Self {
             kp: 2.879,
@@ -251,9 +251,9 @@ impl EnergySwingUp {
     }
 
     /// The swing-up torque to hold for the next agent step (clipped to the torque limit).
-    /// SPEC §1: it is held for 0.2 s, over which the state moves far, so the law is evaluated
-    /// at the model's prediction of the state `lookahead` into the step (made with the torque
-    /// the law gives at the observation). At rest at the bottom, the `kick`.
+    /// docs/model.md#timing: it is held for 0.2 s, over which the state moves far, so the law is
+    /// evaluated at the model's prediction of the state `lookahead` into the step (made with the
+    /// torque the law gives at the observation). At rest at the bottom, the `kick`.
     pub fn swingup_torque(&self, obs: &[f64; 4]) -> f64 {
         let limit = self.coeffs.max_torque;
         if self.energy(obs) - self.e_bottom < self.cfg.kick_energy {
@@ -303,7 +303,7 @@ impl EnergySwingUp {
             return true;
         }
         // The environment's feedback loop, on the model: the law on the wrapped observation at
-        // every substep, clipped (SPEC §1 "Timing").
+        // every substep, clipped (docs/model.md#timing).
         let limit = self.coeffs.max_torque;
         let mut s = *obs;
         for _ in 0..self.capture_substeps {

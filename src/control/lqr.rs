@@ -1,15 +1,15 @@
-//! The LQR balance controller of SPEC §2.
+//! The LQR balance controller of docs/control.md#lqr.
 //! Control layer: imports `env` and ground.
 //!
 //! The design reads top to bottom:
 //!
 //! 1. [`linearize`]: `ds/dt ≈ A (s - goal) + B tau` about the goal with `tau = 0`, analytic
-//!    from the equations of motion of SPEC §1 (the goal must be an equilibrium).
+//!    from the equations of motion of docs/model.md#dynamics (the goal must be an equilibrium).
 //! 2. [`check_controllable`]: rank of `[B, AB, A^2 B, A^3 B]`.
 //! 3. [`solve_care`]: the stabilising solution `P` of the continuous-time algebraic Riccati
 //!    equation `A'P + PA - P B R^-1 B' P + Q = 0`, for any `n x n` A and `n x m` B.
 //! 4. [`Lqr::design`]: `K = R^-1 B' P`, the control law `u = -K (obs - goal)` as a
-//!    [`LinearFeedback`] that the environment evaluates at every substep (SPEC §1 "Timing").
+//!    [`LinearFeedback`] that the environment evaluates at every substep (docs/model.md#timing).
 //!
 //! Every input (Q, R, the goal, the model parameters) is user-supplied, so every failure is an
 //! [`LqrError`] that names the offending input; nothing here panics on bad input.
@@ -23,7 +23,7 @@ use thiserror::Error;
 use crate::env::LinearFeedback;
 use crate::env::acrobot::{AcrobotConfig, GOAL, Integrator, derivative};
 
-/// The LQR design inputs. Defaults are SPEC §2.
+/// The LQR design inputs. Defaults are docs/control.md#lqr-design.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LqrConfig {
@@ -79,7 +79,7 @@ impl LqrConfig {
                 });
             }
         }
-        // The law compares the goal with the wrapped observation (SPEC §1 "Observation"), so a
+        // The law compares the goal with the wrapped observation (docs/model.md#observation), so a
         // goal given as, say, th1 = -3pi/2 would look 2pi away from the upright it denotes.
         let [th1, th2, _, _] = self.goal;
         if !((0.0..2.0 * PI).contains(&th1) && (-PI..PI).contains(&th2)) {
@@ -136,7 +136,7 @@ pub enum LqrError {
          goal wrapped, e.g. [pi/2, 0, 0, 0]"
     )]
     GoalNotWrapped { goal: [f64; 4] },
-    /// The controllability matrix is rank deficient (SPEC §2).
+    /// The controllability matrix is rank deficient (docs/control.md#lqr-checks).
     #[error(
         "the pair (A, B) is not controllable: the controllability matrix [B, AB, ..., A^{}B] \
          has rank {rank} < {n}, so no gain can move every state (check the model parameters)",
@@ -186,7 +186,8 @@ pub struct Lqr {
 }
 
 impl Lqr {
-    /// SPEC §2: linearise the model about `cfg.goal`, check controllability, solve the CARE.
+    /// docs/control.md#lqr-design: linearise the model about `cfg.goal`, check controllability,
+    /// solve the CARE.
     pub fn design(env: &AcrobotConfig, cfg: &LqrConfig) -> Result<Lqr, LqrError> {
         env.validate().map_err(LqrError::InvalidModel)?;
         cfg.validate()?;
@@ -226,11 +227,11 @@ impl Lqr {
     /// substeps of `env.dt` with `env.integrator`):
     ///
     /// - `per_substep = true`: the torque is recomputed from the state at every substep, as the
-    ///   environment does for [`crate::env::Command::Feedback`] (SPEC §1: about 0.82 per
-    ///   0.2 s for the paper's K, stable);
+    ///   environment does for [`crate::env::Command::Feedback`] (docs/model.md#timing: about 0.82
+    ///   per 0.2 s for the paper's K, stable);
     /// - `per_substep = false`: the torque `-K s` is computed at the start of the agent step and
-    ///   held for all substeps, as for [`crate::env::Command::Hold`] (SPEC §1: about 45,
-    ///   unstable).
+    ///   held for all substeps, as for [`crate::env::Command::Hold`] (docs/model.md#timing: about
+    ///   45, unstable).
     ///
     /// Below 1 means that small errors shrink from one agent step to the next. Returns NaN when
     /// `env.dt` is not finite or the eigenvalues cannot be computed.
@@ -300,8 +301,8 @@ pub struct Linearization {
     pub b: Vector4<f64>,
 }
 
-/// Linearises the acrobot of SPEC §1 about `goal` with `tau = 0`; errors unless the goal is an
-/// equilibrium there.
+/// Linearises the acrobot of docs/model.md#dynamics about `goal` with `tau = 0`; errors unless the
+/// goal is an equilibrium there.
 ///
 /// With `qdd = M(q)^-1 ([0, tau] - H(q, qd) - PHI(q))`: at an equilibrium (`qd = 0`,
 /// `PHI(q) = 0`) the bracket vanishes, so the derivative of `M^-1` drops out; `H` is quadratic in
@@ -331,9 +332,9 @@ pub fn linearize(env: &AcrobotConfig, goal: &[f64; 4]) -> Result<Linearization, 
     }
     let m_inv = [[m22 / det, -m12 / det], [-m12 / det, m11 / det]];
 
-    // SPEC §2: the goal must be an equilibrium with tau = 0, or the linearisation (and the LQR
-    // built on it) describes nothing the acrobot can stay at. The tolerance is relative to the
-    // largest gravitational acceleration the model can produce.
+    // docs/control.md#lqr-checks: the goal must be an equilibrium with tau = 0, or the
+    // linearisation (and the LQR built on it) describes nothing the acrobot can stay at. The
+    // tolerance is relative to the largest gravitational acceleration the model can produce.
     let f = derivative::<f64>(&c, goal, 0.0);
     let accel_scale = (c.g1.abs() + c.g2.abs())
         * (m_inv[0][0].abs() + m_inv[0][1].abs()).max(m_inv[1][0].abs() + m_inv[1][1].abs());
@@ -404,7 +405,7 @@ pub fn controllability_rank(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<usize,
         .count())
 }
 
-/// SPEC §2: refuse an uncontrollable pair with the rank it has.
+/// docs/control.md#lqr-checks: refuse an uncontrollable pair with the rank it has.
 pub fn check_controllable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), LqrError> {
     let rank = controllability_rank(a, b)?;
     let n = a.nrows();

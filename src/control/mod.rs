@@ -4,7 +4,7 @@
 //! A controller decides once per agent step (0.2 s) and hands the environment a [`Command`]:
 //! either a torque to hold for all substeps (a learned swing-up policy, random exploration,
 //! the energy-pumping swing-up) or a [`LinearFeedback`] law that the environment evaluates at
-//! every substep (the LQR balance controller, SPEC §1 "Timing").
+//! every substep (the LQR balance controller, docs/model.md#timing).
 
 pub mod energy;
 pub mod lqr;

@@ -1,4 +1,4 @@
-//! The realistic acrobot of SPEC §1: Spong's parameters, explicit Euler at dt = 0.01 s, an
+//! The realistic acrobot of docs/model.md: Spong's parameters, explicit Euler at dt = 0.01 s, an
 //! agent step of 20 substeps, torque clipped to ±25 N·m, 50-step episodes.
 //! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 //!
@@ -36,7 +36,7 @@ pub enum Integrator {
     Rk4,
 }
 
-/// Everything that defines the acrobot environment. Defaults are SPEC §1.
+/// Everything that defines the acrobot environment. Defaults are docs/model.md#parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AcrobotConfig {
@@ -152,7 +152,7 @@ impl AcrobotConfig {
         self.dt * self.substeps as f64
     }
 
-    /// A fresh initial state: `reset_center + U(-spread, spread)` (SPEC §1 "Reset").
+    /// A fresh initial state: `reset_center + U(-spread, spread)` (docs/model.md#reset).
     pub fn sample_initial_state(&self, rng: &mut Rng) -> [f64; 4] {
         let mut s = self.reset_center;
         for (x, &w) in s.iter_mut().zip(&self.reset_spread) {
@@ -199,7 +199,7 @@ pub struct Coeffs {
     pub max_torque: f64,
 }
 
-/// `ds/dt = f(s, tau)` for the acrobot (SPEC §1).
+/// `ds/dt = f(s, tau)` for the acrobot (docs/model.md#dynamics).
 #[inline(always)]
 pub fn derivative<L: Lane>(c: &Coeffs, s: &[L; 4], tau: L) -> [L; 4] {
     let [th1, th2, th1d, th2d] = *s;
@@ -260,7 +260,8 @@ fn add_scaled<L: Lane>(s: &[L; 4], d: &[L; 4], h: L) -> [L; 4] {
     ]
 }
 
-/// `wrap(x, lo, hi) = (x - lo) mod (hi - lo) + lo` with a floored modulo (SPEC §1).
+/// `wrap(x, lo, hi) = (x - lo) mod (hi - lo) + lo` with a floored modulo
+/// (docs/model.md#observation).
 #[inline]
 pub fn wrap(x: f64, lo: f64, hi: f64) -> f64 {
     (x - lo).rem_euclid(hi - lo) + lo
@@ -272,7 +273,7 @@ pub fn observe(s: &[f64; 4]) -> [f64; 4] {
     [wrap(s[0], 0.0, 2.0 * PI), wrap(s[1], -PI, PI), s[2], s[3]]
 }
 
-/// SPEC §1: `r = l1 sin(th1) + l2 sin(th1 + th2)` on the state at the end of the step.
+/// docs/model.md#reward: `r = l1 sin(th1) + l2 sin(th1 + th2)` on the state at the end of the step.
 #[inline]
 pub fn reward(c: &Coeffs, s: &[f64; 4]) -> f64 {
     c.l1 * s[0].sin() + c.l2 * (s[0] + s[1]).sin()
@@ -288,7 +289,7 @@ fn clip(tau: f64, limit: f64) -> f64 {
 pub struct StepResult {
     /// Observation after the step (wrapped angles).
     pub obs: [f64; 4],
-    /// Reward of the step (SPEC §1).
+    /// Reward of the step (docs/model.md#reward).
     pub reward: f64,
     /// Mean torque applied over the substeps (the held torque for [`Command::Hold`]).
     pub torque: f64,

@@ -20,7 +20,8 @@ pub struct Transition {
     pub reward: f64,
     /// A true terminal state (the value of the next state is zero).
     pub terminated: bool,
-    /// The episode hit its time limit: not terminal, the next value is bootstrapped (SPEC §1).
+    /// The episode hit its time limit: not terminal, the next value is bootstrapped
+    /// (docs/model.md#episodes).
     pub truncated: bool,
 }
 

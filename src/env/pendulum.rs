@@ -1,6 +1,6 @@
-//! Gymnasium's Pendulum-v1, ported exactly (SPEC §5), for validating the learning algorithms
-//! on a task where they are known to work.
-//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
+//! Gymnasium's Pendulum-v1, ported exactly (docs/model.md#pendulum), for validating the learning
+//! algorithms on a task where they are known to work. Env layer: imports only ground (`rng`, `io`,
+//! `check`) and the rest of `env`.
 
 use std::f64::consts::PI;
 

@@ -1,6 +1,6 @@
-//! The success criterion T(s) of SPEC §3: a trajectory is balanced when each of its last
-//! `lookback` agent-step observations is within `threshold` of the goal.
-//! Eval layer: imports `control`, `env`, `report` and ground.
+//! The success criterion T(s) of docs/evaluation.md#criterion: a trajectory is balanced when each
+//! of its last `lookback` agent-step observations is within `threshold` of the goal. Eval layer:
+//! imports `control`, `env`, `report` and ground.
 
 use serde::{Deserialize, Serialize};
 
@@ -37,7 +37,7 @@ impl Norm {
     }
 }
 
-/// T(s), SPEC §3. Defaults: L2 norm, threshold 0.1, the last 10 steps.
+/// T(s), docs/evaluation.md#criterion. Defaults: L2 norm, threshold 0.1, the last 10 steps.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Criterion {

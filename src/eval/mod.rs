@@ -1,4 +1,4 @@
-//! The evaluation protocol of SPEC §3 and §6, for any [`Policy`]: the success criterion
+//! The evaluation protocol of docs/evaluation.md, for any [`Policy`]: the success criterion
 //! T(s), the final-reward evaluation over a fixed seeded set of initial states, the balance
 //! map, and the trajectory from hanging straight down.
 //! Eval layer: imports `control`, `env`, `report` and ground.
@@ -21,7 +21,7 @@ use crate::control::Policy;
 use crate::env::AcrobotConfig;
 use crate::rng;
 
-/// How trained agents and controllers are judged (SPEC §6).
+/// How trained agents and controllers are judged (docs/evaluation.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EvalConfig {
@@ -73,7 +73,8 @@ impl EvalConfig {
     }
 }
 
-/// Final-reward evaluation (SPEC §6): deterministic policy, fixed initial states.
+/// Final-reward evaluation (docs/evaluation.md#final-reward): deterministic policy, fixed initial
+/// states.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RewardEval {
     pub episodes: usize,
@@ -132,9 +133,9 @@ pub fn linspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
     }
 }
 
-/// The balance map (SPEC §6): T(s) from every cell of a grid of initial angles, zero
-/// velocities. JSON keys are a contract: `th1`, `th2`, `balanced` (`[th1][th2]`), `fraction`,
-/// `criterion`.
+/// The balance map (docs/evaluation.md#balance-map): T(s) from every cell of a grid of initial
+/// angles, zero velocities. JSON keys are a contract: `th1`, `th2`, `balanced` (`[th1][th2]`),
+/// `fraction`, `criterion`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BalanceMap {
     pub policy: String,
@@ -175,7 +176,7 @@ pub fn balance_map(
     }
 }
 
-/// The trajectory figure's data (SPEC §6): one deterministic episode from
+/// The trajectory figure's data (docs/evaluation.md#trajectory): one deterministic episode from
 /// `eval.trajectory_init`, per agent step and per substep.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrajectoryRecord {
@@ -247,7 +248,7 @@ mod tests {
         // The upright cell balances; hanging down does not.
         assert!(map.balanced[10][20], "[pi/2, 0] is the goal");
         assert!(!map.balanced[30][20], "[3pi/2, 0] hangs down");
-        // SPEC §6 orientation: the LQR alone balances about 19% of the map cells.
+        // docs/evaluation.md#orientation: the LQR alone balances about 19% of the map cells.
         assert!(
             (0.12..0.26).contains(&map.fraction),
             "fraction {}",

@@ -10,7 +10,8 @@ use crate::env::AcrobotConfig;
 use crate::eval::{self, Criterion, EvalConfig};
 use crate::rng;
 
-/// What one candidate scored: the balance map and the final-reward evaluation (SPEC §6).
+/// What one candidate scored: the balance map and the final-reward evaluation
+/// (docs/evaluation.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EnergyScore {
     /// Fraction of the balance-map cells that satisfy T(s).
@@ -29,8 +30,8 @@ pub struct EnergyScore {
 
 impl EnergyScore {
     /// The fraction of all the initial states of both evaluations that satisfy T(s) (both sets
-    /// are zero-velocity starts: the map's grid and draws of the reset distribution, SPEC §1
-    /// and §6, so each counts as one more sample of the same success rate).
+    /// are zero-velocity starts: the map's grid and draws of the reset distribution,
+    /// docs/model.md#reset and §6, so each counts as one more sample of the same success rate).
     pub fn pooled_fraction(&self) -> f64 {
         let cells = self.map_cells as f64;
         let episodes = self.episodes as f64;

@@ -4,7 +4,7 @@
 
 use super::real::Real;
 
-/// SAC's log-std clamp (SPEC §4, and SB/CleanRL): `log_std` in [-20, 2].
+/// SAC's log-std clamp (docs/algorithms.md#sac, and SB/CleanRL): `log_std` in [-20, 2].
 pub const LOG_STD_MIN: f64 = -20.0;
 pub const LOG_STD_MAX: f64 = 2.0;
 
@@ -19,8 +19,8 @@ const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
 /// log pi(a|s) = sum_i [ log N(u_i; mu_i, sigma_i) - log(1 - tanh(u_i)^2) ]
 /// ```
 ///
-/// `a` is in [-1, 1]; scaling to the torque limit (SPEC §4: 25 a) is the caller's, and so is
-/// the constant `-d ln 25` it would add to the log-probability. The gradients are the
+/// `a` is in [-1, 1]; scaling to the torque limit (docs/model.md#state: 25 a) is the caller's, and
+/// so is the constant `-d ln 25` it would add to the log-probability. The gradients are the
 /// reparameterised ones (`eps` held fixed), i.e. what autograd gives through `rsample`.
 #[derive(Clone, Debug)]
 pub struct SquashedGaussian<T: Real = f32> {

@@ -34,8 +34,9 @@ pub fn mse<T: Real>(pred: &[T], target: &[T], grad: Option<&mut [T]>) -> T {
 /// ```
 ///
 /// which is `-[w y log sigmoid(x) + (1 - y) log(1 - sigmoid(x))]` without overflow (PyTorch's
-/// own form). The gate's class weight (SPEC §4: `c_w = n_total / n_positive * 0.01`) is `w`.
-/// If `grad` is given, writes `dL/dx = [(1 - y) - (1 + (w - 1) y) sigmoid(-x)] / n`.
+/// own form). The gate's class weight (docs/algorithms.md#gate-training: `c_w = n_total /
+/// n_positive * 0.01`) is `w`. If `grad` is given, writes `dL/dx = [(1 - y) - (1 + (w - 1) y)
+/// sigmoid(-x)] / n`.
 pub fn bce_with_logits<T: Real>(
     logits: &[T],
     targets: &[T],

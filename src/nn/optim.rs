@@ -236,8 +236,8 @@ pub fn clip_grad_norm<T: Real>(grads: &mut [&mut [T]], max_norm: T) -> T {
     T::from_f64(total_norm)
 }
 
-/// Polyak averaging of a target: `target = c * target + (1 - c) * online` (SPEC §4: c = 0.995;
-/// SB's `tau` is `1 - c`).
+/// Polyak averaging of a target: `target = c * target + (1 - c) * online` (docs/algorithms.md#sac:
+/// c = 0.995; SB's `tau` is `1 - c`).
 pub fn polyak_update<T: Real>(target: &mut [T], online: &[T], c: T) {
     assert_eq!(
         target.len(),

@@ -1,7 +1,7 @@
-//! Learning-curve aggregation (SPEC §6): "episode return against environment steps, smoothed
-//! mean over seeds with the best and worst seed shaded".
-//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
-//! and the rest of `report`, never an algorithm.
+//! Learning-curve aggregation (docs/evaluation.md#learning-curves): "episode return against
+//! environment steps, smoothed mean over seeds with the best and worst seed shaded". Report layer
+//! (figures from plain data): imports only `io`, `env` (data types such as poses) and the rest of
+//! `report`, never an algorithm.
 //!
 //! Seeds log episodes at different environment steps, so they are first smoothed on their own
 //! time base, then resampled onto one common grid, and only then combined.
@@ -34,7 +34,8 @@ pub struct CurveSeries {
 /// - `n_points`: size of the common grid, spread evenly over the x range that *every* seed
 ///   covers; outside it some seeds would be extrapolated, which would invent data.
 /// - `x_shift`: added to every grid x. SSAC's curve is shifted right by the environment steps
-///   its gate was pre-trained on (SPEC §4), so all algorithms are compared per interaction.
+///   its gate was pre-trained on (docs/algorithms.md#schedule), so all algorithms are compared per
+///   interaction.
 ///
 /// Seeds are resampled by linear interpolation; the result's `mean`, `lo` and `hi` are the mean,
 /// minimum and maximum over seeds at each grid point.

@@ -1,6 +1,6 @@
-//! Pictures of the results (SPEC §6), as PNG (for a quick look, READMEs) and SVG (for the paper).
-//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
-//! and the rest of `report`, never an algorithm.
+//! Pictures of the results (docs/evaluation.md), as PNG (for a quick look, READMEs) and SVG (for
+//! the paper). Report layer (figures from plain data): imports only `io`, `env` (data types such as
+//! poses) and the rest of `report`, never an algorithm.
 //!
 //! - [`plots`]: the figures: [`balance_map`], [`heatmap`] (gate maps), [`trajectory`],
 //!   [`learning_curves`] and [`line_plot`].

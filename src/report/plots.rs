@@ -1,7 +1,7 @@
-//! The paper's figures (SPEC §6): balance map, gate map (heatmap), trajectory, learning curves,
-//! and plain line plots for losses and counters.
-//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
-//! and the rest of `report`, never an algorithm.
+//! The paper's figures (docs/evaluation.md): balance map, gate map (heatmap), trajectory, learning
+//! curves, and plain line plots for losses and counters. Report layer (figures from plain data):
+//! imports only `io`, `env` (data types such as poses) and the rest of `report`, never an
+//! algorithm.
 //!
 //! Every function writes `<stem>.png` (for READMEs and quick looks) and `<stem>.svg` (for the
 //! paper), and nothing else. Input is checked before any file is created: empty or mismatched
@@ -41,12 +41,13 @@ type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoor
 // =============================================================================================
 // Balance map
 
-/// The balance map (SPEC §6, the paper's "Balance map" figures): one marker per initial state
-/// `(th1[i], th2[j], 0, 0)`, blue where the trajectory from it satisfied T(s), orange where not.
+/// The balance map (docs/evaluation.md#balance-map, the paper's "Balance map" figures): one marker
+/// per initial state `(th1[i], th2[j], 0, 0)`, blue where the trajectory from it satisfied T(s),
+/// orange where not.
 ///
 /// `balanced` is indexed `[i][j]` like the grid. `subtitle` should state the criterion and the
-/// fraction balanced (SPEC §3: every report prints the criterion it used), e.g.
-/// `"T(s): L2 < 0.1 over the last 10 steps — 17.3% balanced"`.
+/// fraction balanced (docs/evaluation.md#criterion: every report prints the criterion it used),
+/// e.g. `"T(s): L2 < 0.1 over the last 10 steps — 17.3% balanced"`.
 pub fn balance_map(
     stem: impl AsRef<Path>,
     th1: &[f64],
@@ -292,9 +293,9 @@ fn cell_range(values: &[f64]) -> Option<(f64, f64)> {
 /// (viridis; perceptually uniform, so equal steps in the gate's output look like equal steps in
 /// colour).
 ///
-/// Used for the gate maps of SPEC §6 with `zrange = (0.0, 1.0)`: the colours mean the same
-/// thing in every map. Values outside `zrange` get the end colours; NaN cells stay blank.
-/// `x` and `y` must be strictly increasing (cells are bounded halfway between grid points).
+/// Used for the gate maps of docs/evaluation.md#gate-maps with `zrange = (0.0, 1.0)`: the colours
+/// mean the same thing in every map. Values outside `zrange` get the end colours; NaN cells stay
+/// blank. `x` and `y` must be strictly increasing (cells are bounded halfway between grid points).
 // Mirrors the positional signature the figure scripts use; four of the arguments are labels.
 #[allow(clippy::too_many_arguments)]
 pub fn heatmap(
@@ -458,8 +459,8 @@ impl Figure for Heatmap<'_> {
 // =============================================================================================
 // Trajectory
 
-/// One rollout for [`trajectory`] (SPEC §6): angles per integrator substep, torque per agent
-/// step, and who was in charge.
+/// One rollout for [`trajectory`] (docs/evaluation.md#trajectory): angles per integrator substep,
+/// torque per agent step, and who was in charge.
 ///
 /// Named fields rather than seven positional slices: `t_sub` and `t_step` have different
 /// lengths and are easy to swap.
@@ -478,7 +479,7 @@ pub struct TrajectorySeries<'a> {
     /// Per agent step: the balance controller (LQR), not the swing-up policy, was in charge.
     pub balance_on: &'a [bool],
     /// Optional `(time, torque)` per substep. Under the LQR the torque changes every substep
-    /// (SPEC §1), which the per-step plot cannot show; drawn thin under the step plot.
+    /// (docs/model.md#timing), which the per-step plot cannot show; drawn thin under the step plot.
     pub torque_sub: Option<(&'a [f64], &'a [f64])>,
 }
 
@@ -697,9 +698,9 @@ impl TrajectoryFigure<'_> {
 // =============================================================================================
 // Learning curves
 
-/// Learning curves (SPEC §6): per series a line at `mean` and a translucent band from `lo` to
-/// `hi` in the same colour; distinct colours for up to 8 series. Build the series with
-/// [`super::aggregate_runs`].
+/// Learning curves (docs/evaluation.md#learning-curves): per series a line at `mean` and a
+/// translucent band from `lo` to `hi` in the same colour; distinct colours for up to 8 series.
+/// Build the series with [`super::aggregate_runs`].
 pub fn learning_curves(
     stem: impl AsRef<Path>,
     series: &[CurveSeries],
@@ -1073,7 +1074,8 @@ mod tests {
 
     #[test]
     fn angle_ticks_on_the_balance_map_grid() {
-        // SPEC §6: th1 in linspace(0, 2pi, 41); the half-cell margin adds no tick.
+        // docs/evaluation.md#balance-map: th1 in linspace(0, 2pi, 41); the half-cell margin adds no
+        // tick.
         let th1: Vec<f64> = (0..41).map(|k| 2.0 * PI * k as f64 / 40.0).collect();
         let x = cell_range(&th1).unwrap();
         assert_eq!(angle_ticks(x), vec![0.0, FRAC_PI_2, PI, 1.5 * PI, 2.0 * PI]);

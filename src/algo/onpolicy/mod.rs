@@ -11,9 +11,9 @@
 //! - Actions live in `[-1, 1]`: the policy's Gaussian sample is stored unclipped (SB stores
 //!   the sample; its log-probability is the sample's), clipped to `[-1, 1]`, then multiplied
 //!   by [`Env::action_limit`] for the environment.
-//! - Time limits are not terminal (SPEC §1): at a truncation the discounted value of the final
-//!   observation is added to the reward, as SB3's `collect_rollouts` does, and the λ-trace is
-//!   cut there as at a true termination.
+//! - Time limits are not terminal (docs/model.md#episodes): at a truncation the discounted value of
+//!   the final observation is added to the reward, as SB3's `collect_rollouts` does, and the
+//!   λ-trace is cut there as at a true termination.
 //! - Row `k = t * n_envs + i` of every rollout array is environment `i` at rollout step `t`.
 
 pub mod actor_critic;
@@ -350,9 +350,9 @@ impl<E: Env> Sampler<E> {
         self.rollout.finish(self.gamma, gae_lambda);
     }
 
-    /// Time limits are not terminal (SPEC §1): `r += gamma V(final obs)` where an episode was
-    /// truncated (SB3's "handle timeout by bootstrapping with value function"), the final
-    /// observation normalised with the statistics that include this step.
+    /// Time limits are not terminal (docs/model.md#episodes): `r += gamma V(final obs)` where an
+    /// episode was truncated (SB3's "handle timeout by bootstrapping with value function"), the
+    /// final observation normalised with the statistics that include this step.
     fn bootstrap_truncations(&mut self, agent: &mut dyn OnPolicyAgent) {
         let (n, o) = (self.venv.len(), self.venv.obs_dim);
         let v = &self.venv;

@@ -1,4 +1,5 @@
-//! SSAC's gate G: S -> [0, 1] (SPEC §4): which states the balance controller can take from.
+//! SSAC's gate G: S -> [0, 1] (docs/algorithms.md#gate): which states the balance controller can
+//! take from.
 //!
 //! - Data: labelled LQR rollouts. Initial states are drawn half near the top, half everywhere;
 //!   the LQR runs alone for one episode; the label is T(trajectory). Generated in parallel
@@ -9,7 +10,8 @@
 //!   in full passes — not a minibatch sample (the paper: the gate otherwise "forgets" the
 //!   basin early in training).
 //! - Quality: precision (of the states it would hand to the LQR, the fraction the LQR really
-//!   balances) and recall on held-out labelled states; gate maps on two slices (SPEC §6).
+//!   balances) and recall on held-out labelled states; gate maps on two slices
+//!   (docs/evaluation.md#gate-maps).
 
 use std::f64::consts::PI;
 use std::path::Path;
@@ -29,7 +31,7 @@ use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, StoreError, Tenso
 use crate::report::plots;
 use crate::rng::{self, Rng};
 
-/// The gate's network, data and training (SPEC §4).
+/// The gate's network, data and training (docs/algorithms.md#gate).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GateConfig {
@@ -45,7 +47,7 @@ pub struct GateConfig {
     /// w in the positive-class weight c_w = n_total / n_positive * w.
     pub positive_weight: f64,
     /// Pre-training: passes over the dataset. The authors made 50 passes in batches of 2048
-    /// over 250k states (about 6,000 Adam steps); over SPEC's 20k rollouts, 200 passes in
+    /// over 250k states (about 6,000 Adam steps); over the default 20k rollouts, 200 passes in
     /// batches of 128 give a similar number of steps (31k) and a gate that hands over.
     pub pretrain_epochs: usize,
     /// Pre-training Adam learning rate.
@@ -63,12 +65,12 @@ pub struct GateConfig {
     /// Which states of SSAC's episodes become gate labels: `observed` (default) labels only
     /// states from which the LQR stayed in charge to the end of the episode — positive if the
     /// episode balanced, negative if it did not and the LQR had at least
-    /// `min_negative_steps` agent steps to succeed; `spec` is SPEC §4's literal reading (in an
-    /// unbalanced episode every LQR state is a negative, even where the gate handed back and
-    /// the swing-up policy caused the failure).
+    /// `min_negative_steps` agent steps to succeed; `spec` is the paper's literal reading
+    /// (docs/deviations.md#gate-labels) (in an unbalanced episode every LQR state is a negative,
+    /// even where the gate handed back and the swing-up policy caused the failure).
     pub online_labels: OnlineLabels,
     /// Dataset the class weight `c_w = n_total / n_positive * w` is computed on for online
-    /// updates: `pretrain` (default: fixed at its pre-training value) or `all` (SPEC §4's
+    /// updates: `pretrain` (default: fixed at its pre-training value) or `all` (the paper's
     /// literal reading, the whole growing dataset). Online positives are many near-duplicate
     /// states near the goal (a balanced episode adds up to 50); with `all` they drive c_w
     /// towards w and the gate's basin shrinks until it hands over nowhere (measured: recall
@@ -186,7 +188,8 @@ impl GateData {
     }
 }
 
-/// Initial states for labelling: the first half near the top, the rest everywhere (SPEC §4).
+/// Initial states for labelling: the first half near the top, the rest everywhere
+/// (docs/algorithms.md#gate-data).
 pub fn sample_states(cfg: &GateConfig, n: usize, rng: &mut Rng) -> Vec<[f64; 4]> {
     let [a, b, c, d] = cfg.near_top;
     let [vc, vd] = cfg.everywhere_velocity;
@@ -258,7 +261,7 @@ pub fn label_states(
         .collect()
 }
 
-/// Labelled LQR rollouts worth `steps` environment steps (SPEC §4's gate data).
+/// Labelled LQR rollouts worth `steps` environment steps (docs/algorithms.md#gate-data).
 pub fn generate(
     cfg: &GateConfig,
     env: &AcrobotConfig,
@@ -277,7 +280,8 @@ pub fn generate(
     data
 }
 
-/// SPEC §4's positive-class weight `c_w = n_total / n_positive * w` (1 without positives).
+/// The paper's positive-class weight `c_w = n_total / n_positive * w` (1 without positives),
+/// docs/algorithms.md#gate-training.
 pub fn class_weight(data: &GateData, w: f64) -> f64 {
     match data.positives() {
         0 => 1.0,
@@ -447,7 +451,8 @@ pub fn quality(gate: &mut Gate, test: &GateData, threshold: f64) -> GateQuality 
     }
 }
 
-/// The gate's output on the two slices of SPEC §6, as written to `gate_map_*.json`.
+/// The gate's output on the two slices of docs/evaluation.md#gate-maps, as written to
+/// `gate_map_*.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GateMap {
     pub slice: String,

@@ -1,4 +1,4 @@
-//! Switched Soft Actor-Critic (the paper's §III, SPEC §4).
+//! Switched Soft Actor-Critic (the paper's §III, docs/algorithms.md#ssac).
 //!
 //! The policy is a gate, a balance controller and a swing-up controller: once per agent step
 //! the gate G (through a hysteresis) decides who is in charge; the LQR then acts at every
@@ -41,7 +41,7 @@ use crate::rng::{self, Rng};
 use gate::{Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis};
 use replay::SplitReplay;
 
-/// SSAC's hyperparameters (SPEC §4; the appendix of the paper).
+/// SSAC's hyperparameters (docs/algorithms.md#ssac-settings; the appendix of the paper).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SsacConfig {
@@ -277,7 +277,7 @@ pub fn train(
         st.balanced_episodes += balanced as usize;
 
         // Every `train_freq` steps after exploration: `gradient_steps` iterations on replay
-        // batches from D_all (probability p) or D_bal (SPEC §4 "Split replay").
+        // batches from D_all (probability p) or D_bal (docs/algorithms.md#split-replay).
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
             for _ in 0..cfg.sac.gradient_steps {
@@ -461,12 +461,12 @@ fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balan
         write_obs(&ep.obs[k], &mut o);
         write_obs(&ep.next_obs[k], &mut n);
         let (a, r) = ([ep.actions[k]], ep.rewards[k] as f32);
-        // Time limits are not terminal (SPEC §1): the last step is a truncation.
+        // Time limits are not terminal (docs/model.md#episodes): the last step is a truncation.
         st.replay.push(&o, &a, r, &n, k == last, balanced);
     }
 }
 
-/// SPEC §4 "Gate data (2)": labels from an episode in which the gate handed over.
+/// docs/algorithms.md#gate-data (2): labels from an episode in which the gate handed over.
 ///
 /// `Spec`: the states of the final uninterrupted LQR stretch are positives if the episode
 /// balanced; otherwise every state where the LQR was in charge is a negative.

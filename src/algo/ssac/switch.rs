@@ -8,7 +8,7 @@ use crate::algo::sac::DeterministicPolicy;
 use crate::control::Policy;
 use crate::env::{Command, LinearFeedback, write_obs};
 
-/// The hysteresis of SPEC §4: on above `on`, off below `off`, else unchanged.
+/// The hysteresis of docs/algorithms.md#hysteresis: on above `on`, off below `off`, else unchanged.
 #[inline]
 pub fn hysteresis(active: bool, g: f64, on: f64, off: f64) -> bool {
     if active { g >= off } else { g > on }
@@ -94,7 +94,7 @@ impl Policy for SwitchedPolicy {
         "ssac".into()
     }
     fn reset(&mut self, n: usize) {
-        // Each episode starts with the swing-up controller in charge (SPEC §4).
+        // Each episode starts with the swing-up controller in charge (docs/control.md#switched).
         self.active = vec![false; n];
     }
     fn act(&mut self, obs: &[[f64; 4]], commands: &mut [Command]) {
