@@ -72,7 +72,7 @@ pub struct SsacConfig {
     /// LQR and the gate's pre-training data stay nominal.
     pub randomize_masses: f64,
     /// Half-widths of uniform initial velocities (th1dot, th2dot) of the training episodes'
-    /// resets, on top of `env.reset_spread`. 0 (the default): the reset of SPEC §1.
+    /// resets, on top of `env.reset_spread`. 0 (the default): the reset of docs/model.md#reset.
     pub randomize_velocity: [f64; 2],
 }
 
