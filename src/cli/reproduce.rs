@@ -24,7 +24,7 @@ use crate::report::{aggregate_runs, heatmap, learning_curves};
 pub const TABLE1: &[&str] = &["ssac", "sac", "ppo", "td3", "trpo", "a2c"];
 
 /// The paper's Table I (2e6 interactions, 51-step episodes; mean ± population std over 4 seeds
-/// of the last training episode's return; TD3's std corrected to 6.19, SPEC §6).
+/// of the last training episode's return; TD3's std corrected to 6.19, docs/deviations.md#td3-std).
 pub fn paper_row(algo: &str) -> Option<(f64, f64)> {
     match algo {
         "ssac" => Some((92.12, 2.35)),
@@ -49,8 +49,9 @@ pub struct ReproduceArgs {
     /// rows are always added.
     #[arg(long, value_delimiter = ',')]
     pub algos: Option<Vec<String>>,
-    /// Environment: `pendulum` runs the validation protocol (SPEC §5: each algorithm's
-    /// Pendulum-v1 preset; no controller rows).
+    /// Environment: `pendulum` runs the validation protocol
+    /// (docs/algorithms.md#pendulum-validation: each algorithm's Pendulum-v1 preset; no controller
+    /// rows).
     #[arg(long, value_enum, default_value = "acrobot")]
     pub env: EnvKind,
     /// Runs in parallel (default: the number of cores).
@@ -433,7 +434,7 @@ fn run_job(
 pub struct TableRow {
     pub algo: String,
     pub seeds: usize,
-    /// Mean over seeds of each seed's final evaluation return (SPEC §6).
+    /// Mean over seeds of each seed's final evaluation return (docs/evaluation.md#table1).
     pub mean_return: f64,
     /// Population std over seeds of those returns.
     pub std_return: f64,
@@ -482,7 +483,9 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
     if evals.is_empty() {
         bail!("no finished runs (eval.json) found to collect");
     }
+    let config = collected_config(dirs, &evals)?;
     create_dir(out)?;
+    config.write_to(out)?;
     let order: Vec<String> = TABLE1
         .iter()
         .map(|s| s.to_string())
@@ -551,7 +554,8 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
         }
         if !seeds.is_empty() {
             let window = (seeds[0].0.len() / 200).clamp(1, 200);
-            if let Ok(c) = aggregate_runs(algo, &seeds, 300, window, 0.0) {
+            let label = format!("{algo} (trailing mean of {window} episodes)");
+            if let Ok(c) = aggregate_runs(&label, &seeds, 300, window, 0.0) {
                 curves.push(c);
             }
         }
@@ -678,10 +682,47 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
         &th2,
         &grid,
         &format!("{algo}: fraction of {n} seeds that balance from each initial state"),
-        "th1 initial [rad]",
-        "th2 initial [rad]",
+        "initial θ₁ [rad]",
+        "initial θ₂ [rad]",
+        "fraction of seeds balanced",
         (0.0, 1.0),
     )
+}
+
+/// The one configuration the collected runs were made under: each output's own `config.toml`
+/// (written by `reproduce`), or, where an output has none, its first run's. Outputs made under
+/// different configurations are refused: their table would mix them silently.
+fn collected_config(
+    dirs: &[PathBuf],
+    evals: &BTreeMap<String, Vec<(PathBuf, serde_json::Value)>>,
+) -> Result<Config> {
+    let first_run = evals
+        .values()
+        .flatten()
+        .map(|(run, _)| run.join("config.toml"));
+    let mut files: Vec<PathBuf> = dirs
+        .iter()
+        .map(|d| d.join("config.toml"))
+        .filter(|f| f.exists())
+        .collect();
+    if files.is_empty() {
+        files.extend(first_run.take(1));
+    }
+    let Some(first) = files.first() else {
+        bail!("no config.toml found in the collected outputs");
+    };
+    let config = Config::load(Some(first), &[])?;
+    for other in &files[1..] {
+        if Config::load(Some(other), &[])? != config {
+            bail!(
+                "{} and {} differ: the outputs were made under different configurations; \
+                 collect them separately",
+                first.display(),
+                other.display()
+            );
+        }
+    }
+    Ok(config)
 }
 
 fn table_markdown(rows: &[TableRow]) -> String {

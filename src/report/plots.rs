@@ -1,7 +1,7 @@
-//! The paper's figures (SPEC §6): balance map, gate map (heatmap), trajectory, learning curves,
-//! and plain line plots for losses and counters.
-//! Report layer (figures from plain data): imports only `io`, `env` (data types such as poses)
-//! and the rest of `report`, never an algorithm.
+//! The paper's figures (docs/evaluation.md): balance map, gate map (heatmap), trajectory, learning
+//! curves, and plain line plots for losses and counters. Report layer (figures from plain data):
+//! imports only `io`, `env` (data types such as poses) and the rest of `report`, never an
+//! algorithm.
 //!
 //! Every function writes `<stem>.png` (for READMEs and quick looks) and `<stem>.svg` (for the
 //! paper), and nothing else. Input is checked before any file is created: empty or mismatched
@@ -20,9 +20,9 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::canvas::{
-    AXIS_DESC_PX, BALANCE_SHADE, Figure, LEGEND_PX, TICK_PX, finite_bounds, finite_segments, font,
-    header, padded, padded_log, plottable_span, render, scientific_axis, series_colour, tick_label,
-    viridis,
+    AXIS_DESC_PX, BALANCE_SHADE, BALANCED, Figure, LEGEND_PX, NOT_BALANCED, TICK_PX, finite_bounds,
+    finite_segments, font, header, padded, padded_log, plottable_span, render, scientific_axis,
+    series_colour, tick_label, viridis,
 };
 use super::curves::CurveSeries;
 
@@ -32,18 +32,22 @@ const CURVE_SIZE: (u32, u32) = (800, 600);
 
 const GRID_LINE: RGBColor = RGBColor(225, 225, 225);
 
+/// Where a chart's plotting area starts: its margin (10) plus the y label area (70).
+const PLOT_LEFT_PX: i32 = 80;
+
 /// A 2-D chart with plain `f64` axes, the coordinate system of most figures here.
 type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 // =============================================================================================
 // Balance map
 
-/// The balance map (SPEC §6, the paper's "Balance map" figures): one marker per initial state
-/// `(th1[i], th2[j], 0, 0)`, black where the trajectory from it satisfied T(s), red where not.
+/// The balance map (docs/evaluation.md#balance-map, the paper's "Balance map" figures): one marker
+/// per initial state `(th1[i], th2[j], 0, 0)`, blue where the trajectory from it satisfied T(s),
+/// orange where not.
 ///
 /// `balanced` is indexed `[i][j]` like the grid. `subtitle` should state the criterion and the
-/// fraction balanced (SPEC §3: every report prints the criterion it used), e.g.
-/// `"T(s): L2 < 0.1 over the last 10 steps — 17.3% balanced"`.
+/// fraction balanced (docs/evaluation.md#criterion: every report prints the criterion it used),
+/// e.g. `"T(s): L2 < 0.1 over the last 10 steps — 17.3% balanced"`.
 pub fn balance_map(
     stem: impl AsRef<Path>,
     th1: &[f64],
@@ -114,8 +118,8 @@ impl Figure for BalanceMap<'_> {
             .build_cartesian_2d(AngleAxis::new(self.x), AngleAxis::new(self.y))?;
         chart
             .configure_mesh()
-            .x_desc("θ1 initial [rad]")
-            .y_desc("θ2 initial [rad]")
+            .x_desc("initial θ₁ [rad]")
+            .y_desc("initial θ₂ [rad]")
             .x_label_formatter(&angle_label)
             .y_label_formatter(&angle_label)
             .label_style(font(TICK_PX))
@@ -136,7 +140,7 @@ impl Figure for BalanceMap<'_> {
             })
         };
         let finite_cells = || cells().filter(|(x, y, _)| x.is_finite() && y.is_finite());
-        for (want, colour) in [(false, RED), (true, BLACK)] {
+        for (want, colour) in [(false, NOT_BALANCED), (true, BALANCED)] {
             chart.draw_series(
                 finite_cells()
                     .filter(|&(_, _, b)| b == want)
@@ -148,8 +152,11 @@ impl Figure for BalanceMap<'_> {
         let n_balanced = finite_cells().filter(|&(_, _, b)| b).count();
         let n_total = finite_cells().count();
         let entries = [
-            (BLACK, format!("balanced ({n_balanced})")),
-            (RED, format!("not balanced ({})", n_total - n_balanced)),
+            (BALANCED, format!("balanced ({n_balanced})")),
+            (
+                NOT_BALANCED,
+                format!("not balanced ({})", n_total - n_balanced),
+            ),
         ];
         let left_middle = Pos::new(HPos::Left, VPos::Center);
         for (k, (colour, text)) in entries.iter().enumerate() {
@@ -282,13 +289,14 @@ fn cell_range(values: &[f64]) -> Option<(f64, f64)> {
 // =============================================================================================
 // Heatmap
 
-/// A heatmap of `z[ix][iy]` over the grid `x` × `y`, with a colour bar (viridis; perceptually
-/// uniform, so equal steps in the gate's output look like equal steps in colour).
+/// A heatmap of `z[ix][iy]` over the grid `x` × `y`, with a colour bar labelled `zlabel`
+/// (viridis; perceptually uniform, so equal steps in the gate's output look like equal steps in
+/// colour).
 ///
-/// Used for the gate maps of SPEC §6 with `zrange = (0.0, 1.0)`: the colours mean the same
-/// thing in every map. Values outside `zrange` get the end colours; NaN cells stay blank.
-/// `x` and `y` must be strictly increasing (cells are bounded halfway between grid points).
-// Mirrors the positional signature the figure scripts use; three of the arguments are labels.
+/// Used for the gate maps of docs/evaluation.md#gate-maps with `zrange = (0.0, 1.0)`: the colours
+/// mean the same thing in every map. Values outside `zrange` get the end colours; NaN cells stay
+/// blank. `x` and `y` must be strictly increasing (cells are bounded halfway between grid points).
+// Mirrors the positional signature the figure scripts use; four of the arguments are labels.
 #[allow(clippy::too_many_arguments)]
 pub fn heatmap(
     stem: impl AsRef<Path>,
@@ -298,18 +306,19 @@ pub fn heatmap(
     title: &str,
     xlabel: &str,
     ylabel: &str,
+    zlabel: &str,
     zrange: (f64, f64),
 ) -> Result<()> {
     let stem = stem.as_ref();
-    Heatmap::new(x, y, z, [title, xlabel, ylabel], zrange)
+    Heatmap::new(x, y, z, [title, xlabel, ylabel, zlabel], zrange)
         .and_then(|figure| render(stem, &figure))
         .with_context(|| format!("heatmap {}", stem.display()))
 }
 
 struct Heatmap<'a> {
     z: &'a [Vec<f64>],
-    /// `[title, xlabel, ylabel]`
-    labels: [&'a str; 3],
+    /// `[title, xlabel, ylabel, zlabel]`
+    labels: [&'a str; 4],
     zrange: (f64, f64),
     x_edges: Vec<f64>,
     y_edges: Vec<f64>,
@@ -320,7 +329,7 @@ impl<'a> Heatmap<'a> {
         x: &'a [f64],
         y: &'a [f64],
         z: &'a [Vec<f64>],
-        labels: [&'a str; 3],
+        labels: [&'a str; 4],
         zrange: (f64, f64),
     ) -> Result<Self> {
         check_grid(("x", x), ("y", y), ("z", z))?;
@@ -378,9 +387,9 @@ impl Figure for Heatmap<'_> {
         DB: DrawingBackend,
         DB::ErrorType: 'static,
     {
-        let [title, xlabel, ylabel] = self.labels;
+        let [title, xlabel, ylabel, zlabel] = self.labels;
         let body = header(root, title, None)?;
-        let bar_width = 110;
+        let bar_width = 130;
         let (plot, bar) = body.split_horizontally(body.dim_in_pixel().0.saturating_sub(bar_width));
         let (xe, ye) = (&self.x_edges, &self.y_edges);
         let (x0, x1) = (xe[0], xe[xe.len() - 1]);
@@ -420,14 +429,16 @@ impl Figure for Heatmap<'_> {
             .margin(margin)
             .margin_left(15)
             .x_label_area_size(bottom)
-            .set_label_area_size(LabelAreaPosition::Right, 60)
+            .set_label_area_size(LabelAreaPosition::Right, 80)
             .build_cartesian_2d(0.0..1.0, lo..hi)?;
         colour_bar
             .configure_mesh()
             .disable_mesh()
             .disable_x_axis()
+            .y_desc(zlabel)
             .y_label_formatter(&|v| tick_label(*v, scientific_axis(lo..hi)))
             .label_style(font(TICK_PX))
+            .axis_desc_style(font(AXIS_DESC_PX))
             .draw()?;
         let steps = 200;
         colour_bar.draw_series((0..steps).map(|k| {
@@ -448,8 +459,8 @@ impl Figure for Heatmap<'_> {
 // =============================================================================================
 // Trajectory
 
-/// One rollout for [`trajectory`] (SPEC §6): angles per integrator substep, torque per agent
-/// step, and who was in charge.
+/// One rollout for [`trajectory`] (docs/evaluation.md#trajectory): angles per integrator substep,
+/// torque per agent step, and who was in charge.
 ///
 /// Named fields rather than seven positional slices: `t_sub` and `t_step` have different
 /// lengths and are easy to swap.
@@ -468,7 +479,7 @@ pub struct TrajectorySeries<'a> {
     /// Per agent step: the balance controller (LQR), not the swing-up policy, was in charge.
     pub balance_on: &'a [bool],
     /// Optional `(time, torque)` per substep. Under the LQR the torque changes every substep
-    /// (SPEC §1), which the per-step plot cannot show; drawn thin under the step plot.
+    /// (docs/model.md#timing), which the per-step plot cannot show; drawn thin under the step plot.
     pub torque_sub: Option<(&'a [f64], &'a [f64])>,
 }
 
@@ -612,6 +623,18 @@ impl Figure for TrajectoryFigure<'_> {
         let (t0, t1) = self.t_range;
 
         // Top: torque.
+        let substep_style = ShapeStyle::from(series_colour(1));
+        let step_style = series_colour(0).stroke_width(2);
+        let mut entries = Vec::new();
+        if !self.balance_intervals.is_empty() {
+            let key = Key::Patch(self.shade_style());
+            entries.push(("balance controller in charge".to_string(), key));
+        }
+        if self.s.torque_sub.is_some() {
+            entries.push(("torque per substep".to_string(), Key::Line(substep_style)));
+        }
+        entries.push(("torque per agent step".to_string(), Key::Line(step_style)));
+        let top = legend_strip(&top, &entries, PLOT_LEFT_PX)?;
         let (u0, u1) = self.torque_range;
         let mut chart = ChartBuilder::on(&top)
             .margin(10)
@@ -622,20 +645,18 @@ impl Figure for TrajectoryFigure<'_> {
         configure(&mut chart, "", "torque [N·m]")?;
         self.shade(&mut chart, (u0, u1))?;
         if let Some((t, u)) = self.s.torque_sub {
-            let colour = series_colour(1);
             let segments = finite_segments(t.iter().copied().zip(u.iter().copied()));
-            draw_curve(&mut chart, segments, colour.into(), "torque per substep")?;
+            draw_curve(&mut chart, segments, substep_style)?;
         }
-        let style = series_colour(0).stroke_width(2);
-        draw_curve(
-            &mut chart,
-            self.torque_steps(),
-            style,
-            "torque per agent step",
-        )?;
-        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        draw_curve(&mut chart, self.torque_steps(), step_style)?;
 
         // Bottom: angles.
+        let angles = [("θ₁", self.s.th1), ("θ₂", self.s.th2)];
+        let style = |k: usize| series_colour(k).stroke_width(2);
+        let entries: Vec<(String, Key)> = (angles.iter().enumerate())
+            .map(|(k, (name, _))| (name.to_string(), Key::Line(style(k))))
+            .collect();
+        let bottom = legend_strip(&bottom, &entries, PLOT_LEFT_PX)?;
         let (a0, a1) = self.angle_range;
         let mut chart = ChartBuilder::on(&bottom)
             .margin(10)
@@ -645,16 +666,10 @@ impl Figure for TrajectoryFigure<'_> {
             .build_cartesian_2d(t0..t1, a0..a1)?;
         configure(&mut chart, "time [s]", "angle [rad]")?;
         self.shade(&mut chart, (a0, a1))?;
-        for (k, (name, values)) in [("θ1", self.s.th1), ("θ2", self.s.th2)]
-            .into_iter()
-            .enumerate()
-        {
+        for (k, (_, values)) in angles.into_iter().enumerate() {
             let points = self.s.t_sub.iter().copied().zip(values.iter().copied());
-            let style = series_colour(k).stroke_width(2);
-            draw_curve(&mut chart, finite_segments(points), style, name)?;
+            draw_curve(&mut chart, finite_segments(points), style(k))?;
         }
-        // When balanced, th1 sits near pi/2 (top) and th2 near 0: the lower right is free.
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
 }
@@ -666,28 +681,26 @@ impl TrajectoryFigure<'_> {
         DB: DrawingBackend,
         DB::ErrorType: 'static,
     {
-        if self.balance_intervals.is_empty() {
-            return Ok(());
-        }
-        let fill = BALANCE_SHADE.mix(0.18).filled();
-        chart
-            .draw_series(
-                self.balance_intervals
-                    .iter()
-                    .map(|&(a, b)| Rectangle::new([(a, lo), (b, hi)], fill)),
-            )?
-            .label("balance controller in charge")
-            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], fill));
+        let fill = self.shade_style();
+        chart.draw_series(
+            self.balance_intervals
+                .iter()
+                .map(|&(a, b)| Rectangle::new([(a, lo), (b, hi)], fill)),
+        )?;
         Ok(())
+    }
+
+    fn shade_style(&self) -> ShapeStyle {
+        BALANCE_SHADE.mix(0.18).filled()
     }
 }
 
 // =============================================================================================
 // Learning curves
 
-/// Learning curves (SPEC §6): per series a line at `mean` and a translucent band from `lo` to
-/// `hi` in the same colour; distinct colours for up to 8 series. Build the series with
-/// [`super::aggregate_runs`].
+/// Learning curves (docs/evaluation.md#learning-curves): per series a line at `mean` and a
+/// translucent band from `lo` to `hi` in the same colour; distinct colours for up to 8 series.
+/// Build the series with [`super::aggregate_runs`].
 pub fn learning_curves(
     stem: impl AsRef<Path>,
     series: &[CurveSeries],
@@ -750,6 +763,10 @@ impl Figure for LearningCurves<'_> {
     {
         let [title, xlabel, ylabel] = self.labels;
         let body = header(root, title, None)?;
+        let entries: Vec<(String, Key)> = (self.series.iter().enumerate())
+            .map(|(k, s)| (s.label.clone(), Key::Line(series_colour(k).stroke_width(2))))
+            .collect();
+        let body = legend_strip(&body, &entries, PLOT_LEFT_PX)?;
         let mut chart = ChartBuilder::on(&body)
             .margin(10)
             .margin_right(25)
@@ -782,9 +799,8 @@ impl Figure for LearningCurves<'_> {
         }
         for (k, s) in self.series.iter().enumerate() {
             let line = finite_segments(s.x.iter().copied().zip(s.mean.iter().copied()));
-            draw_curve(&mut chart, line, series_colour(k).stroke_width(2), &s.label)?;
+            draw_curve(&mut chart, line, series_colour(k).stroke_width(2))?;
         }
-        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         Ok(())
     }
 }
@@ -870,14 +886,18 @@ impl<'a> LinePlot<'a> {
         Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
         let [_, xlabel, ylabel] = self.labels;
-        let mut chart = ChartBuilder::on(area)
+        let entries: Vec<(String, Key)> = (self.series.iter().enumerate())
+            .map(|(k, (label, ..))| (label.clone(), Key::Line(series_colour(k).stroke_width(2))))
+            .collect();
+        let area = legend_strip(area, &entries, PLOT_LEFT_PX)?;
+        let mut chart = ChartBuilder::on(&area)
             .margin(10)
             .margin_right(25)
             .x_label_area_size(50)
             .y_label_area_size(70)
             .build_cartesian_2d(self.x_range.0..self.x_range.1, y_axis)?;
         configure(&mut chart, xlabel, ylabel)?;
-        for (k, (label, x, y)) in self.series.iter().enumerate() {
+        for (k, (_, x, y)) in self.series.iter().enumerate() {
             let log_y = self.log_y;
             let points = x.iter().zip(y).map(|(&x, &y)| {
                 if log_y && y <= 0.0 {
@@ -887,9 +907,8 @@ impl<'a> LinePlot<'a> {
                 }
             });
             let style = series_colour(k).stroke_width(2);
-            draw_curve(&mut chart, finite_segments(points), style, label)?;
+            draw_curve(&mut chart, finite_segments(points), style)?;
         }
-        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         Ok(())
     }
 }
@@ -946,14 +965,13 @@ where
     Ok(())
 }
 
-/// Draws a curve given as pieces between NaNs (see [`finite_segments`]) with a legend entry.
-/// A piece of a single point (or of one point repeated) is drawn as a dot: a lone finite value
+/// Draws a curve given as pieces between NaNs (see [`finite_segments`]); its legend entry is
+/// the caller's ([`legend_strip`]). A piece of a single point (or of one point repeated) is drawn as a dot: a lone finite value
 /// between NaNs, or a run of one episode, would otherwise be invisible.
 fn draw_curve<'a, DB, CT>(
     chart: &mut ChartContext<'a, DB, CT>,
     segments: Vec<Vec<(f64, f64)>>,
     style: ShapeStyle,
-    label: &str,
 ) -> Result<()>
 where
     DB: DrawingBackend + 'a,
@@ -963,10 +981,7 @@ where
     let (lines, dots): (Vec<_>, Vec<_>) = segments
         .into_iter()
         .partition(|s| s.iter().any(|p| *p != s[0]));
-    chart
-        .draw_series(lines.into_iter().map(|s| PathElement::new(s, style)))?
-        .label(label)
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    chart.draw_series(lines.into_iter().map(|s| PathElement::new(s, style)))?;
     let radius = style.stroke_width + 2;
     chart.draw_series(
         dots.into_iter()
@@ -975,24 +990,63 @@ where
     Ok(())
 }
 
-/// The series legend, on a translucent white box so curves behind it stay visible.
-fn legend<'a, DB, CT>(
-    chart: &mut ChartContext<'a, DB, CT>,
-    position: SeriesLabelPosition,
-) -> Result<()>
+/// What a legend entry shows next to its text.
+#[derive(Clone, Copy)]
+enum Key {
+    Line(ShapeStyle),
+    Patch(ShapeStyle),
+}
+
+const LEGEND_ROW_PX: u32 = 24;
+
+/// Draws the legend as rows of entries across the top of `area`, above the plot, so it can
+/// never cover data whatever the curves do; returns the area below it. The entries start at
+/// `left` pixels (the plot's left edge) and wrap onto further rows when the width runs out.
+fn legend_strip<DB>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(String, Key)],
+    left: i32,
+) -> Result<DrawingArea<DB, Shift>>
 where
-    DB: DrawingBackend + 'a,
+    DB: DrawingBackend,
     DB::ErrorType: 'static,
-    CT: CoordTranslate,
 {
-    chart
-        .configure_series_labels()
-        .position(position)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(180, 180, 180))
-        .label_font(font(LEGEND_PX))
-        .draw()?;
-    Ok(())
+    if entries.is_empty() {
+        return Ok(area.clone());
+    }
+    let width = area.dim_in_pixel().0 as i32;
+    let style = font(LEGEND_PX);
+    let (sample, gap) = (22, 24);
+    // Lay out first (the strip's height depends on the number of rows), then draw.
+    let mut placed = Vec::with_capacity(entries.len());
+    let (mut x, mut row) = (left, 0);
+    for (text, key) in entries {
+        let text_w = area
+            .estimate_text_size(text, &style)
+            .map_or(8 * text.len() as i32, |(w, _)| w as i32);
+        let w = sample + 6 + text_w;
+        if x > left && x + w > width - 10 {
+            (x, row) = (left, row + 1);
+        }
+        placed.push((x, row, text, *key));
+        x += w + gap;
+    }
+    let height = (row + 1) as u32 * LEGEND_ROW_PX + 6;
+    let (strip, rest) = area.split_vertically(height);
+    let left_middle = Pos::new(HPos::Left, VPos::Center);
+    for (x, row, text, key) in placed {
+        let y = 4 + row * LEGEND_ROW_PX as i32 + LEGEND_ROW_PX as i32 / 2;
+        match key {
+            Key::Line(s) => strip.draw(&PathElement::new(vec![(x, y), (x + sample, y)], s))?,
+            Key::Patch(s) => strip.draw(&Rectangle::new([(x, y - 7), (x + sample, y + 7)], s))?,
+        }
+        strip.draw(&Text::new(
+            text.clone(),
+            (x + sample + 6, y),
+            style.pos(left_middle),
+        ))?;
+    }
+    Ok(rest)
 }
 
 #[cfg(test)]
@@ -1020,7 +1074,8 @@ mod tests {
 
     #[test]
     fn angle_ticks_on_the_balance_map_grid() {
-        // SPEC §6: th1 in linspace(0, 2pi, 41); the half-cell margin adds no tick.
+        // docs/evaluation.md#balance-map: th1 in linspace(0, 2pi, 41); the half-cell margin adds no
+        // tick.
         let th1: Vec<f64> = (0..41).map(|k| 2.0 * PI * k as f64 / 40.0).collect();
         let x = cell_range(&th1).unwrap();
         assert_eq!(angle_ticks(x), vec![0.0, FRAC_PI_2, PI, 1.5 * PI, 2.0 * PI]);

@@ -1,4 +1,4 @@
-//! Switched Soft Actor-Critic (the paper's §III, SPEC §4).
+//! Switched Soft Actor-Critic (the paper's §III, docs/algorithms.md#ssac).
 //!
 //! The policy is a gate, a balance controller and a swing-up controller: once per agent step
 //! the gate G (through a hysteresis) decides who is in charge; the LQR then acts at every
@@ -20,13 +20,14 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use indicatif::HumanCount;
 use rand::Rng as _;
 use serde::{Deserialize, Serialize};
 
 use crate::algo::offpolicy::buffer::Batch;
 use crate::algo::run::{
     Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
-    recent_mean, save_rng, stop_requested,
+    phase_label, recent_mean, save_rng, stop_requested,
 };
 use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::algo::task::Task;
@@ -42,7 +43,7 @@ use gate::{
 };
 use replay::SplitReplay;
 
-/// SSAC's hyperparameters (SPEC §4; the appendix of the paper).
+/// SSAC's hyperparameters (docs/algorithms.md#ssac-settings; the appendix of the paper).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SsacConfig {
@@ -71,7 +72,7 @@ pub struct SsacConfig {
     /// LQR and the gate's pre-training data stay nominal.
     pub randomize_masses: f64,
     /// Half-widths of uniform initial velocities (th1dot, th2dot) of the training episodes'
-    /// resets, on top of `env.reset_spread`. 0 (the default): the reset of SPEC §1.
+    /// resets, on top of `env.reset_spread`. 0 (the default): the reset of docs/model.md#reset.
     pub randomize_velocity: [f64; 2],
 }
 
@@ -240,7 +241,13 @@ pub fn train(
     st.gate.floor = floor;
     st.report.roa_floor = floor;
     let randomized = cfg.randomize_masses > 0.0 || cfg.randomize_velocity.iter().any(|&w| w > 0.0);
-    let mut progress = Progress::new(opts, st.env_steps, st.wall_before);
+    let mut progress = Progress::phase(
+        opts,
+        &phase_label(3, 3, "SSAC"),
+        st.env_steps - st.ssac_steps,
+        st.env_steps,
+        st.wall_before,
+    );
     let mut env = Acrobot::new(env_cfg.clone());
     let limit = env_cfg.max_torque;
     let switch = Switch::new(lqr, limit, cfg);
@@ -317,7 +324,7 @@ pub fn train(
         st.balanced_episodes += balanced as usize;
 
         // Every `train_freq` steps after exploration: `gradient_steps` iterations on replay
-        // batches from D_all (probability p) or D_bal (SPEC §4 "Split replay").
+        // batches from D_all (probability p) or D_bal (docs/algorithms.md#split-replay).
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
             for _ in 0..cfg.sac.gradient_steps {
@@ -433,6 +440,7 @@ fn pretrain(
     let learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
     let mut gate = Gate::new(&cfg.gate, &mut init);
     gate.floor = floor;
+    let spinner = Progress::spinner(opts, &phase_label(1, 3, "gate data: LQR rollouts"));
     let t = Instant::now();
     let data = gate::generate(
         &cfg.gate,
@@ -443,6 +451,15 @@ fn pretrain(
         &mut rng,
     );
     let generation_seconds = t.elapsed().as_secs_f64();
+    if let Some(s) = spinner {
+        s.finish_with_message(format!(
+            "{}: {} rollouts, {} steps",
+            phase_label(1, 3, "gate data"),
+            HumanCount(data.len() as u64),
+            HumanCount((data.len() * env_cfg.episode_steps) as u64)
+        ));
+    }
+    let spinner = Progress::spinner(opts, &phase_label(2, 3, "gate pre-training"));
     let t = Instant::now();
     let fit = gate.fit(
         &data,
@@ -452,6 +469,14 @@ fn pretrain(
         &mut rng,
     );
     let pretrain_seconds = t.elapsed().as_secs_f64();
+    if let Some(s) = spinner {
+        s.finish_with_message(format!(
+            "{}: {} passes, loss {:.4}",
+            phase_label(2, 3, "gate pre-training"),
+            cfg.gate.pretrain_epochs,
+            fit.loss
+        ));
+    }
     let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
     let maps = gate::gate_maps(&mut gate, &cfg.gate, 101);
     gate::write_gate_maps(&opts.out, &maps, "before")?;
@@ -494,12 +519,12 @@ fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balan
         write_obs(&ep.obs[k], &mut o);
         write_obs(&ep.next_obs[k], &mut n);
         let (a, r) = ([ep.actions[k]], ep.rewards[k] as f32);
-        // Time limits are not terminal (SPEC §1): the last step is a truncation.
+        // Time limits are not terminal (docs/model.md#episodes): the last step is a truncation.
         st.replay.push(&o, &a, r, &n, k == last, balanced);
     }
 }
 
-/// SPEC §4 "Gate data (2)": labels from an episode in which the gate handed over.
+/// docs/algorithms.md#gate-data (2): labels from an episode in which the gate handed over.
 ///
 /// `Spec`: the states of the final uninterrupted LQR stretch are positives if the episode
 /// balanced; otherwise every state where the LQR was in charge is a negative.
