@@ -11,7 +11,8 @@
 //!   losses, Adam/RMSprop, safetensors checkpoints).
 //! - [`algo`]: the learning algorithms (SAC, the gate and SSAC, TD3, PPO, A2C, TRPO) over shared
 //!   machinery (replay buffer, off- and on-policy loops, run directories, the registry).
-//! - [`report`]: pictures (PNG and SVG).
+//! - [`report`]: pictures (PNG and SVG) and animations (GIF).
+//! - [`export`]: a trained policy as C99 source or an ONNX model, for deployment.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC), presets and validation.
 //! - [`cli`]: the `ssac` command line.
 
@@ -24,6 +25,7 @@ pub mod config;
 pub mod control;
 pub mod env;
 pub mod eval;
+pub mod export;
 pub mod io;
 pub mod nn;
 pub mod report;

@@ -98,6 +98,21 @@ pub enum Command {
     /// One episode as a GIF drawn to scale: links coloured by the controller in charge, time
     /// and torque on each frame, real-time playback.
     Animate(AnimateArgs),
+    /// Export a trained run's deterministic policy (SSAC: with gate, hysteresis and LQR) for
+    /// deployment: C99 source (policy.h, policy.c) or an ONNX model (policy.onnx).
+    Export {
+        /// The run directory `ssac train` wrote.
+        #[arg(long, value_name = "RUN_DIR")]
+        run: PathBuf,
+        #[arg(long, value_enum, default_value = "c")]
+        format: crate::export::Format,
+        /// Floating-point type of the C networks (ONNX is always float32).
+        #[arg(long, value_enum, default_value = "f32")]
+        precision: crate::export::Precision,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Train an agent; its run directory gets metrics, checkpoints, the evaluation and figures.
     Train(TrainArgs),
     /// The paper's Table I: every algorithm x seeds, in parallel, resumable; table.md,
@@ -188,6 +203,23 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
         } => tune_energy(&config, seed, samples, refine, from_config, out.as_deref()),
         Command::Animate(args) => animate::animate(&config, &args),
+        Command::Export {
+            run,
+            format,
+            precision,
+            out,
+        } => {
+            if overrides {
+                bail!("ssac export uses the run's own config.toml: drop --config/--preset/--set");
+            }
+            if format == crate::export::Format::Onnx && precision != crate::export::Precision::F32 {
+                bail!("--format onnx is float32 only: drop --precision");
+            }
+            for path in crate::export::export(&run, format, precision, &out)? {
+                println!("wrote {}", path.display());
+            }
+            Ok(())
+        }
         Command::Train(args) => train::train(config, overrides, &args),
         Command::Reproduce(args) => reproduce::reproduce(&cli.global, &args),
         Command::Eval {

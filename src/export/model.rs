@@ -1,0 +1,258 @@
+//! The deployable policy of a run directory as plain data ([`Model`]), read from its
+//! `model.safetensors` (the networks and their metadata), `run.json` (algorithm, environment)
+//! and `config.toml` (torque limit, LQR design, hysteresis thresholds), plus a reference
+//! evaluator in plain loops ([`Model::torque`]) in the operation order the generated C uses.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+use crate::algo::Algo;
+use crate::algo::run::RunInfo;
+use crate::algo::task::EnvKind;
+use crate::config::Config;
+use crate::control::Lqr;
+use crate::env::PendulumConfig;
+use crate::nn::{Activation, Mlp, Real, TensorStore};
+
+/// `clip((obs - mean) / sqrt(var + EPS), -CLIP, CLIP)`: the on-policy observation normalisation
+/// (Stable-Baselines' VecNormalize), with its statistics frozen at the end of training.
+pub const NORM_EPS: f64 = 1e-8;
+pub const NORM_CLIP: f64 = 10.0;
+
+/// A dense network: `Linear -> act -> ... -> Linear` (identity output).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dense {
+    pub sizes: Vec<usize>,
+    pub activation: Activation,
+    /// Per layer: the weight `[out][in]` row-major and the bias `[out]`.
+    pub layers: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
+impl Dense {
+    fn from_mlp(mlp: &Mlp) -> Self {
+        let layers = (0..mlp.n_layers())
+            .map(|l| (mlp.weight(l).to_vec(), mlp.bias(l).to_vec()))
+            .collect();
+        Self {
+            sizes: mlp.sizes().to_vec(),
+            activation: mlp.activation(),
+            layers,
+        }
+    }
+
+    pub fn input_dim(&self) -> usize {
+        self.sizes[0]
+    }
+
+    /// The network's output for one input, accumulated `b[j] + sum_i W[j][i] x[i]` from `i = 0`
+    /// upwards (the generated C's order).
+    pub fn forward<T: Real>(&self, x: &[T]) -> Vec<T> {
+        let mut h: Vec<T> = x.to_vec();
+        let last = self.layers.len() - 1;
+        for (l, (w, b)) in self.layers.iter().enumerate() {
+            let n_in = h.len();
+            let mut out = vec![T::ZERO; b.len()];
+            for (j, o) in out.iter_mut().enumerate() {
+                let mut acc = T::from_f64(b[j] as f64);
+                for i in 0..n_in {
+                    acc += T::from_f64(w[j * n_in + i] as f64) * h[i];
+                }
+                *o = if l == last {
+                    acc
+                } else {
+                    match self.activation {
+                        Activation::Relu => acc.max(T::ZERO),
+                        Activation::Tanh => acc.tanh(),
+                    }
+                };
+            }
+            h = out;
+        }
+        h
+    }
+}
+
+/// How the policy network's output becomes an action in `[-1, 1]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Head {
+    /// SAC: the output is `[mu, log_std]`; the deterministic action is `tanh(mu)`.
+    TanhOfMean,
+    /// TD3: the output is the pre-tanh action; the action is `tanh(output)`.
+    Tanh,
+    /// PPO, A2C, TRPO: the output is the Gaussian mean; the action is `clip(mean, -1, 1)`.
+    Clip,
+}
+
+/// SSAC's switch: the gate, the hysteresis, and the LQR that takes over.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Switch {
+    /// G(s) = sigmoid(gate(obs)).
+    pub gate: Dense,
+    /// The LQR takes over when G > `on` and hands back when G < `off`.
+    pub on: f64,
+    pub off: f64,
+    /// `u = -K (obs - goal)`, on the wrapped observation, at every substep; clipped.
+    pub gain: [f64; 4],
+    pub goal: [f64; 4],
+    /// Substep length (s) and substeps per agent step.
+    pub dt: f64,
+    pub substeps: usize,
+}
+
+/// Everything the exported controller computes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Model {
+    pub algo: Algo,
+    pub env: EnvKind,
+    pub policy: Dense,
+    pub head: Head,
+    /// `(mean, var)` of the observation normalisation (on-policy runs that normalised).
+    pub obs_norm: Option<(Vec<f64>, Vec<f64>)>,
+    /// Torque = `max_torque * action` (N m), clipped to `[-max_torque, max_torque]`.
+    pub max_torque: f64,
+    pub switch: Option<Switch>,
+}
+
+impl Model {
+    /// Reads the run directory `dir` (`ssac train --out DIR`).
+    pub fn from_run(dir: &Path) -> Result<Self> {
+        let info = RunInfo::read(dir)?;
+        let algo = Algo::from_name(&info.algo)
+            .with_context(|| format!("{}: unknown algo `{}`", dir.display(), info.algo))?;
+        let env = EnvKind::from_name(&info.env)
+            .with_context(|| format!("{}: unknown env `{}`", dir.display(), info.env))?;
+        let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+        let path = dir.join("model.safetensors");
+        let store = TensorStore::load(&path).with_context(|| {
+            format!(
+                "{} has no readable model.safetensors (is the run finished?)",
+                dir.display()
+            )
+        })?;
+        Self::from_store(&store, algo, env, &config)
+            .with_context(|| format!("reading {}", path.display()))
+    }
+
+    /// The model from the contents of a `model.safetensors` and the run's configuration.
+    pub fn from_store(
+        store: &TensorStore,
+        algo: Algo,
+        env: EnvKind,
+        config: &Config,
+    ) -> Result<Self> {
+        if let Some(stored) = store.metadata("algo")
+            && stored != algo.name()
+        {
+            bail!(
+                "model.safetensors says algo `{stored}`, run.json `{}`",
+                algo.name()
+            );
+        }
+        let policy = Dense::from_mlp(&Mlp::from_store(store, "policy")?);
+        let obs_dim = env.obs_dim();
+        if policy.input_dim() != obs_dim {
+            bail!(
+                "policy takes {} inputs, the {} observation has {obs_dim}",
+                policy.input_dim(),
+                env.name()
+            );
+        }
+        let head = match algo {
+            Algo::Ssac | Algo::Sac | Algo::SacPaper => Head::TanhOfMean,
+            Algo::Td3 => Head::Tanh,
+            Algo::Ppo | Algo::A2c | Algo::Trpo => Head::Clip,
+        };
+        let out = *policy.sizes.last().unwrap_or(&0);
+        let expected = if head == Head::TanhOfMean { 2 } else { 1 };
+        if out != expected {
+            bail!("policy has {out} outputs; {} needs {expected}", algo.name());
+        }
+        let obs_norm = if store.contains("policy.obs_mean") {
+            let mean: Vec<f32> = store.get("policy.obs_mean", &[obs_dim])?;
+            let var: Vec<f32> = store.get("policy.obs_var", &[obs_dim])?;
+            Some((
+                mean.iter().map(|&x| x as f64).collect(),
+                var.iter().map(|&x| x as f64).collect(),
+            ))
+        } else {
+            None
+        };
+        let max_torque = match env {
+            EnvKind::Acrobot => config.env.max_torque,
+            EnvKind::Pendulum => PendulumConfig::default().max_torque,
+        };
+        let switch = match algo {
+            Algo::Ssac => {
+                let gate = Dense::from_mlp(&Mlp::from_store(store, "gate")?);
+                if gate.input_dim() != 4 || gate.sizes.last() != Some(&1) {
+                    bail!(
+                        "gate has sizes {:?}: expected 4 inputs, 1 output",
+                        gate.sizes
+                    );
+                }
+                let lqr = Lqr::design(&config.env, &config.lqr)?;
+                Some(Switch {
+                    gate,
+                    on: config.ssac.hysteresis_on,
+                    off: config.ssac.hysteresis_off,
+                    gain: lqr.k,
+                    goal: lqr.goal,
+                    dt: config.env.dt,
+                    substeps: config.env.substeps,
+                })
+            }
+            _ => None,
+        };
+        Ok(Self {
+            algo,
+            env,
+            policy,
+            head,
+            obs_norm,
+            max_torque,
+            switch,
+        })
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.policy.input_dim()
+    }
+
+    /// The network's input for an observation: normalised in f64 (as training did), then
+    /// rounded to `T`.
+    pub fn input<T: Real>(&self, obs: &[T]) -> Vec<T> {
+        match &self.obs_norm {
+            None => obs.to_vec(),
+            Some((mean, var)) => obs
+                .iter()
+                .enumerate()
+                .map(|(i, &x)| {
+                    let z = (x.to_f64() - mean[i]) / (var[i] + NORM_EPS).sqrt();
+                    T::from_f64(z.clamp(-NORM_CLIP, NORM_CLIP))
+                })
+                .collect(),
+        }
+    }
+
+    /// The deterministic action in `[-1, 1]`.
+    pub fn action<T: Real>(&self, obs: &[T]) -> T {
+        let y = self.policy.forward(&self.input(obs));
+        match self.head {
+            Head::TanhOfMean | Head::Tanh => y[0].tanh(),
+            Head::Clip => y[0].max(-T::ONE).min(T::ONE),
+        }
+    }
+
+    /// The policy's torque (N m): `max_torque * action`, computed in `T`.
+    pub fn torque<T: Real>(&self, obs: &[T]) -> T {
+        T::from_f64(self.max_torque) * self.action(obs)
+    }
+
+    /// SSAC's gate G(s) (None for other algorithms).
+    pub fn gate<T: Real>(&self, obs: &[T]) -> Option<T> {
+        let s = self.switch.as_ref()?;
+        let logit = s.gate.forward(obs)[0];
+        Some(T::ONE / (T::ONE + (-logit).exp()))
+    }
+}
