@@ -1,5 +1,7 @@
 //! Small file helpers: atomic writes (a kill never leaves a half-written file) and JSON/TOML
-//! reading with the path in every error.
+//! reading with the path in every error; [`tensorboard`] event files.
+
+pub mod tensorboard;
 
 use std::path::Path;
 

@@ -340,7 +340,10 @@ fn rust_side(dir: &Path, obs32: &[Vec<f64>]) -> RustSide {
 
 /// Rewrites the run's `hysteresis_on` / `hysteresis_off` to about the 70% / 40% quantiles of G.
 fn set_thresholds_at_quantiles(dir: &Path, model: &Model, obs: &[Vec<f64>]) {
-    let mut g: Vec<f64> = obs.iter().map(|o| model.gate::<f64>(o).expect("gate")).collect();
+    let mut g: Vec<f64> = obs
+        .iter()
+        .map(|o| model.gate::<f64>(o).expect("gate"))
+        .collect();
     g.sort_by(f64::total_cmp);
     // Midway between neighbouring values: no observation's G sits on a threshold, where the
     // C's and Rust's float rounding could fall on different sides.
@@ -423,7 +426,10 @@ fn exported_c_matches_the_rust_forward_pass_for_every_algorithm() {
             // Hand-overs in both directions.
             switched.0 += on.windows(2).filter(|w| !w[0] && w[1]).count();
             switched.1 += on.windows(2).filter(|w| w[0] && !w[1]).count();
-            eprintln!("{name}: the LQR takes over {} times, hands back {} times", switched.0, switched.1);
+            eprintln!(
+                "{name}: the LQR takes over {} times, hands back {} times",
+                switched.0, switched.1
+            );
             let lqr: Vec<f64> = rows.iter().map(|r| r[4]).collect();
             assert_eq!(lqr, rust.lqr_torque, "{name}: the LQR torque is not exact");
         }

@@ -35,6 +35,7 @@ fn opts(dir: &Path, total_steps: usize, checkpoint_every: usize) -> RunOptions {
         jsonl: false,
         progress_json: false,
         progress_bar: false,
+        tensorboard: false,
     }
 }
 

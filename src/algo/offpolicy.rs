@@ -250,5 +250,5 @@ fn save_checkpoint(
     save_rng(&mut store, "loop.rng", &st.rng)?;
     st.metrics.save_to(&mut store);
     store.save(checkpoint_path(&opts.out))?;
-    st.metrics.write(&opts.out, opts.jsonl)
+    st.metrics.write_outputs(opts)
 }

@@ -1138,7 +1138,7 @@ fn save_checkpoint<E: Env>(
     save_rng(&mut store, "loop.rng", &st.rng)?;
     st.metrics.save_to(&mut store);
     store.save(checkpoint_path(&opts.out))?;
-    st.metrics.write(&opts.out, opts.jsonl)
+    st.metrics.write_outputs(opts)
 }
 
 /// Builds `settings.n_envs` environments of `kind` (the acrobot with the run's config, or
@@ -1308,6 +1308,7 @@ mod tests {
             jsonl: false,
             progress_json: false,
             progress_bar: false,
+            tensorboard: false,
         }
     }
 

@@ -26,6 +26,8 @@ pub struct RunOptions {
     pub progress_json: bool,
     /// Show a progress bar (on a terminal).
     pub progress_bar: bool,
+    /// Also write a TensorBoard event file of the metrics.
+    pub tensorboard: bool,
 }
 
 /// `run.json`: what `ssac train --resume` and `ssac eval RUN_DIR` need to rebuild the run.
@@ -38,6 +40,9 @@ pub struct RunInfo {
     pub checkpoint_every: usize,
     pub jsonl: bool,
     pub version: String,
+    /// The run writes a TensorBoard event file (`--tensorboard`); absent means no.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub tensorboard: bool,
 }
 
 impl RunInfo {
@@ -126,6 +131,29 @@ impl Metrics {
         write_atomic(&dir.join("metrics.csv"), self.to_csv().as_bytes())?;
         if jsonl {
             write_atomic(&dir.join("metrics.jsonl"), self.to_jsonl().as_bytes())?;
+        }
+        Ok(())
+    }
+
+    /// Writes the metrics files `opts` asks for: `metrics.csv`, `metrics.jsonl`, and the
+    /// TensorBoard event file (its wall times count from the run's start, the modification
+    /// time of `run.json`, which a resume does not rewrite).
+    pub fn write_outputs(&self, opts: &RunOptions) -> Result<()> {
+        self.write(&opts.out, opts.jsonl)?;
+        if opts.tensorboard {
+            let start = std::fs::metadata(RunInfo::path(&opts.out))
+                .and_then(|m| m.modified())
+                .ok()
+                .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                .map_or(0.0, |d| d.as_secs() as f64);
+            crate::io::tensorboard::write_metrics(
+                &opts.out,
+                &self.columns,
+                &self.rows,
+                "env_steps",
+                WALL_TIME,
+                start,
+            )?;
         }
         Ok(())
     }

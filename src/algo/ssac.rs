@@ -587,7 +587,7 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     let report = serde_json::to_string(&st.report).context("serialising the gate report")?;
     store.set_metadata("gate_report", &report);
     store.save(checkpoint_path(&opts.out))?;
-    st.metrics.write(&opts.out, opts.jsonl)
+    st.metrics.write_outputs(opts)
 }
 
 fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {

@@ -70,6 +70,9 @@ pub struct ReproduceArgs {
     /// Report each run's progress as JSON lines (the runs' own, prefixed with the run).
     #[arg(long)]
     pub progress_json: bool,
+    /// Every new run also writes a TensorBoard event file (`tensorboard --logdir OUT/runs`).
+    #[arg(long)]
+    pub tensorboard: bool,
 }
 
 /// One training run of the grid.
@@ -276,6 +279,9 @@ fn run_job(
         .arg(&job.dir);
         if let Some(s) = steps {
             cmd.args(["--steps", &s.to_string()]);
+        }
+        if args.tensorboard {
+            cmd.arg("--tensorboard");
         }
     }
     cmd.arg("--progress-json");

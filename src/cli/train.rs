@@ -46,6 +46,10 @@ pub struct TrainArgs {
     /// Report progress as JSON lines on stdout instead of a progress bar.
     #[arg(long)]
     pub progress_json: bool,
+    /// Also write a TensorBoard event file of the per-episode metrics into the run directory
+    /// (`tensorboard --logdir runs/`).
+    #[arg(long, conflicts_with = "resume")]
+    pub tensorboard: bool,
 }
 
 pub fn parse_steps(steps: f64) -> Result<usize> {
@@ -85,6 +89,7 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
         jsonl: info.jsonl,
         progress_json: args.progress_json,
         progress_bar: !args.progress_json && std::io::stderr().is_terminal(),
+        tensorboard: info.tensorboard,
     };
     let (algo, env) = parse_info(&info)?;
     let metrics = registry::train(algo, env, &config, &opts, resume)?;
@@ -110,6 +115,7 @@ pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<RunInfo>
         checkpoint_every: args.checkpoint_every.max(1),
         jsonl: args.jsonl,
         version: env!("CARGO_PKG_VERSION").into(),
+        tensorboard: args.tensorboard,
     };
     create_dir(dir)?;
     config.write_to(dir)?;
