@@ -13,6 +13,7 @@
 //!   machinery (replay buffer, off- and on-policy loops, run directories, the registry).
 //! - [`report`]: pictures (PNG and SVG) and animations (GIF).
 //! - [`export`]: a trained policy as C99 source or an ONNX model, for deployment.
+//! - [`realaigym`]: the DFKI plant and the RealAIGym leaderboards' protocols and scores.
 //! - [`config`]: the one TOML configuration, its defaults (= SPEC), presets and validation.
 //! - [`cli`]: the `ssac` command line.
 
@@ -28,5 +29,6 @@ pub mod eval;
 pub mod export;
 pub mod io;
 pub mod nn;
+pub mod realaigym;
 pub mod report;
 pub mod rng;

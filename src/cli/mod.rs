@@ -3,6 +3,7 @@
 
 mod animate;
 mod controllers;
+mod realaigym;
 mod reproduce;
 mod train;
 
@@ -19,6 +20,7 @@ use crate::io::{create_dir, read_json, write_json};
 
 pub use animate::AnimateArgs;
 pub use controllers::ControllerKind;
+pub use realaigym::RealaigymArgs;
 pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
 
@@ -133,6 +135,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
+    Realaigym(RealaigymArgs),
 }
 
 /// Which policy a command runs: a built-in controller or a trained agent.
@@ -231,6 +235,7 @@ pub fn run(cli: Cli) -> Result<()> {
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),
         },
+        Command::Realaigym(args) => realaigym::run(&args),
     }
 }
 

@@ -159,10 +159,8 @@ mod tests {
         assert_eq!(crc32c::crc32c(b"123456789"), 0xE306_9283);
         // 32 zero bytes -> 0x8A9136AA (RFC 3720, B.4).
         assert_eq!(crc32c::crc32c(&[0u8; 32]), 0x8A91_36AA);
-        // The mask by hand: rotate right by 15, add 0xa282ead8.
-        let c: u32 = 0xE306_9283;
-        let by_hand = ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8);
-        assert_eq!(masked_crc32c(b"123456789"), by_hand);
+        // The mask by hand: ((c >> 15) | (c << 17)) + 0xa282ead8 for c = 0xE3069283.
+        assert_eq!(masked_crc32c(b"123456789"), 0xC78A_B0E5);
     }
 
     #[test]
