@@ -1,5 +1,6 @@
 //! The one configuration of the project: every parameter of the environment, the controllers,
 //! the evaluation and the learning algorithms, with SPEC's values as defaults.
+//! Config layer: above the algorithms (it aggregates their sections), imported only by `cli`.
 //!
 //! A run's configuration is built as: defaults, then a TOML file (`--config FILE`), then
 //! `--set section.key=value` overrides, then validation. Unknown keys and wrong types are
@@ -15,6 +16,7 @@ use crate::algo::a2c::A2cConfig;
 use crate::algo::ppo::PpoConfig;
 use crate::algo::sac::SacConfig;
 use crate::algo::ssac::SsacConfig;
+use crate::algo::task::{EnvKind, Task};
 use crate::algo::td3::Td3Config;
 use crate::algo::trpo::TrpoConfig;
 use crate::control::{EnergyConfig, LqrConfig};
@@ -172,6 +174,16 @@ impl Config {
         Ok(())
     }
 
+    /// What a run on `kind` trains on, besides its algorithm's own section.
+    pub fn task(&self, kind: EnvKind) -> Task {
+        Task {
+            kind,
+            acrobot: self.env.clone(),
+            criterion: self.criterion.clone(),
+            lqr: self.lqr.clone(),
+        }
+    }
+
     /// The resolved configuration as TOML (written into every output directory).
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string(self).context("serialising the configuration")
@@ -180,57 +192,6 @@ impl Config {
     /// Writes the resolved configuration to `dir/config.toml`.
     pub fn write_to(&self, dir: &Path) -> Result<()> {
         crate::io::write_atomic(&dir.join("config.toml"), self.to_toml()?.as_bytes())
-    }
-}
-
-/// Range checks of one config section; every message names `section.key`, the value and what
-/// was expected (`sac.gamma = 1.5, expected a value in [0, 1)`).
-pub struct Check<'a>(pub &'a str);
-
-impl Check<'_> {
-    pub fn fail(&self, key: &str, value: String, want: &str) -> Result<(), String> {
-        Err(format!("{}.{key} = {value}, expected {want}", self.0))
-    }
-    pub fn at_least_one(&self, key: &str, v: usize) -> Result<(), String> {
-        if v == 0 {
-            return self.fail(key, "0".into(), "at least 1");
-        }
-        Ok(())
-    }
-    pub fn positive(&self, key: &str, v: f64) -> Result<(), String> {
-        if !(v.is_finite() && v > 0.0) {
-            return self.fail(key, v.to_string(), "a finite value > 0");
-        }
-        Ok(())
-    }
-    pub fn non_negative(&self, key: &str, v: f64) -> Result<(), String> {
-        if !(v.is_finite() && v >= 0.0) {
-            return self.fail(key, v.to_string(), "a finite value >= 0");
-        }
-        Ok(())
-    }
-    /// `v` in `[0, 1)` (`closed = false`) or `[0, 1]` (`closed = true`).
-    pub fn unit(&self, key: &str, v: f64, closed: bool) -> Result<(), String> {
-        let ok = v >= 0.0 && if closed { v <= 1.0 } else { v < 1.0 };
-        if !ok {
-            let want = if closed { "[0, 1]" } else { "[0, 1)" };
-            return self.fail(key, v.to_string(), &format!("a value in {want}"));
-        }
-        Ok(())
-    }
-    /// Hidden layer widths: at least one layer, none empty.
-    pub fn widths(&self, key: &str, hidden: &[usize]) -> Result<(), String> {
-        if hidden.is_empty() || hidden.contains(&0) {
-            return self.fail(key, format!("{hidden:?}"), "non-empty, widths > 0");
-        }
-        Ok(())
-    }
-    /// A Polyak step in (0, 1].
-    pub fn polyak(&self, key: &str, v: f64) -> Result<(), String> {
-        if !(v.is_finite() && v > 0.0 && v <= 1.0) {
-            return self.fail(key, v.to_string(), "a value in (0, 1]");
-        }
-        Ok(())
     }
 }
 

@@ -1,5 +1,6 @@
 //! Small file helpers: atomic writes (a kill never leaves a half-written file) and JSON/TOML
 //! reading with the path in every error; [`tensorboard`] event files.
+//! Ground layer: imports nothing of the crate.
 
 pub mod tensorboard;
 

@@ -14,11 +14,12 @@ use rand::Rng as _;
 use common::{ok, path};
 use ssac::algo::run::{RunInfo, checkpoint_path};
 use ssac::algo::task::EnvKind;
-use ssac::algo::{Actor, Algo, registry, ssac as ssac_algo};
+use ssac::algo::{Actor, ssac as ssac_algo};
+use ssac::cli::registry::{self, Algo};
 use ssac::config::Config;
-use ssac::control::Command as Cmd;
+use ssac::control::Policy;
+use ssac::env::Command as Cmd;
 use ssac::env::acrobot::observe;
-use ssac::eval::Policy;
 use ssac::export::Model;
 use ssac::export::onnx::ModelProto;
 use ssac::nn::TensorStore;
@@ -314,9 +315,11 @@ fn rust_side(dir: &Path, obs32: &[Vec<f64>]) -> RustSide {
         lqr_torque: Vec::new(),
     };
     if algo == Algo::Ssac {
-        let mut p = ssac_algo::policy_from_store(&store, &config, &config.ssac).expect("ssac");
+        let task = config.task(EnvKind::Acrobot);
+        let mut p = ssac_algo::policy_from_store(&store, &task, &config.ssac).expect("ssac");
         p.swingup.actions(&flat, &mut a);
-        side.torque = a.iter().map(|&x| p.limit * x as f64).collect();
+        let limit = p.switch.limit;
+        side.torque = a.iter().map(|&x| limit * x as f64).collect();
         let mut g = vec![0.0f32; obs32.len()];
         p.gate.probabilities(&flat, &mut g);
         side.gate = g.iter().map(|&x| x as f64).collect();
@@ -326,8 +329,8 @@ fn rust_side(dir: &Path, obs32: &[Vec<f64>]) -> RustSide {
         for o in obs32 {
             p.act(&[[o[0], o[1], o[2], o[3]]], &mut command);
             side.lqr_on.push(command[0].is_feedback());
-            let u = p.balance.torque(&[o[0], o[1], o[2], o[3]]);
-            side.lqr_torque.push(u.clamp(-p.limit, p.limit));
+            let u = p.switch.balance.torque(&[o[0], o[1], o[2], o[3]]);
+            side.lqr_torque.push(u.clamp(-limit, limit));
         }
     } else {
         let mut actor = registry::actor_from_checkpoint(algo, env, &config, &store).expect("actor");

@@ -1,5 +1,7 @@
 //! Twin Delayed DDPG, TD3 (Fujimoto, van Hoof & Meger 2018, "Addressing Function
 //! Approximation Error in Actor-Critic Methods"), as Stable-Baselines implements it:
+//! Algo layer: imports `algo::offpolicy`, the `Actor` trait and the layers below `algo`; no other
+//! algorithm.
 //!
 //! - a deterministic actor `π(s) = tanh(mlp(s))` in the [-1, 1]-scaled action space, explored
 //!   with Gaussian action noise `clip(π(s) + N(0, σ), -1, 1)`;
@@ -15,12 +17,14 @@
 use serde::{Deserialize, Serialize};
 
 use super::Actor;
-use super::buffer::{Batch, BatchView};
+use super::offpolicy::buffer::{Batch, BatchView};
+use super::offpolicy::fill_q_input;
 use super::offpolicy::{OffPolicyAgent, Schedule};
-use super::sac::{Net, fill_normal, fill_q_input};
-use crate::config::Check;
+use crate::check::Check;
+use crate::nn::Net;
 use crate::nn::{Activation, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore, mse};
 use crate::rng::Rng;
+use crate::rng::fill_normal;
 
 /// TD3's hyperparameters. Defaults are Table I's TD3 row: Stable-Baselines 2's TD3 with the
 /// authors' zoo entry (SPEC §5).

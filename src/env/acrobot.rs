@@ -1,5 +1,6 @@
 //! The realistic acrobot of SPEC §1: Spong's parameters, explicit Euler at dt = 0.01 s, an
 //! agent step of 20 substeps, torque clipped to ±25 N·m, 50-step episodes.
+//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 //!
 //! Two environments share one implementation of the dynamics ([`substep`], generic over
 //! [`Lane`]): [`Acrobot`], one environment on `f64`, and [`AcrobotBatch`], many environments
@@ -17,8 +18,8 @@ type Simd = f64x8;
 /// Environments per register.
 const LANES: usize = 8;
 
+use super::Command;
 use super::lane::Lane;
-use crate::control::Command;
 use crate::rng::Rng;
 
 /// The goal: both links straight up.
@@ -593,7 +594,7 @@ fn wrap_lanes(x: Simd, lo: f64, hi: f64) -> Simd {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::LinearFeedback;
+    use crate::env::LinearFeedback;
     use crate::rng::seeded;
 
     #[test]

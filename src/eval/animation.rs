@@ -1,5 +1,6 @@
 //! The trajectory as an animation: frames of a recorded episode ([`TrajectoryRecord`]) for
 //! `report::animate`, and `trajectory.gif`.
+//! Eval layer: imports `control`, `env`, `report` and ground.
 
 use std::path::Path;
 
