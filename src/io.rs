@@ -1,6 +1,9 @@
 //! Small file helpers: atomic writes (a kill never leaves a half-written file), JSON/TOML
-//! reading with the path in every error, and printing that survives a closed stdout.
+//! reading with the path in every error, printing that survives a closed stdout, and
+//! [`tensorboard`] event files.
 //! Ground layer: imports nothing of the crate.
+
+pub mod tensorboard;
 
 use std::io::Write;
 use std::path::Path;

@@ -15,6 +15,7 @@
 //! | eval | [`eval`]: T(s), rollouts, the balance map, the reward evaluation, trajectories, [`eval::protocol`] (every `eval.json`), the energy tuner | control, env, report, ground |
 //! | algo | [`algo`]: run machinery, off-policy (buffer, loop, SAC, TD3), `ssac/` (loop, gate, switch, split replay), `onpolicy/` (vec env, normalisation, actor-critic, rollouts) with PPO, A2C, TRPO | eval, control, env, report, ground |
 //! | config | [`config`]: the aggregate configuration, presets, `--set` | algo and below |
+//! | export | [`export`]: a trained run's policy as C99 source or an ONNX model | config and below |
 //! | cli | [`cli`]: the subcommands, `reproduce`, the algorithm registry | everything |
 
 // Numeric loops index several parallel arrays by the same row; iterator chains would hide that.
@@ -27,6 +28,7 @@ pub mod config;
 pub mod control;
 pub mod env;
 pub mod eval;
+pub mod export;
 pub mod io;
 pub mod nn;
 pub mod realaigym;

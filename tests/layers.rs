@@ -37,10 +37,13 @@ const LAYERS: &[(&str, &[&str])] = &[
     ),
     // The aggregate configuration: every section, presets, --set.
     ("config", &["algo", "eval", "control", "env", "io", "check"]),
+    // A trained run's policy as C99 source or an ONNX model.
+    ("export", &["config", "algo", "control", "env", "nn", "io"]),
     // The command line: commands, reproduce, the algorithm registry.
     (
         "cli",
         &[
+            "export",
             "config",
             "algo",
             "eval",

@@ -22,6 +22,7 @@ fn options(dir: &std::path::Path, total_steps: usize) -> RunOptions {
         jsonl: false,
         progress_json: false,
         progress_bar: false,
+        tensorboard: false,
     }
 }
 

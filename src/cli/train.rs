@@ -51,6 +51,10 @@ pub struct TrainArgs {
     /// Report progress as JSON lines on stdout instead of a progress bar.
     #[arg(long)]
     pub progress_json: bool,
+    /// Also write a TensorBoard event file of the per-episode metrics into the run directory
+    /// (`tensorboard --logdir runs/`).
+    #[arg(long, conflicts_with = "resume")]
+    pub tensorboard: bool,
 }
 
 pub fn parse_steps(steps: f64) -> Result<usize> {
@@ -96,6 +100,7 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
         jsonl: info.jsonl,
         progress_json: args.progress_json,
         progress_bar: !args.progress_json && std::io::stderr().is_terminal(),
+        tensorboard: info.tensorboard,
     };
     let (algo, env) = parse_info(&info)?;
     run::catch_stop_signals()?;
@@ -121,6 +126,7 @@ pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<(RunInfo
         checkpoint_every: args.checkpoint_every,
         jsonl: args.jsonl,
         version: env!("CARGO_PKG_VERSION").into(),
+        tensorboard: args.tensorboard,
     };
     // Locked before looking for run.json: of two `train --out DIR` started together, one
     // creates the run and the other is refused.

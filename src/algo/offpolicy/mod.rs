@@ -236,7 +236,7 @@ fn save_checkpoint(
     save_rng(&mut store, "loop.rng", &st.rng)?;
     st.metrics.save_to(&mut store);
     store.save(checkpoint_path(&opts.out))?;
-    st.metrics.write(&opts.out, opts.jsonl)
+    st.metrics.write_outputs(opts)
 }
 
 /// `[obs_k, action_k]` rows: the critic input of SAC and TD3.
