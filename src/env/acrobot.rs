@@ -579,7 +579,7 @@ fn feedback_torque(s: &[Simd; 4], gain: &[Simd; 4], goal: &[Simd; 4]) -> Simd {
 /// [`wrap`] in all lanes. With FMA the remainder `y - w * floor(y / w)` is computed with one
 /// rounding, so it equals the exact floored modulo that [`wrap`] computes.
 #[inline(always)]
-fn wrap_lanes(x: Simd, lo: f64, hi: f64) -> Simd {
+pub(super) fn wrap_lanes(x: Simd, lo: f64, hi: f64) -> Simd {
     let w = Simd::splat(hi - lo);
     let y = x - Simd::splat(lo);
     let k = (y * Simd::splat(1.0 / (hi - lo))).floor();

@@ -2,11 +2,16 @@
 //! for validating the learning algorithms, behind one [`Env`] interface.
 
 pub mod acrobot;
+pub mod chain;
+pub mod chain_env;
 pub mod lane;
 pub mod pendulum;
+pub mod system;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
+pub use chain_env::{ChainBatch, ChainEnv, ChainStep, Gain, Input};
 pub use pendulum::{Pendulum, PendulumConfig};
+pub use system::System;
 
 use crate::control::Command;
 use crate::rng::Rng;

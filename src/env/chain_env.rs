@@ -1,0 +1,375 @@
+//! Environments over a [`System`]: [`ChainEnv`], one system on `f64` (what the learning
+//! algorithms step), and [`ChainBatch`], many stepped together eight to a SIMD register
+//! (evaluation, balance maps, gate data). Both share `env::chain`'s dynamics, so they agree to
+//! rounding (the vectorised `sin_cos` differs from libm's in the last bit). Imports only `env`.
+
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+use wide::f64x8;
+
+use super::acrobot::wrap_lanes;
+use super::chain::MAX_STATE;
+use super::system::System;
+use super::{Env, Transition, write_obs};
+use crate::rng::Rng;
+
+type Simd = f64x8;
+const LANES: usize = 8;
+
+/// `u = −K obs`: the balance law, evaluated on the wrapped observation at every substep (the
+/// goal is the zero state for every system).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gain {
+    /// The first `state_dim` entries are used.
+    pub k: [f64; MAX_STATE],
+}
+
+impl Gain {
+    pub fn new(k: &[f64]) -> Gain {
+        let mut g = [0.0; MAX_STATE];
+        let n = k.len().min(MAX_STATE);
+        g[..n].copy_from_slice(&k[..n]);
+        Gain { k: g }
+    }
+
+    /// The unclipped input for an observation.
+    #[inline]
+    pub fn input(&self, obs: &[f64]) -> f64 {
+        -obs.iter().zip(&self.k).map(|(o, k)| k * o).sum::<f64>()
+    }
+}
+
+/// What drives the system for one agent step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Input {
+    /// Hold this input (clipped to ±u_max) for every substep.
+    Hold(f64),
+    /// Recompute the input from the current observation before every substep.
+    Feedback(Gain),
+}
+
+/// What one agent step produced.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChainStep {
+    /// Observation after the step (first `state_dim` entries).
+    pub obs: [f64; MAX_STATE],
+    /// `(1 + h/L) / 2` on the state after the step.
+    pub reward: f64,
+    /// The input applied (the mean over the substeps under feedback).
+    pub input: f64,
+    /// The cart left the rail: a terminal state.
+    pub terminated: bool,
+    /// The episode reached its step limit (not terminal).
+    pub truncated: bool,
+}
+
+impl Default for ChainStep {
+    fn default() -> Self {
+        ChainStep {
+            obs: [0.0; MAX_STATE],
+            reward: 0.0,
+            input: 0.0,
+            terminated: false,
+            truncated: false,
+        }
+    }
+}
+
+/// One system on `f64`.
+#[derive(Clone, Debug)]
+pub struct ChainEnv {
+    system: Arc<System>,
+    state: [f64; MAX_STATE],
+    steps: usize,
+}
+
+impl ChainEnv {
+    pub fn new(system: Arc<System>) -> ChainEnv {
+        let mut state = [0.0; MAX_STATE];
+        let h = system.hanging();
+        state[..h.len()].copy_from_slice(&h);
+        ChainEnv {
+            system,
+            state,
+            steps: 0,
+        }
+    }
+
+    pub fn system(&self) -> &System {
+        &self.system
+    }
+
+    /// Starts an episode from the given (unwrapped) state.
+    pub fn reset_to(&mut self, state: &[f64]) {
+        let dim = self.system.state_dim();
+        self.state = [0.0; MAX_STATE];
+        self.state[..dim].copy_from_slice(&state[..dim]);
+        self.steps = 0;
+    }
+
+    /// Starts an episode from the system's reset distribution.
+    pub fn reset_random(&mut self, rng: &mut Rng) {
+        self.state = self.system.sample_reset(rng);
+        self.steps = 0;
+    }
+
+    /// The internal, never-wrapped state.
+    pub fn state(&self) -> &[f64] {
+        &self.state[..self.system.state_dim()]
+    }
+
+    pub fn obs(&self) -> [f64; MAX_STATE] {
+        let mut o = [0.0; MAX_STATE];
+        self.system.observe(&self.state, &mut o);
+        o
+    }
+
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    pub fn step(&mut self, input: Input) -> ChainStep {
+        self.step_recorded(input, |_, _| {})
+    }
+
+    /// One agent step; `on_substep(state_after, input)` after every substep.
+    pub fn step_recorded(
+        &mut self,
+        input: Input,
+        mut on_substep: impl FnMut(&[f64], f64),
+    ) -> ChainStep {
+        let sys = &*self.system;
+        let (chain, limit, dim) = (sys.chain(), sys.u_max(), sys.state_dim());
+        let mut sum = 0.0;
+        let mut obs = [0.0; MAX_STATE];
+        for _ in 0..sys.substeps() {
+            let u = match input {
+                Input::Hold(u) => u.clamp(-limit, limit),
+                Input::Feedback(gain) => {
+                    sys.observe(&self.state, &mut obs);
+                    gain.input(&obs[..dim]).clamp(-limit, limit)
+                }
+            };
+            chain.substep(sys.integrator(), sys.dt(), &mut self.state, u);
+            sum += u;
+            on_substep(&self.state[..dim], u);
+        }
+        self.steps += 1;
+        sys.observe(&self.state, &mut obs);
+        ChainStep {
+            obs,
+            reward: sys.reward(&self.state),
+            input: match input {
+                Input::Hold(u) => u.clamp(-limit, limit),
+                Input::Feedback(_) => sum / sys.substeps() as f64,
+            },
+            terminated: sys.off_rail(&self.state),
+            truncated: self.steps >= sys.episode_steps(),
+        }
+    }
+}
+
+impl Env for ChainEnv {
+    fn obs_dim(&self) -> usize {
+        self.system.state_dim()
+    }
+    fn act_dim(&self) -> usize {
+        1
+    }
+    fn action_limit(&self) -> f64 {
+        self.system.u_max()
+    }
+    fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
+        self.reset_random(rng);
+        write_obs(&self.obs()[..self.system.state_dim()], obs);
+    }
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Transition {
+        let r = ChainEnv::step(self, Input::Hold(action[0] as f64));
+        write_obs(&r.obs[..self.system.state_dim()], obs);
+        Transition {
+            reward: r.reward,
+            terminated: r.terminated,
+            truncated: r.truncated && !r.terminated,
+        }
+    }
+    fn judge_episode(&self, observations: &[f32]) -> Option<bool> {
+        let dim = self.system.state_dim();
+        let obs: Vec<Vec<f64>> = observations
+            .chunks_exact(dim)
+            .map(|o| o.iter().map(|&x| x as f64).collect())
+            .collect();
+        Some(self.system.is_balanced(&obs))
+    }
+    fn save_state(&self) -> Option<Vec<f64>> {
+        let mut v = self.state().to_vec();
+        v.push(self.steps as f64);
+        Some(v)
+    }
+    fn load_state(&mut self, state: &[f64]) -> bool {
+        let dim = self.system.state_dim();
+        match state.split_last() {
+            Some((&steps, s))
+                if s.len() == dim
+                    && steps >= 0.0
+                    && steps.fract() == 0.0
+                    && s.iter().all(|x| x.is_finite()) =>
+            {
+                self.reset_to(s);
+                self.steps = steps as usize;
+                true
+            }
+            _ => false,
+        }
+    }
+}
+
+/// Many copies of one system stepped together, eight to a SIMD register (structure of arrays).
+/// Lanes that hold an input and lanes under feedback share a register.
+#[derive(Clone, Debug)]
+pub struct ChainBatch {
+    system: Arc<System>,
+    n: usize,
+    /// `states[k][i]`: component `i` of environments `8k .. 8k + 8`.
+    states: Vec<[Simd; MAX_STATE]>,
+    steps: usize,
+}
+
+impl ChainBatch {
+    pub fn new(system: Arc<System>) -> ChainBatch {
+        ChainBatch {
+            system,
+            n: 0,
+            states: Vec::new(),
+            steps: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    pub fn system(&self) -> &System {
+        &self.system
+    }
+
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Starts one episode per given state (rows of at least `state_dim`); the batch takes their
+    /// number as its size. Padding lanes sit at the goal and are never reported.
+    pub fn reset_to<S: AsRef<[f64]>>(&mut self, states: &[S]) {
+        let dim = self.system.state_dim();
+        self.n = states.len();
+        self.states.clear();
+        for k in 0..self.n.div_ceil(LANES) {
+            let mut chunk = [Simd::splat(0.0); MAX_STATE];
+            for (i, c) in chunk.iter_mut().enumerate().take(dim) {
+                *c = Simd::new(std::array::from_fn(|j| {
+                    states.get(LANES * k + j).map_or(0.0, |s| s.as_ref()[i])
+                }));
+            }
+            self.states.push(chunk);
+        }
+        self.steps = 0;
+    }
+
+    /// The unwrapped state of environment `j`.
+    pub fn state(&self, j: usize) -> [f64; MAX_STATE] {
+        let chunk = &self.states[j / LANES];
+        std::array::from_fn(|i| chunk[i].to_array()[j % LANES])
+    }
+
+    pub fn step(&mut self, inputs: &[Input], out: &mut [ChainStep]) {
+        self.step_recorded(inputs, out, |_, _, _| {});
+    }
+
+    /// One agent step of every environment; `on_substep(env, state_after, input)` after every
+    /// substep of every environment (trajectory plots).
+    pub fn step_recorded(
+        &mut self,
+        inputs: &[Input],
+        out: &mut [ChainStep],
+        mut on_substep: impl FnMut(usize, &[f64], f64),
+    ) {
+        assert_eq!(inputs.len(), self.n, "one input per environment");
+        assert!(out.len() >= self.n, "one result slot per environment");
+        let sys = &*self.system;
+        let (chain, limit, dim) = (sys.chain(), sys.u_max(), sys.state_dim());
+        let (integrator, dt, substeps) = (sys.integrator(), sys.dt(), sys.substeps());
+        let angle: [bool; MAX_STATE] = std::array::from_fn(|i| sys.is_angle(i));
+        let record = std::mem::size_of_val(&on_substep) > 0;
+        for (k, s) in self.states.iter_mut().enumerate() {
+            let lanes = (self.n - LANES * k).min(LANES);
+            let mut held = [0.0; LANES];
+            let mut feedback = [false; LANES];
+            let mut gain = [[0.0; LANES]; MAX_STATE];
+            for j in 0..lanes {
+                match inputs[LANES * k + j] {
+                    Input::Hold(u) => held[j] = u.clamp(-limit, limit),
+                    Input::Feedback(g) => {
+                        feedback[j] = true;
+                        for i in 0..dim {
+                            gain[i][j] = g.k[i];
+                        }
+                    }
+                }
+            }
+            let any_feedback = feedback.iter().any(|&f| f);
+            let mask =
+                Simd::new(feedback.map(|f| if f { 1.0 } else { 0.0 })).simd_gt(Simd::splat(0.5));
+            let held = Simd::new(held);
+            let gain = gain.map(Simd::new);
+            let mut sum = Simd::splat(0.0);
+            for _ in 0..substeps {
+                let u = if any_feedback {
+                    let mut fb = Simd::splat(0.0);
+                    for i in 0..dim {
+                        let o = if angle[i] {
+                            wrap_lanes(s[i], -PI, PI)
+                        } else {
+                            s[i]
+                        };
+                        fb -= gain[i] * o;
+                    }
+                    let fb = fb.min(Simd::splat(limit)).max(Simd::splat(-limit));
+                    mask.select(fb, held)
+                } else {
+                    held
+                };
+                chain.substep(integrator, dt, s, u);
+                sum += u;
+                if record {
+                    let us = u.to_array();
+                    let comps = s.map(|x| x.to_array());
+                    for j in 0..lanes {
+                        let st: [f64; MAX_STATE] = std::array::from_fn(|i| comps[i][j]);
+                        on_substep(LANES * k + j, &st[..dim], us[j]);
+                    }
+                }
+            }
+            let mean = mask
+                .select(sum / Simd::splat(substeps as f64), held)
+                .to_array();
+            let comps = s.map(|x| x.to_array());
+            for j in 0..lanes {
+                let st: [f64; MAX_STATE] = std::array::from_fn(|i| comps[i][j]);
+                let r = &mut out[LANES * k + j];
+                sys.observe(&st, &mut r.obs);
+                r.reward = sys.reward(&st);
+                r.input = mean[j];
+                r.terminated = sys.off_rail(&st);
+            }
+        }
+        self.steps += 1;
+        let truncated = self.steps >= sys.episode_steps();
+        for r in out.iter_mut().take(self.n) {
+            r.truncated = truncated;
+        }
+    }
+}
