@@ -595,3 +595,138 @@ fn a_user_defined_system_loads_from_toml() {
     let err = System::from_toml_file(&typo).unwrap_err();
     assert!(err.contains("inertia"), "{err}");
 }
+
+fn close(x: f64, y: f64, rtol: f64) -> bool {
+    (x - y).abs() <= rtol * y.abs().max(1.0)
+}
+
+/// The LQR of every system from its own linearisation: A and B to 1e-9, K and P to a relative
+/// 1e-6, the eigenvalues and both spectral radii per agent step to 1e-6.
+#[test]
+fn lqr_matches_the_reference() {
+    use ssac::control::SystemLqr;
+    use ssac::control::chain_lqr::numerical_jacobian;
+    for (file, name) in FILES {
+        let d = load(file);
+        let l = &d["lqr"];
+        let sys = system(name);
+        let lqr = SystemLqr::design(&sys).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let n = sys.state_dim();
+        let (a_ref, b_ref, p_ref) = (rows(&l["A"]), vec(&l["B"]), rows(&l["P_care"]));
+        for i in 0..n {
+            for j in 0..n {
+                assert!(
+                    close(lqr.a[(i, j)], a_ref[i][j], 1e-9),
+                    "{file} A[{i}][{j}]"
+                );
+                let p = p_ref[i][j];
+                assert!(
+                    (lqr.p[(i, j)] - p).abs() <= 1e-6 * p.abs().max(1e-6 * lqr.p.amax()),
+                    "{file} P[{i}][{j}] = {} vs {p}",
+                    lqr.p[(i, j)]
+                );
+            }
+            assert!(close(lqr.b[(i, 0)], b_ref[i], 1e-9), "{file} B[{i}]");
+        }
+        let k_ref = vec(&l["K"]);
+        for (i, (k, r)) in lqr.k.iter().zip(&k_ref).enumerate() {
+            assert!(
+                (k - r).abs() <= 1e-6 * r.abs(),
+                "{file} K[{i}] = {k} vs {r}"
+            );
+        }
+        for (key, ours) in [
+            ("open_loop_eigenvalues", &lqr.open_loop_eigenvalues),
+            ("closed_loop_eigenvalues", &lqr.closed_loop_eigenvalues),
+        ] {
+            let mut theirs: Vec<(f64, f64)> = rows(&l[key]).iter().map(|z| (z[0], z[1])).collect();
+            theirs.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.total_cmp(&y.1)));
+            assert_eq!(ours.len(), theirs.len());
+            for (z, w) in ours.iter().zip(&theirs) {
+                assert!(
+                    close(z.0, w.0, 1e-6) && close(z.1, w.1, 1e-6),
+                    "{file} {key}: {z:?} vs {w:?}"
+                );
+            }
+        }
+        let every = lqr.spectral_radius(&sys, true);
+        let held = lqr.spectral_radius(&sys, false);
+        let every_ref = l["spectral_radius_per_agent_step_lqr_every_substep"]
+            .as_f64()
+            .unwrap();
+        let held_ref = l["spectral_radius_per_agent_step_lqr_held_one_agent_step"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            (every - every_ref).abs() < 1e-6,
+            "{file}: rho every {every} vs {every_ref}"
+        );
+        assert!(
+            close(held, held_ref, 1e-6),
+            "{file}: rho held {held} vs {held_ref}"
+        );
+        assert_eq!(
+            held < 1.0,
+            l["held_one_agent_step_is_stable"].as_bool().unwrap()
+        );
+        // The analytic linearisation is the numerical Jacobian of the dynamics.
+        let (a_num, b_num) = numerical_jacobian(&sys);
+        assert!(
+            (&lqr.a - a_num).amax() < 1e-7 * lqr.a.amax(),
+            "{file}: A vs Jacobian"
+        );
+        assert!(
+            (&lqr.b - b_num).amax() < 1e-7 * lqr.b.amax(),
+            "{file}: B vs Jacobian"
+        );
+        eprintln!("{file}: rho {every:.4} every substep, {held:.3} held");
+    }
+}
+
+/// Our own LQR reproduces the closed-loop reference rollout (recomputed every substep) to 1e-9.
+#[test]
+fn lqr_rollout_with_the_designed_gain() {
+    use ssac::control::SystemLqr;
+    for (file, name) in FILES {
+        let d = load(file);
+        let sys = system(name);
+        let gain = SystemLqr::design(&sys).unwrap().gain();
+        let ro = &d["lqr_rollouts"]["rollouts"][0];
+        let every = &ro["every_substep"];
+        let mut env = ChainEnv::new(sys.clone());
+        env.reset_to(&to_ours(file, &vec(&ro["init_state"])));
+        let n = rows(&every["raw_state"]).len();
+        let (mut steps, mut states) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            steps.push(env.step(Input::Feedback(gain)));
+            let mut s = [0.0; MAX_STATE];
+            s[..sys.state_dim()].copy_from_slice(env.state());
+            states.push(s);
+        }
+        check_run(file, &sys, "designed lqr", every, &steps, &states, true);
+    }
+}
+
+/// A damped cart chain and a damped pivot chain: the analytic linearisation (with the damping
+/// blocks) still equals the numerical Jacobian, and the 3-link acrobot example is controllable.
+#[test]
+fn damped_linearisations_match_the_numerical_jacobian() {
+    use ssac::control::SystemLqr;
+    use ssac::control::chain_lqr::{linearize, numerical_jacobian};
+    for name in ["triple-cartpole", "acrobot-realaigym"] {
+        let mut spec = system::builtin(name).unwrap().spec().clone();
+        let n = spec.m.len();
+        spec.joint_damping = Some((0..n).map(|i| 0.01 * (i + 1) as f64).collect());
+        let sys = System::new(spec).unwrap();
+        let (a, b) = linearize(&sys).unwrap();
+        let (an, bn) = numerical_jacobian(&sys);
+        assert!((&a - an).amax() < 1e-7 * a.amax(), "{name}");
+        assert!((&b - bn).amax() < 1e-7 * b.amax(), "{name}");
+        SystemLqr::design(&sys).unwrap();
+    }
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acrobot-3link.toml");
+    let s = System::from_toml_file(&path).unwrap();
+    let lqr = SystemLqr::design(&s).unwrap();
+    assert!(lqr.closed_loop_eigenvalues.iter().all(|z| z.0 < 0.0));
+    assert!(lqr.spectral_radius(&s, true) < 1.0);
+}

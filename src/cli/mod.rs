@@ -3,6 +3,7 @@
 
 mod controllers;
 mod reproduce;
+mod systems;
 mod train;
 
 use std::path::{Path, PathBuf};
@@ -55,6 +56,11 @@ pub enum Command {
         /// Print JSON (keys K, P, closed_loop_eigenvalues, ...).
         #[arg(long)]
         json: bool,
+        /// The system: `acrobot` (the paper's, default), a built-in chain system
+        /// (acrobot-realaigym, pendubot-realaigym, cartpole, double-cartpole, triple-cartpole)
+        /// or a FILE.toml (docs/systems.md).
+        #[arg(long, value_name = "NAME|FILE.toml")]
+        env: Option<String>,
     },
     /// One rollout from a given initial state.
     Simulate(SimulateArgs),
@@ -143,7 +149,11 @@ impl PolicyArgs {
 
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    /// Initial state th1,th2,th1dot,th2dot (write negative values as --init=-1.57,0,0,0).
+    /// The system: `acrobot` (default), a built-in chain system or a FILE.toml (see `lqr`).
+    #[arg(long, value_name = "NAME|FILE.toml")]
+    pub env: Option<String>,
+    /// Initial state th1,th2,th1dot,th2dot (write negative values as --init=-1.57,0,0,0); for
+    /// a chain system its own state order (`ssac lqr --env NAME` prints it).
     #[arg(long, value_name = "TH1,TH2,TH1DOT,TH2DOT", allow_hyphen_values = true)]
     pub init: String,
     /// JSON array of torques, one per agent step.
@@ -169,8 +179,14 @@ pub fn run(cli: Cli) -> Result<()> {
     let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &g.set)?;
     let overrides = g.config.is_some() || !g.set.is_empty() || g.preset.is_some();
     match cli.command {
-        Command::Lqr { json } => lqr(&config, json),
-        Command::Simulate(args) => simulate(&config, &args),
+        Command::Lqr { json, env } => match systems::chain_system(env.as_deref())? {
+            Some(sys) => systems::lqr(&sys, json),
+            None => lqr(&config, json),
+        },
+        Command::Simulate(args) => match systems::chain_system(args.env.as_deref())? {
+            Some(sys) => systems::simulate(sys, &args),
+            None => simulate(&config, &args),
+        },
         Command::BalanceMap { source, out } => balance_map(&config, &source, &out),
         Command::Trajectory { source, out } => trajectory(&config, &source, &out),
         Command::TuneEnergy {

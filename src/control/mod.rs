@@ -5,8 +5,10 @@
 //! the energy-pumping swing-up) or a [`LinearFeedback`] law that the environment evaluates at
 //! every substep (the LQR balance controller, SPEC §1 "Timing").
 
+pub mod chain_lqr;
 pub mod energy;
 pub mod lqr;
+pub use chain_lqr::SystemLqr;
 pub use energy::{EnergyConfig, EnergyScore, EnergySwingUp, TuneConfig, TuneResult};
 pub use lqr::{Lqr, LqrConfig, LqrError};
 

@@ -1,0 +1,292 @@
+//! `ssac lqr --env NAME` and `ssac simulate --env NAME` for the chain systems (built-in names
+//! or a FILE.toml; see `docs/systems.md`). `--env acrobot` (the default) keeps the paper's
+//! hand-written acrobot in `cli/mod.rs`.
+
+use std::sync::Arc;
+
+use anyhow::{Context, Result, anyhow, bail};
+use serde::Serialize;
+
+use super::{ControllerKind, SimulateArgs, fmt_row};
+use crate::control::SystemLqr;
+use crate::env::system::{self, System};
+use crate::env::{ChainEnv, Input};
+use crate::io::read_json;
+
+/// The system an `--env` value names, or `None` for the paper's acrobot.
+pub fn chain_system(env: Option<&str>) -> Result<Option<Arc<System>>> {
+    match env {
+        None | Some("acrobot") => Ok(None),
+        Some("pendulum") => {
+            bail!("--env pendulum: Pendulum-v1 has no model-based controller; it is for `train`")
+        }
+        Some(name) => Ok(Some(Arc::new(
+            system::resolve(name).map_err(|e| anyhow!("--env {name}: {e}"))?,
+        ))),
+    }
+}
+
+/// `ssac lqr --env NAME --json`. Key names are those of the acrobot's report.
+#[derive(Serialize)]
+struct LqrReport {
+    system: String,
+    #[serde(rename = "K")]
+    k: Vec<f64>,
+    #[serde(rename = "P")]
+    p: Vec<Vec<f64>>,
+    closed_loop_eigenvalues: Vec<[f64; 2]>,
+    open_loop_eigenvalues: Vec<[f64; 2]>,
+    #[serde(rename = "A")]
+    a: Vec<Vec<f64>>,
+    #[serde(rename = "B")]
+    b: Vec<f64>,
+    #[serde(rename = "Q")]
+    q: Vec<Vec<f64>>,
+    #[serde(rename = "R")]
+    r: f64,
+    state: Vec<String>,
+    spectral_radius_per_substep: f64,
+    spectral_radius_held: f64,
+}
+
+fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+pub fn lqr(sys: &System, json: bool) -> Result<()> {
+    let lqr = SystemLqr::design(sys).with_context(|| format!("LQR of {}", sys.name()))?;
+    let pairs = |v: &[(f64, f64)]| v.iter().map(|&(re, im)| [re, im]).collect();
+    let report = LqrReport {
+        system: sys.name().into(),
+        k: lqr.k.clone(),
+        p: rows(&lqr.p),
+        closed_loop_eigenvalues: pairs(&lqr.closed_loop_eigenvalues),
+        open_loop_eigenvalues: pairs(&lqr.open_loop_eigenvalues),
+        a: rows(&lqr.a),
+        b: lqr.b.iter().copied().collect(),
+        q: rows(&lqr.q),
+        r: lqr.r,
+        state: sys.state_names(),
+        spectral_radius_per_substep: lqr.spectral_radius(sys, true),
+        spectral_radius_held: lqr.spectral_radius(sys, false),
+    };
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "LQR of {} about the goal (all zero), u = -K obs, state [{}]",
+        sys.name(),
+        report.state.join(", ")
+    );
+    println!("K = [{}]", fmt_row(&report.k));
+    println!("P =");
+    for row in &report.p {
+        println!("  [{}]", fmt_row(row));
+    }
+    println!("closed-loop eigenvalues (continuous):");
+    for [re, im] in &report.closed_loop_eigenvalues {
+        println!("  {re:+.6} {im:+.6}i");
+    }
+    println!(
+        "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
+        report.spectral_radius_per_substep, report.spectral_radius_held
+    );
+    Ok(())
+}
+
+/// The criterion as reports write it (the keys of the acrobot's `criterion`).
+#[derive(Serialize)]
+pub struct CriterionReport {
+    pub norm: &'static str,
+    pub threshold: f64,
+    pub lookback: usize,
+    pub description: String,
+}
+
+impl CriterionReport {
+    pub fn of(sys: &System) -> CriterionReport {
+        let c = sys.criterion();
+        CriterionReport {
+            norm: "l2",
+            threshold: c.threshold,
+            lookback: c.lookback,
+            description: format!(
+                "L2 < {} over the last {} steps{}",
+                c.threshold,
+                c.lookback,
+                if sys.x_max().is_some() {
+                    ", staying on the rail"
+                } else {
+                    ""
+                }
+            ),
+        }
+    }
+}
+
+/// `ssac simulate --env NAME --json`; the keys of the acrobot's report plus `system`, `state`
+/// and `terminated`.
+#[derive(Serialize)]
+struct SimulateReport {
+    system: String,
+    policy: String,
+    /// Names of the state components, in order.
+    state: Vec<String>,
+    init: Vec<f64>,
+    /// Observation after each agent step (wrapped angles).
+    observations: Vec<Vec<f64>>,
+    /// Internal state after each agent step (unwrapped).
+    states: Vec<Vec<f64>>,
+    rewards: Vec<f64>,
+    /// Input of each agent step (the mean over substeps when the balance controller acts).
+    torques: Vec<f64>,
+    balance_controller: Vec<bool>,
+    #[serde(rename = "return")]
+    episode_return: f64,
+    /// The cart left the rail: the episode ended at the last reported step.
+    terminated: bool,
+    balanced: bool,
+    criterion: CriterionReport,
+}
+
+fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
+    let names = sys.state_names();
+    let n = names.len();
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    if parts.len() != n {
+        bail!(
+            "--init {text}: expected {n} comma-separated numbers {} for {}, got {}",
+            names.join(","),
+            sys.name(),
+            parts.len()
+        );
+    }
+    let mut s = Vec::with_capacity(n);
+    for (p, name) in parts.iter().zip(&names) {
+        let v: f64 = p
+            .parse()
+            .with_context(|| format!("--init {text}: {name} = `{p}` is not a number"))?;
+        // Bounds that keep the physics meaningful: angles within a few turns, rates and
+        // positions within what an episode can reach.
+        if !(v.is_finite() && v.abs() <= 1e3) {
+            bail!("--init {text}: {name} = {p}, expected a finite number within ±1000");
+        }
+        s.push(v);
+    }
+    Ok(s)
+}
+
+pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
+    let init = parse_init(&sys, &args.init)?;
+    if args.run.is_some() {
+        bail!(
+            "simulate --run with --env {}: trained agents on the chain systems are not wired \
+             into simulate yet",
+            sys.name()
+        );
+    }
+    let (policy, torques, default_steps): (String, Option<Vec<f64>>, usize) =
+        match (&args.torques, args.controller) {
+            (Some(path), _) => {
+                let t: Vec<f64> = read_json(path).with_context(|| {
+                    format!("{}: expected a JSON array of numbers", path.display())
+                })?;
+                if let Some(i) = t.iter().position(|x| !x.is_finite()) {
+                    bail!("{}: torque {i} is not finite", path.display());
+                }
+                let n = t.len();
+                ("torque sequence".into(), Some(t), n)
+            }
+            (None, Some(ControllerKind::Lqr)) => ("lqr".into(), None, sys.episode_steps()),
+            (None, Some(ControllerKind::Zero)) => ("zero".into(), None, sys.episode_steps()),
+            (None, Some(ControllerKind::Energy)) => bail!(
+                "--controller energy: the energy swing-up is the paper acrobot's; for {} use \
+                 lqr or zero",
+                sys.name()
+            ),
+            (None, None) => bail!("give --torques FILE.json or --controller"),
+        };
+    let steps = args.steps.unwrap_or(default_steps);
+    if steps == 0 {
+        bail!("--steps 0: expected at least one agent step");
+    }
+    if let Some(t) = &torques
+        && t.len() < steps
+    {
+        bail!(
+            "--steps {steps} but the torque file holds only {} torques",
+            t.len()
+        );
+    }
+    let gain = if policy == "lqr" {
+        Some(SystemLqr::design(&sys)?.gain())
+    } else {
+        None
+    };
+    let dim = sys.state_dim();
+    let mut env = ChainEnv::new(sys.clone());
+    env.reset_to(&init);
+    let mut r = SimulateReport {
+        system: sys.name().into(),
+        policy,
+        state: sys.state_names(),
+        init,
+        observations: Vec::new(),
+        states: Vec::new(),
+        rewards: Vec::new(),
+        torques: Vec::new(),
+        balance_controller: Vec::new(),
+        episode_return: 0.0,
+        terminated: false,
+        balanced: false,
+        criterion: CriterionReport::of(&sys),
+    };
+    for k in 0..steps {
+        let input = match (&torques, gain) {
+            (Some(t), _) => Input::Hold(t[k]),
+            (None, Some(g)) => Input::Feedback(g),
+            (None, None) => Input::Hold(0.0),
+        };
+        let step = env.step(input);
+        r.observations.push(step.obs[..dim].to_vec());
+        r.states.push(env.state().to_vec());
+        r.rewards.push(step.reward);
+        r.torques.push(step.input);
+        r.balance_controller.push(gain.is_some());
+        if step.terminated {
+            r.terminated = true;
+            break;
+        }
+    }
+    r.episode_return = r.rewards.iter().sum();
+    r.balanced = !r.terminated && sys.is_balanced(&r.observations);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    print!("{:>4}", "step");
+    for name in &r.state {
+        print!(" {name:>10}");
+    }
+    println!(" {:>9} {:>8}", "input", "reward");
+    for k in 0..r.rewards.len() {
+        print!("{:>4}", k + 1);
+        for x in &r.observations[k] {
+            print!(" {x:>10.5}");
+        }
+        println!(" {:>9.3} {:>8.4}", r.torques[k], r.rewards[k]);
+    }
+    println!(
+        "{}: return {:.4} over {} steps{}; balanced: {} ({})",
+        sys.name(),
+        r.episode_return,
+        r.rewards.len(),
+        if r.terminated { " (left the rail)" } else { "" },
+        r.balanced,
+        r.criterion.description
+    );
+    Ok(())
+}
