@@ -3,6 +3,7 @@
 
 mod animate;
 mod controllers;
+mod realaigym;
 mod reproduce;
 mod systems;
 mod train;
@@ -20,6 +21,7 @@ use crate::io::{create_dir, read_json, write_json};
 
 pub use animate::AnimateArgs;
 pub use controllers::ControllerKind;
+pub use realaigym::RealaigymArgs;
 pub use reproduce::ReproduceArgs;
 pub use train::TrainArgs;
 
@@ -124,6 +126,8 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
+    Realaigym(RealaigymArgs),
 }
 
 /// Which policy a command runs: a built-in controller or a trained agent.
@@ -215,6 +219,7 @@ pub fn run(cli: Cli) -> Result<()> {
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),
         },
+        Command::Realaigym(args) => realaigym::run(&args),
     }
 }
 

@@ -6,11 +6,8 @@ pub mod chain;
 pub mod chain_env;
 pub mod lane;
 pub mod pendulum;
-<<<<<<< HEAD
-pub mod system;
-=======
 pub mod pose;
->>>>>>> main
+pub mod system;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
 pub use chain_env::{ChainBatch, ChainEnv, ChainStep, Gain, Input};
