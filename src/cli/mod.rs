@@ -72,6 +72,10 @@ pub enum Command {
     BalanceMap {
         #[command(flatten)]
         source: PolicyArgs,
+        /// The system (see `lqr`); a chain system's map is over its own slice
+        /// (docs/systems.md) and writes system.toml instead of config.toml.
+        #[arg(long, value_name = "NAME|FILE.toml")]
+        env: Option<String>,
         /// Output directory (balance_map.json, balance_map.png/svg, config.toml).
         #[arg(long)]
         out: PathBuf,
@@ -125,6 +129,10 @@ pub enum Command {
         /// Output directory (eval.json, balance map, trajectory, config.toml).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// With --controller: the system (see `lqr`); a chain system's eval.json holds the
+        /// success from its reset distribution and from the wide reset, and its balance map.
+        #[arg(long, value_name = "NAME|FILE.toml", requires = "controller")]
+        env: Option<String>,
     },
     /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
     Realaigym(RealaigymArgs),
@@ -198,7 +206,18 @@ pub fn run(cli: Cli) -> Result<()> {
             Some(sys) => systems::simulate(sys, &args),
             None => simulate(&config, &args),
         },
-        Command::BalanceMap { source, out } => balance_map(&config, &source, &out),
+        Command::BalanceMap { source, out, env } => {
+            match (systems::chain_system(env.as_deref())?, source.controller) {
+                (None, _) => balance_map(&config, &source, &out),
+                (Some(sys), Some(kind)) if source.run.is_none() => {
+                    systems::balance_map(sys, kind, config.eval.map_points, &out)
+                }
+                (Some(sys), _) => bail!(
+                    "balance-map --run with --env {}: trained agents on the chain systems are                      not evaluated yet; use --controller lqr|zero",
+                    sys.name()
+                ),
+            }
+        }
         Command::Trajectory { source, out } => trajectory(&config, &source, &out),
         Command::TuneEnergy {
             seed,
@@ -214,7 +233,13 @@ pub fn run(cli: Cli) -> Result<()> {
             run_dir,
             controller,
             out,
+            env,
         } => match (run_dir, controller, out) {
+            (None, Some(kind), Some(out)) if systems::chain_system(env.as_deref())?.is_some() => {
+                let sys = systems::chain_system(env.as_deref())?.context("--env")?;
+                let e = &config.eval;
+                systems::eval_controller(sys, kind, e.episodes, e.map_points, e.seed, &out)
+            }
             (Some(dir), _, out) => train::eval_run(&dir, &cli.global, out.as_deref()),
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),

@@ -2,6 +2,7 @@
 //! or a FILE.toml; see `docs/systems.md`). `--env acrobot` (the default) keeps the paper's
 //! hand-written acrobot in `cli/mod.rs`.
 
+use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -11,7 +12,9 @@ use super::{ControllerKind, SimulateArgs, fmt_row};
 use crate::control::SystemLqr;
 use crate::env::system::{self, System};
 use crate::env::{ChainEnv, Input};
-use crate::io::read_json;
+use crate::eval::chain::{self, ChainMap, ChainPolicy, LqrOnly, ZeroInput};
+use crate::io::{create_dir, read_json, write_atomic, write_json};
+use crate::report::plots;
 
 /// The system an `--env` value names, or `None` for the paper's acrobot.
 pub fn chain_system(env: Option<&str>) -> Result<Option<Arc<System>>> {
@@ -287,6 +290,140 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
         if r.terminated { " (left the rail)" } else { "" },
         r.balanced,
         r.criterion.description
+    );
+    Ok(())
+}
+
+fn controller(sys: &System, kind: ControllerKind) -> Result<Box<dyn ChainPolicy>> {
+    Ok(match kind {
+        ControllerKind::Lqr => Box::new(LqrOnly::design(sys)?),
+        ControllerKind::Zero => Box::new(ZeroInput),
+        ControllerKind::Energy => bail!(
+            "--controller energy: the energy swing-up is the paper acrobot's; for {} use lqr \
+             or zero",
+            sys.name()
+        ),
+    })
+}
+
+/// Creates `out` and writes the system's resolved description (`system.toml`) into it.
+fn prepare_out(sys: &System, out: &Path) -> Result<()> {
+    create_dir(out)?;
+    let text = toml::to_string(sys.spec()).context("serialising the system")?;
+    write_atomic(&out.join("system.toml"), text.as_bytes())
+}
+
+fn write_map(out: &Path, map: &ChainMap) -> Result<()> {
+    write_json(&out.join("balance_map.json"), map)?;
+    plots::balance_map(
+        out.join("balance_map"),
+        &map.x,
+        &map.y,
+        &map.balanced,
+        &format!("Balance map: {} on {}", map.policy, map.system),
+        &format!(
+            "axes {} (x) and {} (y) | {:.1}% of {} cells balanced",
+            map.axes[0],
+            map.axes[1],
+            100.0 * map.fraction,
+            map.x.len() * map.y.len()
+        ),
+    )
+}
+
+/// `ssac balance-map --env NAME --controller lqr|zero --out DIR`.
+pub fn balance_map(sys: Arc<System>, kind: ControllerKind, points: usize, out: &Path) -> Result<()> {
+    prepare_out(&sys, out)?;
+    let mut policy = controller(&sys, kind)?;
+    let map = chain::balance_map(&sys, policy.as_mut(), points);
+    write_map(out, &map)?;
+    println!(
+        "{} on {}: {:.1}% of the {}x{} balance map over {} x {} balanced ({}); wrote {}",
+        map.policy,
+        map.system,
+        100.0 * map.fraction,
+        map.x.len(),
+        map.y.len(),
+        map.axes[0],
+        map.axes[1],
+        CriterionReport::of(&sys).description,
+        out.join("balance_map.json").display()
+    );
+    Ok(())
+}
+
+/// `eval.json` of a controller on a chain system.
+#[derive(Serialize)]
+struct ControllerEval {
+    system: String,
+    policy: String,
+    /// From the system's reset distribution (narrow by default).
+    mean_return: f64,
+    std_return: f64,
+    episodes: usize,
+    eval_seed: u64,
+    eval_balanced_fraction: f64,
+    /// From the wide reset (every angle uniform on the circle).
+    wide_reset_balanced_fraction: f64,
+    map_balanced_fraction: f64,
+    map_axes: [String; 2],
+    criterion: CriterionReport,
+    returns: Vec<f64>,
+}
+
+/// `ssac eval --env NAME --controller lqr|zero --out DIR`: success and return from the reset
+/// distribution (`episodes` starts) and from the wide reset, and the balance map.
+pub fn eval_controller(
+    sys: Arc<System>,
+    kind: ControllerKind,
+    episodes: usize,
+    points: usize,
+    seed: u64,
+    out: &Path,
+) -> Result<()> {
+    prepare_out(&sys, out)?;
+    let mut policy = controller(&sys, kind)?;
+    let narrow = chain::run_episodes(
+        &sys,
+        policy.as_mut(),
+        &chain::reset_starts(&sys, episodes, seed, false),
+    );
+    let wide = chain::run_episodes(
+        &sys,
+        policy.as_mut(),
+        &chain::reset_starts(&sys, episodes, seed, true),
+    );
+    let map = chain::balance_map(&sys, policy.as_mut(), points);
+    write_map(out, &map)?;
+    let o = chain::outcome(&narrow);
+    let report = ControllerEval {
+        system: sys.name().into(),
+        policy: policy.name(),
+        mean_return: o.mean_return,
+        std_return: o.std_return,
+        episodes: o.episodes,
+        eval_seed: seed,
+        eval_balanced_fraction: o.balanced_fraction,
+        wide_reset_balanced_fraction: chain::outcome(&wide).balanced_fraction,
+        map_balanced_fraction: map.fraction,
+        map_axes: map.axes.clone(),
+        criterion: CriterionReport::of(&sys),
+        returns: narrow.iter().map(|e| e.episode_return()).collect(),
+    };
+    write_json(&out.join("eval.json"), &report)?;
+    println!(
+        "{} on {}: return {:.2} ± {:.2} over {} starts of the reset ({:.1}% balanced), {:.1}% \
+         from the wide reset; balance map {:.1}% ({}); wrote {}",
+        report.policy,
+        report.system,
+        report.mean_return,
+        report.std_return,
+        report.episodes,
+        100.0 * report.eval_balanced_fraction,
+        100.0 * report.wide_reset_balanced_fraction,
+        100.0 * report.map_balanced_fraction,
+        report.criterion.description,
+        out.display()
     );
     Ok(())
 }

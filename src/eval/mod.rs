@@ -3,6 +3,7 @@
 //! map, and the trajectory from hanging straight down.
 
 pub mod animation;
+pub mod chain;
 pub mod criterion;
 pub mod policy;
 pub mod rollout;
