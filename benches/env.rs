@@ -7,10 +7,10 @@ use std::hint::black_box;
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use ssac::control::SystemLqr;
-use ssac::control::{Command, LinearFeedback};
 use ssac::env::system::{self, System};
 use ssac::env::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, StepResult};
 use ssac::env::{ChainBatch, ChainEnv, ChainStep, Input};
+use ssac::env::{Command, LinearFeedback};
 use ssac::rng::seeded;
 use std::sync::Arc;
 

@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use serde_json::Value;
-use ssac::control::Command;
+use ssac::env::Command;
 use ssac::env::chain::MAX_STATE;
 use ssac::env::system::{self, System};
 use ssac::env::{Acrobot, AcrobotConfig, ChainBatch, ChainEnv, ChainStep, Gain, Input};
@@ -484,7 +484,7 @@ fn pivot_family_acrobot_matches_the_hand_written_one() {
         }
     }
     let k = [-1649.86567367, -460.15780461, -716.07110032, -278.15312267];
-    let law = ssac::control::LinearFeedback {
+    let law = ssac::env::LinearFeedback {
         gain: k,
         goal: ssac::env::GOAL,
     };

@@ -332,7 +332,12 @@ fn write_map(out: &Path, map: &ChainMap) -> Result<()> {
 }
 
 /// `ssac balance-map --env NAME --controller lqr|zero --out DIR`.
-pub fn balance_map(sys: Arc<System>, kind: ControllerKind, points: usize, out: &Path) -> Result<()> {
+pub fn balance_map(
+    sys: Arc<System>,
+    kind: ControllerKind,
+    points: usize,
+    out: &Path,
+) -> Result<()> {
     prepare_out(&sys, out)?;
     let mut policy = controller(&sys, kind)?;
     let map = chain::balance_map(&sys, policy.as_mut(), points);

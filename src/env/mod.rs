@@ -1,9 +1,11 @@
 //! Environments: the acrobot of the paper (scalar and batched) and Gymnasium's Pendulum-v1
 //! for validating the learning algorithms, behind one [`Env`] interface.
+//! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 
 pub mod acrobot;
 pub mod chain;
 pub mod chain_env;
+pub mod command;
 pub mod lane;
 pub mod pendulum;
 pub mod pose;
@@ -11,10 +13,10 @@ pub mod system;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
 pub use chain_env::{ChainBatch, ChainEnv, ChainStep, Gain, Input};
+pub use command::{Command, LinearFeedback};
 pub use pendulum::{Pendulum, PendulumConfig};
 pub use system::System;
 
-use crate::control::Command;
 use crate::rng::Rng;
 
 /// What a learning algorithm sees of one environment step.
