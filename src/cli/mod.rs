@@ -7,6 +7,7 @@ mod controllers;
 mod realaigym;
 pub mod registry;
 mod reproduce;
+mod systems;
 mod train;
 
 use std::path::{Path, PathBuf};
@@ -63,6 +64,11 @@ pub enum Command {
         /// Print JSON (keys K, P, closed_loop_eigenvalues, ...).
         #[arg(long)]
         json: bool,
+        /// The system: `acrobot` (the paper's, default), a built-in chain system
+        /// (acrobot-realaigym, pendubot-realaigym, cartpole, double-cartpole, triple-cartpole)
+        /// or a FILE.toml (docs/systems.md).
+        #[arg(long, value_name = "NAME|FILE.toml")]
+        env: Option<String>,
     },
     /// One rollout from a given initial state.
     Simulate(SimulateArgs),
@@ -70,6 +76,10 @@ pub enum Command {
     BalanceMap {
         #[command(flatten)]
         source: PolicyArgs,
+        /// The system (see `lqr`); a chain system's map is over its own slice
+        /// (docs/systems.md) and writes system.toml instead of config.toml.
+        #[arg(long, value_name = "NAME|FILE.toml")]
+        env: Option<String>,
         /// Output directory (balance_map.json, balance_map.png/svg, config.toml).
         #[arg(long)]
         out: PathBuf,
@@ -138,6 +148,10 @@ pub enum Command {
         /// Output directory (eval.json, balance map, trajectory, config.toml).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// With --controller: the system (see `lqr`); a chain system's eval.json holds the
+        /// success from its reset distribution and from the wide reset, and its balance map.
+        #[arg(long, value_name = "NAME|FILE.toml", requires = "controller")]
+        env: Option<String>,
     },
     /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
     Realaigym(RealaigymArgs),
@@ -173,7 +187,11 @@ impl PolicyArgs {
 
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
-    /// Initial state th1,th2,th1dot,th2dot (write negative values as --init=-1.57,0,0,0).
+    /// The system: `acrobot` (default), a built-in chain system or a FILE.toml (see `lqr`).
+    #[arg(long, value_name = "NAME|FILE.toml")]
+    pub env: Option<String>,
+    /// Initial state th1,th2,th1dot,th2dot (write negative values as --init=-1.57,0,0,0); for
+    /// a chain system its own state order (`ssac lqr --env NAME` prints it).
     #[arg(long, value_name = "TH1,TH2,TH1DOT,TH2DOT", allow_hyphen_values = true)]
     pub init: String,
     /// JSON array of torques, one per agent step.
@@ -199,9 +217,26 @@ pub fn run(cli: Cli) -> Result<()> {
     let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &g.set)?;
     let overrides = g.config.is_some() || !g.set.is_empty() || g.preset.is_some();
     match cli.command {
-        Command::Lqr { json } => lqr(&config, json),
-        Command::Simulate(args) => simulate(&config, &args),
-        Command::BalanceMap { source, out } => balance_map(&config, &source, &out),
+        Command::Lqr { json, env } => match systems::chain_system(env.as_deref())? {
+            Some(sys) => systems::lqr(&sys, json),
+            None => lqr(&config, json),
+        },
+        Command::Simulate(args) => match systems::chain_system(args.env.as_deref())? {
+            Some(sys) => systems::simulate(sys, &args),
+            None => simulate(&config, &args),
+        },
+        Command::BalanceMap { source, out, env } => {
+            match (systems::chain_system(env.as_deref())?, source.controller) {
+                (None, _) => balance_map(&config, &source, &out),
+                (Some(sys), Some(kind)) if source.run.is_none() => {
+                    systems::balance_map(sys, kind, config.eval.map_points, &out)
+                }
+                (Some(sys), _) => bail!(
+                    "balance-map --run with --env {}: trained agents on the chain systems are                      not evaluated yet; use --controller lqr|zero",
+                    sys.name()
+                ),
+            }
+        }
         Command::Trajectory { source, out } => trajectory(&config, &source, &out),
         Command::TuneEnergy {
             seed,
@@ -234,7 +269,13 @@ pub fn run(cli: Cli) -> Result<()> {
             run_dir,
             controller,
             out,
+            env,
         } => match (run_dir, controller, out) {
+            (None, Some(kind), Some(out)) if systems::chain_system(env.as_deref())?.is_some() => {
+                let sys = systems::chain_system(env.as_deref())?.context("--env")?;
+                let e = &config.eval;
+                systems::eval_controller(sys, kind, e.episodes, e.map_points, e.seed, &out)
+            }
             (Some(dir), _, out) => train::eval_run(&dir, &cli.global, out.as_deref()),
             (None, Some(kind), Some(out)) => eval_controller(&config, kind, &out),
             _ => bail!("give a run directory, or --controller and --out"),

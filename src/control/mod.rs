@@ -6,9 +6,11 @@
 //! the energy-pumping swing-up) or a [`LinearFeedback`] law that the environment evaluates at
 //! every substep (the LQR balance controller, docs/model.md#timing).
 
+pub mod chain_lqr;
 pub mod energy;
 pub mod lqr;
 pub mod policy;
+pub use chain_lqr::SystemLqr;
 pub use energy::{EnergyConfig, EnergySwingUp};
 pub use lqr::{Lqr, LqrConfig, LqrError};
 pub use policy::{FeedbackOnly, Policy, TorqueSequence, ZeroTorque};

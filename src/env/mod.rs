@@ -3,14 +3,19 @@
 //! Env layer: imports only ground (`rng`, `io`, `check`) and the rest of `env`.
 
 pub mod acrobot;
+pub mod chain;
+pub mod chain_env;
 pub mod command;
 pub mod lane;
 pub mod pendulum;
 pub mod pose;
+pub mod system;
 
 pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepResult};
+pub use chain_env::{ChainBatch, ChainEnv, ChainStep, Gain, Input};
 pub use command::{Command, LinearFeedback};
 pub use pendulum::{Pendulum, PendulumConfig};
+pub use system::System;
 
 use crate::rng::Rng;
 

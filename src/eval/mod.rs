@@ -4,6 +4,7 @@
 //! Eval layer: imports `control`, `env`, `report` and ground.
 
 pub mod animation;
+pub mod chain;
 pub mod criterion;
 pub mod protocol;
 pub mod rollout;
