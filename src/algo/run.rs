@@ -455,24 +455,34 @@ static STOP: AtomicI32 = AtomicI32::new(0);
 /// current episode (an on-policy run: the current rollout), writes a checkpoint and returns
 /// [`Interrupted`], whose exit code is the shell's 128 + signal (130, 143). A second signal
 /// ends the process at once with that code, as without this handler.
+///
+/// The handler is installed once per process and the stop request is cleared on every call,
+/// so a process that trains several runs in turn (the Python bindings' `ssac.train`) starts
+/// each one afresh.
 pub fn catch_stop_signals() -> Result<()> {
     use signal_hook::consts::{SIGINT, SIGTERM};
-    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
-        .context("installing the SIGINT/SIGTERM handler")?;
-    std::thread::spawn(move || {
-        for signal in signals.forever() {
-            let name = signal_name(signal);
-            if STOP.swap(signal, Ordering::SeqCst) != 0 {
-                crate::io::stderr_line(&format!("{name} again: stopping at once"));
-                std::process::exit(128 + signal);
+    static INSTALLED: std::sync::OnceLock<std::result::Result<(), String>> =
+        std::sync::OnceLock::new();
+    STOP.store(0, Ordering::SeqCst);
+    let installed = INSTALLED.get_or_init(|| {
+        let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+            .map_err(|e| format!("installing the SIGINT/SIGTERM handler: {e}"))?;
+        std::thread::spawn(move || {
+            for signal in signals.forever() {
+                let name = signal_name(signal);
+                if STOP.swap(signal, Ordering::SeqCst) != 0 {
+                    crate::io::stderr_line(&format!("{name} again: stopping at once"));
+                    std::process::exit(128 + signal);
+                }
+                crate::io::stderr_line(&format!(
+                    "{name}: finishing the current episode, then writing a checkpoint (send it \
+                     again to stop at once)"
+                ));
             }
-            crate::io::stderr_line(&format!(
-                "{name}: finishing the current episode, then writing a checkpoint (send it \
-                 again to stop at once)"
-            ));
-        }
+        });
+        Ok(())
     });
-    Ok(())
+    installed.clone().map_err(anyhow::Error::msg)
 }
 
 fn signal_name(signal: i32) -> &'static str {

@@ -259,7 +259,7 @@ pub fn run(cli: Cli) -> Result<()> {
                 bail!("--format onnx is float32 only: drop --precision");
             }
             for path in crate::export::export(&run, format, precision, &out)? {
-                println!("wrote {}", path.display());
+                stdout_line(&format!("wrote {}", path.display()))?;
             }
             Ok(())
         }

@@ -9,7 +9,7 @@ use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 
 use crate::control::{EnergyConfig, EnergySwingUp, Lqr, LqrConfig};
-use crate::io::{create_dir, write_atomic, write_json};
+use crate::io::{create_dir, stdout_line, write_atomic, write_json};
 use crate::realaigym::control::{
     DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, RoaSwitch, SpongAdapter, Zero, spong_model,
 };
@@ -276,10 +276,10 @@ fn performance(a: &ProtocolArgs) -> Result<()> {
     }
     write_atomic(&a.out.join("table.md"), table.as_bytes())?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&res.score)?);
+        stdout_line(&format!("{}", serde_json::to_string_pretty(&res.score)?))?;
     } else {
-        print_score(&res.score);
-        println!("\n{table}");
+        print_score(&res.score)?;
+        stdout_line(&format!("\n{table}"))?;
     }
     Ok(())
 }
@@ -415,7 +415,7 @@ fn robustness(a: &ProtocolArgs) -> Result<()> {
             runs_per_seed: usize,
             wall_time_s: f64,
         }
-        println!(
+        stdout_line(&format!(
             "{}",
             serde_json::to_string_pretty(&Short {
                 score: report.score,
@@ -428,15 +428,15 @@ fn robustness(a: &ProtocolArgs) -> Result<()> {
                 runs_per_seed: report.runs_per_seed,
                 wall_time_s: wall,
             })?
-        );
+        ))?;
     } else {
-        println!("{table}");
-        println!(
+        stdout_line(&format!("{table}"))?;
+        stdout_line(&format!(
             "{} x {} runs in {wall:.2} s; wrote {}",
             a.seeds,
             first.runs,
             a.out.join("robustness.json").display()
-        );
+        ))?;
     }
     Ok(())
 }
@@ -502,7 +502,7 @@ fn global(a: &ProtocolArgs) -> Result<()> {
             score_mean: f64,
             score_std: f64,
         }
-        println!(
+        stdout_line(&format!(
             "{}",
             serde_json::to_string_pretty(&Short {
                 score: first.score,
@@ -512,9 +512,9 @@ fn global(a: &ProtocolArgs) -> Result<()> {
                 score_mean,
                 score_std,
             })?
-        );
+        ))?;
     } else {
-        println!("{table}");
+        stdout_line(&format!("{table}"))?;
     }
     Ok(())
 }

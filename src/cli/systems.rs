@@ -13,7 +13,7 @@ use crate::control::SystemLqr;
 use crate::env::system::{self, System};
 use crate::env::{ChainEnv, Input};
 use crate::eval::chain::{self, ChainMap, ChainPolicy, LqrOnly, ZeroInput};
-use crate::io::{create_dir, read_json, write_atomic, write_json};
+use crate::io::{create_dir, read_json, stdout_line, write_atomic, write_json};
 use crate::report::plots;
 
 /// The system an `--env` value names, or `None` for the paper's acrobot.
@@ -76,27 +76,27 @@ pub fn lqr(sys: &System, json: bool) -> Result<()> {
         spectral_radius_held: lqr.spectral_radius(sys, false),
     };
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        stdout_line(&format!("{}", serde_json::to_string_pretty(&report)?))?;
         return Ok(());
     }
-    println!(
+    stdout_line(&format!(
         "LQR of {} about the goal (all zero), u = -K obs, state [{}]",
         sys.name(),
         report.state.join(", ")
-    );
-    println!("K = [{}]", fmt_row(&report.k));
-    println!("P =");
+    ))?;
+    stdout_line(&format!("K = [{}]", fmt_row(&report.k)))?;
+    stdout_line(&format!("P ="))?;
     for row in &report.p {
-        println!("  [{}]", fmt_row(row));
+        stdout_line(&format!("  [{}]", fmt_row(row)))?;
     }
-    println!("closed-loop eigenvalues (continuous):");
+    stdout_line(&format!("closed-loop eigenvalues (continuous):"))?;
     for [re, im] in &report.closed_loop_eigenvalues {
-        println!("  {re:+.6} {im:+.6}i");
+        stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
     }
-    println!(
+    stdout_line(&format!(
         "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
         report.spectral_radius_per_substep, report.spectral_radius_held
-    );
+    ))?;
     Ok(())
 }
 
@@ -267,22 +267,22 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
     r.episode_return = r.rewards.iter().sum();
     r.balanced = !r.terminated && sys.is_balanced(&r.observations);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        stdout_line(&format!("{}", serde_json::to_string_pretty(&r)?))?;
         return Ok(());
     }
     print!("{:>4}", "step");
     for name in &r.state {
         print!(" {name:>10}");
     }
-    println!(" {:>9} {:>8}", "input", "reward");
+    stdout_line(&format!(" {:>9} {:>8}", "input", "reward"))?;
     for k in 0..r.rewards.len() {
         print!("{:>4}", k + 1);
         for x in &r.observations[k] {
             print!(" {x:>10.5}");
         }
-        println!(" {:>9.3} {:>8.4}", r.torques[k], r.rewards[k]);
+        stdout_line(&format!(" {:>9.3} {:>8.4}", r.torques[k], r.rewards[k]))?;
     }
-    println!(
+    stdout_line(&format!(
         "{}: return {:.4} over {} steps{}; balanced: {} ({})",
         sys.name(),
         r.episode_return,
@@ -290,7 +290,7 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
         if r.terminated { " (left the rail)" } else { "" },
         r.balanced,
         r.criterion.description
-    );
+    ))?;
     Ok(())
 }
 
@@ -342,7 +342,7 @@ pub fn balance_map(
     let mut policy = controller(&sys, kind)?;
     let map = chain::balance_map(&sys, policy.as_mut(), points);
     write_map(out, &map)?;
-    println!(
+    stdout_line(&format!(
         "{} on {}: {:.1}% of the {}x{} balance map over {} x {} balanced ({}); wrote {}",
         map.policy,
         map.system,
@@ -353,7 +353,7 @@ pub fn balance_map(
         map.axes[1],
         CriterionReport::of(&sys).description,
         out.join("balance_map.json").display()
-    );
+    ))?;
     Ok(())
 }
 
@@ -416,7 +416,7 @@ pub fn eval_controller(
         returns: narrow.iter().map(|e| e.episode_return()).collect(),
     };
     write_json(&out.join("eval.json"), &report)?;
-    println!(
+    stdout_line(&format!(
         "{} on {}: return {:.2} ± {:.2} over {} starts of the reset ({:.1}% balanced), {:.1}% \
          from the wide reset; balance map {:.1}% ({}); wrote {}",
         report.policy,
@@ -429,6 +429,6 @@ pub fn eval_controller(
         100.0 * report.map_balanced_fraction,
         report.criterion.description,
         out.display()
-    );
+    ))?;
     Ok(())
 }
