@@ -65,6 +65,9 @@ fn citations(text: &str) -> Vec<(String, String)> {
 fn every_cited_note_and_anchor_exists() {
     let mut checked = 0;
     for file in sources() {
+        if file.ends_with("tests/docs.rs") {
+            continue; // this file names the pattern itself
+        }
         let text = fs::read_to_string(&file).unwrap();
         for (note, anchor) in citations(&text) {
             let path = Path::new(ROOT).join("docs").join(&note);

@@ -276,7 +276,7 @@ fn performance(a: &ProtocolArgs) -> Result<()> {
     }
     write_atomic(&a.out.join("table.md"), table.as_bytes())?;
     if a.json {
-        stdout_line(&format!("{}", serde_json::to_string_pretty(&res.score)?))?;
+        stdout_line(&serde_json::to_string_pretty(&res.score)?)?;
     } else {
         print_score(&res.score)?;
         stdout_line(&format!("\n{table}"))?;
@@ -415,22 +415,19 @@ fn robustness(a: &ProtocolArgs) -> Result<()> {
             runs_per_seed: usize,
             wall_time_s: f64,
         }
-        stdout_line(&format!(
-            "{}",
-            serde_json::to_string_pretty(&Short {
-                score: report.score,
-                categories: &report.categories,
-                score_v1: report.score_v1,
-                categories_v1: &report.categories_v1,
-                score_mean,
-                score_std,
-                seeds: &report.seeds,
-                runs_per_seed: report.runs_per_seed,
-                wall_time_s: wall,
-            })?
-        ))?;
+        stdout_line(&serde_json::to_string_pretty(&Short {
+            score: report.score,
+            categories: &report.categories,
+            score_v1: report.score_v1,
+            categories_v1: &report.categories_v1,
+            score_mean,
+            score_std,
+            seeds: &report.seeds,
+            runs_per_seed: report.runs_per_seed,
+            wall_time_s: wall,
+        })?)?;
     } else {
-        stdout_line(&format!("{table}"))?;
+        stdout_line(&table)?;
         stdout_line(&format!(
             "{} x {} runs in {wall:.2} s; wrote {}",
             a.seeds,
@@ -502,19 +499,16 @@ fn global(a: &ProtocolArgs) -> Result<()> {
             score_mean: f64,
             score_std: f64,
         }
-        stdout_line(&format!(
-            "{}",
-            serde_json::to_string_pretty(&Short {
-                score: first.score,
-                uptime_s: first.uptime_s,
-                swingups: first.swingups,
-                seed: first.seed,
-                score_mean,
-                score_std,
-            })?
-        ))?;
+        stdout_line(&serde_json::to_string_pretty(&Short {
+            score: first.score,
+            uptime_s: first.uptime_s,
+            swingups: first.swingups,
+            seed: first.seed,
+            score_mean,
+            score_std,
+        })?)?;
     } else {
-        stdout_line(&format!("{table}"))?;
+        stdout_line(&table)?;
     }
     Ok(())
 }

@@ -76,7 +76,7 @@ pub fn lqr(sys: &System, json: bool) -> Result<()> {
         spectral_radius_held: lqr.spectral_radius(sys, false),
     };
     if json {
-        stdout_line(&format!("{}", serde_json::to_string_pretty(&report)?))?;
+        stdout_line(&serde_json::to_string_pretty(&report)?)?;
         return Ok(());
     }
     stdout_line(&format!(
@@ -85,11 +85,11 @@ pub fn lqr(sys: &System, json: bool) -> Result<()> {
         report.state.join(", ")
     ))?;
     stdout_line(&format!("K = [{}]", fmt_row(&report.k)))?;
-    stdout_line(&format!("P ="))?;
+    stdout_line("P =")?;
     for row in &report.p {
         stdout_line(&format!("  [{}]", fmt_row(row)))?;
     }
-    stdout_line(&format!("closed-loop eigenvalues (continuous):"))?;
+    stdout_line("closed-loop eigenvalues (continuous):")?;
     for [re, im] in &report.closed_loop_eigenvalues {
         stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
     }
@@ -267,7 +267,7 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
     r.episode_return = r.rewards.iter().sum();
     r.balanced = !r.terminated && sys.is_balanced(&r.observations);
     if args.json {
-        stdout_line(&format!("{}", serde_json::to_string_pretty(&r)?))?;
+        stdout_line(&serde_json::to_string_pretty(&r)?)?;
         return Ok(());
     }
     print!("{:>4}", "step");
