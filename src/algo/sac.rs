@@ -665,3 +665,145 @@ impl Actor for DeterministicPolicy {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::algo::offpolicy::buffer::Batch;
+    use crate::rng;
+
+    fn set_layer(mlp: &mut Mlp, l: usize, w: &[f32], b: &[f32]) {
+        let (wr, br) = (mlp.weight_range(l), mlp.bias_range(l));
+        mlp.params_mut()[wr].copy_from_slice(w);
+        mlp.params_mut()[br].copy_from_slice(b);
+    }
+
+    /// `log pi(a|s)` of the tanh-squashed Gaussian, written out: the Normal log-density of
+    /// `u = mu + sigma eps` minus `ln(1 - tanh(u)^2)`.
+    fn log_prob(mu: f64, log_std: f64, eps: f64) -> (f64, f64) {
+        let u = mu + log_std.exp() * eps;
+        let a = u.tanh();
+        let log_normal = -0.5 * eps * eps - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        (a, log_normal - (1.0 - a * a).ln())
+    }
+
+    /// Networks with hand-set weights (one hidden unit): the policy ignores s and outputs
+    /// `mu = 0.3, log_std = -0.5`; `Q1(s, a) = relu(s + a)`, `Q2(s, a) = 2 relu(a + 1) - 1`.
+    fn learner(value_network: bool) -> SacLearner {
+        let cfg = SacConfig {
+            hidden: vec![1],
+            gamma: 0.9,
+            batch_size: 4,
+            replay_batch: 4,
+            value_network,
+            ent_coef: 0.2,
+            auto_entropy: false,
+            ..SacConfig::table1()
+        };
+        let mut l = SacLearner::new(1, 1, &cfg, &mut rng::seeded(0));
+        set_layer(&mut l.policy.mlp, 0, &[0.0], &[0.0]);
+        set_layer(&mut l.policy.mlp, 1, &[0.0, 0.0], &[0.3, -0.5]);
+        set_layer(&mut l.q1.mlp, 0, &[1.0, 1.0], &[0.0]);
+        set_layer(&mut l.q1.mlp, 1, &[1.0], &[0.0]);
+        set_layer(&mut l.q2.mlp, 0, &[0.0, 1.0], &[1.0]);
+        set_layer(&mut l.q2.mlp, 1, &[2.0], &[-1.0]);
+        l
+    }
+
+    fn batch() -> Batch {
+        let mut b = Batch::new(1, 1, 4);
+        b.len = 4;
+        b.obs.copy_from_slice(&[0.5, -2.0, 1.0, 0.0]);
+        b.next_obs.copy_from_slice(&[0.5, 3.0, -1.0, 0.5]);
+        b.rewards.copy_from_slice(&[1.0, 0.0, 0.25, -0.5]);
+        b.not_done.copy_from_slice(&[1.0, 1.0, 1.0, 0.0]);
+        b
+    }
+
+    fn q1(s: f64, a: f64) -> f64 {
+        (s + a).max(0.0)
+    }
+    fn q2(a: f64) -> f64 {
+        2.0 * (a + 1.0).max(0.0) - 1.0
+    }
+
+    fn assert_close(got: &[f32], want: &[f64], what: &str) {
+        for (k, (&g, &w)) in got.iter().zip(want).enumerate() {
+            assert!((g as f64 - w).abs() < 1e-5, "{what} row {k}: {g}, expected {w}");
+        }
+    }
+
+    #[test]
+    fn v1_targets_match_a_hand_computation() {
+        // SAC v1 (the paper, SB2): Q̂ = r + γ (1 - done) V̄(s'), V̂ = min(Q1, Q2)(s, ã) - α log π(ã|s).
+        let mut l = learner(true);
+        // V̄(s) = 2 relu(s) + 0.5; the online V must not enter Q̂: scramble it.
+        set_layer(&mut l.target1, 0, &[1.0], &[0.0]);
+        set_layer(&mut l.target1, 1, &[2.0], &[0.5]);
+        for p in l.v.as_mut().expect("a V network").mlp.params_mut() {
+            *p = 7.0;
+        }
+        let b = batch();
+        let mut eps = [0.0f32; 4];
+        fill_normal(&mut rng::seeded(5), &mut eps);
+        l.compute_targets(b.view(), &mut rng::seeded(5));
+        let v_bar = |s: f64| 2.0 * s.max(0.0) + 0.5;
+        let q_hat: Vec<f64> = (0..4)
+            .map(|k| {
+                let bootstrap = b.not_done[k] as f64 * v_bar(b.next_obs[k] as f64);
+                b.rewards[k] as f64 + 0.9 * bootstrap
+            })
+            .collect();
+        assert_eq!(q_hat[3], -0.5, "a terminal row does not bootstrap");
+        assert_close(&l.scratch.q_hat[..4], &q_hat, "Q̂");
+        let v_hat: Vec<f64> = (0..4)
+            .map(|k| {
+                let (a, logp) = log_prob(0.3, -0.5, eps[k] as f64);
+                let s = b.obs[k] as f64;
+                q1(s, a).min(q2(a)) - 0.2 * logp
+            })
+            .collect();
+        assert_close(&l.scratch.v_hat[..4], &v_hat, "V̂");
+    }
+
+    #[test]
+    fn twin_target_q_hat_matches_a_hand_computation() {
+        // SAC v2 (SB3): Q̂ = r + γ (1 - done) (min(Q̄1, Q̄2)(s', ã') - α log π(ã'|s')).
+        let mut l = learner(false);
+        // Q̄1 = relu(s + a) + 1, Q̄2 = 2 relu(a + 1) - 1 (its own copy); the online Qs are
+        // scrambled so that only the targets can produce the numbers below.
+        set_layer(&mut l.target1, 0, &[1.0, 1.0], &[0.0]);
+        set_layer(&mut l.target1, 1, &[1.0], &[1.0]);
+        let (t2, _) = l.target2.as_mut().expect("twin targets");
+        set_layer(t2, 0, &[0.0, 1.0], &[1.0]);
+        set_layer(t2, 1, &[2.0], &[-1.0]);
+        for q in [&mut l.q1, &mut l.q2] {
+            for p in q.mlp.params_mut() {
+                *p = 7.0;
+            }
+        }
+        let b = batch();
+        let mut eps = [0.0f32; 4];
+        fill_normal(&mut rng::seeded(9), &mut eps);
+        l.compute_targets(b.view(), &mut rng::seeded(9));
+        let want: Vec<f64> = (0..4)
+            .map(|k| {
+                let (a, logp) = log_prob(0.3, -0.5, eps[k] as f64);
+                let s = b.next_obs[k] as f64;
+                let next = (q1(s, a) + 1.0).min(q2(a)) - 0.2 * logp;
+                b.rewards[k] as f64 + 0.9 * b.not_done[k] as f64 * next
+            })
+            .collect();
+        // Both branches of the min are taken somewhere in the batch.
+        let takes_q1 = (0..4).any(|k| {
+            let (a, _) = log_prob(0.3, -0.5, eps[k] as f64);
+            q1(b.next_obs[k] as f64, a) + 1.0 < q2(a)
+        });
+        let takes_q2 = (0..3).any(|k| {
+            let (a, _) = log_prob(0.3, -0.5, eps[k] as f64);
+            q2(a) < q1(b.next_obs[k] as f64, a) + 1.0
+        });
+        assert!(takes_q1 && takes_q2, "eps {eps:?}: the batch should exercise both targets");
+        assert_close(&l.scratch.q_hat[..4], &want, "Q̂");
+    }
+}

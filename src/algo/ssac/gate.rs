@@ -218,7 +218,8 @@ pub fn sample_states(cfg: &GateConfig, n: usize, rng: &mut Rng) -> Vec<[f64; 4]>
         .collect()
 }
 
-/// T(LQR episode) from each initial state, run in parallel chunks of the batched acrobot.
+/// T(LQR episode) from each initial state (the criterion's own `is_balanced` on the episode's
+/// observations), run in parallel chunks of the batched acrobot.
 pub fn label_states(
     states: &[[f64; 4]],
     env: &AcrobotConfig,
@@ -242,18 +243,15 @@ pub fn label_states(
                 };
                 n
             ];
-            let lookback = criterion.lookback.min(env.episode_steps);
-            let first_judged = env.episode_steps - lookback;
-            let mut ok = vec![env.episode_steps >= criterion.lookback; n];
-            for step in 0..env.episode_steps {
+            // The episode's observations, judged by the one T(s) (`Criterion::is_balanced`).
+            let mut observations = vec![Vec::with_capacity(env.episode_steps); n];
+            for _ in 0..env.episode_steps {
                 batch.step(&commands, &mut out);
-                if step >= first_judged {
-                    for (flag, r) in ok.iter_mut().zip(&out) {
-                        *flag &= criterion.distance(&r.obs) < criterion.threshold;
-                    }
+                for (o, r) in observations.iter_mut().zip(&out) {
+                    o.push(r.obs);
                 }
             }
-            ok.into_iter()
+            observations.into_iter().map(|o| criterion.is_balanced(&o))
         })
         .collect()
 }
@@ -542,4 +540,89 @@ pub fn test_set(
         cfg.test_states * env.episode_steps,
         &mut rng,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::{FeedbackOnly, Lqr, LqrConfig};
+    use crate::eval;
+    use crate::rng;
+
+    fn data(points: &[([f64; 4], bool)]) -> GateData {
+        let mut d = GateData::default();
+        for (o, l) in points {
+            d.push(o, *l);
+        }
+        d
+    }
+
+    #[test]
+    fn class_weight_is_total_over_positives_times_w() {
+        let z = [0.0; 4];
+        let ten: Vec<([f64; 4], bool)> = (0..10).map(|i| (z, i < 2)).collect();
+        assert_eq!(class_weight(&data(&ten), 0.5), 10.0 / 2.0 * 0.5);
+        assert_eq!(class_weight(&data(&ten), 1.0), 5.0);
+        let none: Vec<([f64; 4], bool)> = (0..10).map(|_| (z, false)).collect();
+        assert_eq!(class_weight(&data(&none), 0.5), 1.0, "no positives: weight 1");
+        assert_eq!(class_weight(&GateData::default(), 0.5), 1.0);
+    }
+
+    #[test]
+    fn the_gate_fits_a_separable_toy_set() {
+        // Positives near the top (th1 = pi/2), negatives hanging down, 100 each.
+        let mut r = rng::seeded(1);
+        let mut points = Vec::new();
+        for i in 0..200 {
+            let top = i % 2 == 0;
+            let th1 = if top { PI / 2.0 } else { -PI / 2.0 };
+            let o = [
+                th1 + r.random_range(-0.3..0.3),
+                r.random_range(-0.3..0.3),
+                r.random_range(-1.0..1.0),
+                r.random_range(-1.0..1.0),
+            ];
+            points.push((o, top));
+        }
+        let d = data(&points);
+        let cfg = GateConfig::default();
+        let mut gate = Gate::new(&cfg, &mut rng::seeded(2));
+        let before = gate.fit(&d, 1, 3e-3, class_weight(&d, 0.5), &mut rng::seeded(3)).loss;
+        let after = gate.fit(&d, 200, 3e-3, class_weight(&d, 0.5), &mut rng::seeded(4)).loss;
+        assert!(after < 0.1 * before, "loss {before} -> {after}");
+        let mut g = vec![0.0f32; d.len()];
+        gate.probabilities(&d.x, &mut g);
+        for (k, (&p, &y)) in g.iter().zip(&d.y).enumerate() {
+            if y > 0.5 {
+                assert!(p > 0.9, "positive {k}: G = {p}");
+            } else {
+                assert!(p < 0.5, "negative {k}: G = {p}");
+            }
+        }
+        let q = quality(&mut gate, &d, 0.9);
+        assert_eq!(q.accuracy, 1.0, "{q:?}");
+    }
+
+    #[test]
+    fn labels_are_t_of_the_lqr_rollout() {
+        // The labels must be what the evaluation's own rollout of the LQR alone says.
+        let env = AcrobotConfig::default();
+        let lqr = Lqr::design(&env, &LqrConfig::default()).expect("design").feedback();
+        let criterion = Criterion::default();
+        let cfg = GateConfig::default();
+        let states = sample_states(&cfg, 400, &mut rng::seeded(6));
+        let labels = label_states(&states, &env, lqr, &criterion);
+        let episodes =
+            eval::run_episodes(&mut FeedbackOnly(lqr), &env, &states, env.episode_steps);
+        let expected: Vec<bool> = episodes
+            .iter()
+            .map(|e| criterion.is_balanced(&e.observations))
+            .collect();
+        assert_eq!(labels, expected);
+        let positives = labels.iter().filter(|&&l| l).count();
+        assert!(
+            positives > 20 && positives < 380,
+            "{positives} of 400: both classes must occur for the comparison to mean anything"
+        );
+    }
 }

@@ -114,3 +114,66 @@ impl Policy for SwitchedPolicy {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn switch() -> Switch {
+        let balance = LinearFeedback {
+            gain: [1.0, 2.0, 3.0, 4.0],
+            goal: [0.0; 4],
+        };
+        Switch::new(balance, 25.0, &SsacConfig::default())
+    }
+
+    /// Who is in charge after each G of a sequence, starting with the swing-up.
+    fn in_charge(gs: &[f64]) -> Vec<bool> {
+        let s = switch();
+        let mut balancing = false;
+        gs.iter()
+            .map(|&g| {
+                balancing = s.balancing(balancing, g);
+                balancing
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_defaults_are_the_papers_thresholds() {
+        let s = switch();
+        assert_eq!((s.on, s.off), (0.9, 0.5));
+    }
+
+    #[test]
+    fn hysteresis_table() {
+        let (t, f) = (true, false);
+        #[rustfmt::skip]
+        let table: &[(&[f64], &[bool])] = &[
+            // Exactly at `on` is not above it; just above hands over.
+            (&[0.0, 0.9, 0.900_000_1, 0.95], &[f, f, t, t]),
+            // Once balancing, anything >= `off` keeps the LQR, exactly 0.5 included...
+            (&[0.95, 0.7, 0.5, 0.6, 0.91], &[t, t, t, t, t]),
+            // ...and below `off` hands back; then `on` must be exceeded again.
+            (&[0.95, 0.499_999_9, 0.7, 0.9, 0.91], &[t, f, f, f, t]),
+            // Between the thresholds nothing changes, whoever is in charge.
+            (&[0.7, 0.6, 0.8], &[f, f, f]),
+            (&[1.0, 0.7, 0.6, 0.8], &[t, t, t, t]),
+            // Flicker around `off` and `on`.
+            (&[0.91, 0.49, 0.91, 0.49], &[t, f, t, f]),
+            // A NaN gate output never hands over and hands back to the swing-up.
+            (&[f64::NAN, 0.95, f64::NAN], &[f, t, f]),
+        ];
+        for (gs, want) in table {
+            assert_eq!(in_charge(gs), *want, "G = {gs:?}");
+        }
+    }
+
+    #[test]
+    fn the_command_is_the_controller_in_charge() {
+        let s = switch();
+        assert_eq!(s.command(true, 0.3), Command::Feedback(s.balance));
+        assert_eq!(s.command(false, 0.3), Command::Hold(25.0 * 0.3f32 as f64));
+        assert_eq!(s.command(false, -1.0), Command::Hold(-25.0));
+    }
+}
