@@ -205,8 +205,9 @@ fn balance_map_writes_the_contract_files() {
     assert_eq!(map["th1"].as_array().map(Vec::len), Some(41));
     assert_eq!(map["th2"].as_array().map(Vec::len), Some(41));
     let fraction = f(&map["fraction"]);
-    // SPEC §6: the LQR alone balances about 19% of the cells.
-    assert!((0.15..0.23).contains(&fraction), "fraction {fraction}");
+    // The LQR alone balances about 19% of the cells (docs/evaluation.md): exactly 321 of the
+    // 1681 (deterministic; measured with `ssac balance-map --controller lqr`).
+    assert_eq!(fraction, 321.0 / 1681.0, "fraction {fraction}");
     let counted = balanced
         .iter()
         .flat_map(|r| r.as_array().expect("row").iter())

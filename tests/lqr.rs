@@ -707,8 +707,21 @@ fn refuses_an_unwrapped_goal() {
 }
 
 #[test]
-fn design_is_deterministic() {
-    assert_eq!(design(), design());
+fn a_design_from_a_written_config_is_bitwise_the_same() {
+    // Evaluation rebuilds the LQR from the run's config.toml: the TOML round trip of the
+    // environment and LQR sections must give the very same gain, bit for bit.
+    let mut config = ssac::config::Config::default();
+    config.env.m2 = 1.0 / 3.0;
+    config.lqr.r = 0.1 + 0.2;
+    let text = config.to_toml().expect("serialises");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("config.toml");
+    std::fs::write(&file, text).expect("writes");
+    let back = ssac::config::Config::load(Some(&file), &[]).expect("loads");
+    let a = Lqr::design(&config.env, &config.lqr).expect("design");
+    let b = Lqr::design(&back.env, &back.lqr).expect("design");
+    assert_eq!(a.k.map(f64::to_bits), b.k.map(f64::to_bits));
+    assert_eq!(a.p.map(f64::to_bits), b.p.map(f64::to_bits));
     let m: Matrix4<f64> = design().p;
     assert!(m.iter().all(|x| x.is_finite()));
 }

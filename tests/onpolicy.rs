@@ -54,7 +54,7 @@ fn pendulum_runs_write_eval_json_metrics_and_a_model() {
         let eval = read_json(&run.join("eval.json"));
         assert_eq!(eval["algo"], algo);
         assert_eq!(eval["returns"].as_array().map(Vec::len), Some(10));
-        assert!(eval["mean_return"].as_f64().is_some_and(|r| r < 0.0));
+        common::assert_pendulum_eval(&eval);
         assert!(eval["env_steps"].as_u64().is_some_and(|s| s >= 500));
         let csv = std::fs::read_to_string(run.join("metrics.csv")).expect("metrics.csv");
         let header = csv.lines().next().expect("header");

@@ -43,7 +43,19 @@ fn quick_reproduce_writes_the_table_and_skips_finished_runs() {
         }
     }
     assert_eq!(rows[0]["paper_mean"], 92.12);
-    assert!((rows[4]["map_balanced_fraction"].as_f64().expect("lqr map") - 0.19).abs() < 0.02);
+    // The LQR row is the controller's own deterministic map: 321 of 1681 cells.
+    assert_eq!(
+        rows[4]["map_balanced_fraction"].as_f64(),
+        Some(321.0 / 1681.0)
+    );
+    // A trained row aggregates its runs: with one seed, exactly that run's eval.json.
+    for (row, algo) in rows.iter().zip(["ssac", "sac", "ppo"]) {
+        let run = read_json(&out.join(format!("runs/{algo}/seed0/eval.json")));
+        for key in ["mean_return", "map_balanced_fraction"] {
+            assert_eq!(row[key].as_f64(), run[key].as_f64(), "{algo} {key}");
+        }
+        assert_eq!(row["seeds"], 1);
+    }
     let md = std::fs::read_to_string(out.join("table.md")).expect("table.md");
     assert!(
         md.contains("| ssac | 1 |") && md.contains("92.12 ± 2.35"),

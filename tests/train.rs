@@ -150,8 +150,26 @@ fn killed_and_resumed_equals_uninterrupted(extra: &[&str]) {
         std::thread::sleep(Duration::from_millis(5));
     }
     child.kill().expect("SIGKILL");
-    let _ = child.wait();
+    let status = child.wait().expect("waits for the child");
     assert!(checkpoint.exists(), "no checkpoint was written");
+    // The kill landed mid-run: the process did not exit by itself, no evaluation was written,
+    // and the metrics on disk stop short of the uninterrupted run's.
+    assert!(
+        !status.success(),
+        "the run finished before the kill: {status:?}"
+    );
+    assert!(
+        !killed.join("eval.json").exists(),
+        "the killed run got to its evaluation"
+    );
+    let (partial, full) = (
+        metrics_without_wall_time(&killed).len(),
+        metrics_without_wall_time(&whole).len(),
+    );
+    assert!(
+        partial < full,
+        "{partial} of {full} metric rows before the resume"
+    );
     ok(&["train", "--resume", path(&killed)]);
 
     assert_eq!(
@@ -239,7 +257,7 @@ fn pendulum_sac_runs_end_to_end() {
     assert!(out.contains("on pendulum"), "{out}");
     let eval = eval_json(&dir);
     assert_eq!(eval["episodes"], 10);
-    assert!(eval["mean_return"].as_f64().is_some_and(|r| r < 0.0));
+    common::assert_pendulum_eval(&eval);
 }
 
 #[test]

@@ -729,7 +729,10 @@ mod tests {
 
     fn assert_close(got: &[f32], want: &[f64], what: &str) {
         for (k, (&g, &w)) in got.iter().zip(want).enumerate() {
-            assert!((g as f64 - w).abs() < 1e-5, "{what} row {k}: {g}, expected {w}");
+            assert!(
+                (g as f64 - w).abs() < 1e-5,
+                "{what} row {k}: {g}, expected {w}"
+            );
         }
     }
 
@@ -803,7 +806,10 @@ mod tests {
             let (a, _) = log_prob(0.3, -0.5, eps[k] as f64);
             q2(a) < q1(b.next_obs[k] as f64, a) + 1.0
         });
-        assert!(takes_q1 && takes_q2, "eps {eps:?}: the batch should exercise both targets");
+        assert!(
+            takes_q1 && takes_q2,
+            "eps {eps:?}: the batch should exercise both targets"
+        );
         assert_close(&l.scratch.q_hat[..4], &want, "Q̂");
     }
 }

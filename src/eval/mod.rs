@@ -247,11 +247,10 @@ mod tests {
         // The upright cell balances; hanging down does not.
         assert!(map.balanced[10][20], "[pi/2, 0] is the goal");
         assert!(!map.balanced[30][20], "[3pi/2, 0] hangs down");
-        // SPEC §6 orientation: the LQR alone balances about 19% of the map cells.
-        assert!(
-            (0.12..0.26).contains(&map.fraction),
-            "fraction {}",
-            map.fraction
-        );
+        // The paper's gain alone balances about 19% of the map cells; the count is exact
+        // (the map is deterministic).
+        let count = map.balanced.iter().flatten().filter(|&&b| b).count();
+        assert_eq!(count, 321, "fraction {}", map.fraction);
+        assert_eq!(map.fraction, count as f64 / 1681.0);
     }
 }

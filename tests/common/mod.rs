@@ -107,3 +107,26 @@ pub fn read_gif(path: &Path) -> GifInfo {
         delays,
     }
 }
+
+/// A Pendulum `eval.json` is consistent: 10 returns, each within what 200 steps can cost
+/// (the cost per step is at most pi^2 + 0.1 * 8^2 + 0.001 * 2^2 = 16.27), and the mean and
+/// (population) standard deviation are those of the returns.
+pub fn assert_pendulum_eval(eval: &Value) {
+    let returns: Vec<f64> = eval["returns"]
+        .as_array()
+        .expect("returns")
+        .iter()
+        .map(|r| r.as_f64().expect("a number"))
+        .collect();
+    assert_eq!(returns.len(), 10);
+    let worst = -200.0 * (std::f64::consts::PI.powi(2) + 0.1 * 64.0 + 0.001 * 4.0);
+    assert!(
+        returns.iter().all(|r| (worst..=0.0).contains(r)),
+        "returns out of [{worst}, 0]: {returns:?}"
+    );
+    let mean = returns.iter().sum::<f64>() / 10.0;
+    let std = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / 10.0).sqrt();
+    let got = |k: &str| eval[k].as_f64().expect(k);
+    assert!((got("mean_return") - mean).abs() < 1e-9 * mean.abs().max(1.0));
+    assert!((got("std_return") - std).abs() < 1e-9 * std.max(1.0));
+}

@@ -564,7 +564,11 @@ mod tests {
         assert_eq!(class_weight(&data(&ten), 0.5), 10.0 / 2.0 * 0.5);
         assert_eq!(class_weight(&data(&ten), 1.0), 5.0);
         let none: Vec<([f64; 4], bool)> = (0..10).map(|_| (z, false)).collect();
-        assert_eq!(class_weight(&data(&none), 0.5), 1.0, "no positives: weight 1");
+        assert_eq!(
+            class_weight(&data(&none), 0.5),
+            1.0,
+            "no positives: weight 1"
+        );
         assert_eq!(class_weight(&GateData::default(), 0.5), 1.0);
     }
 
@@ -587,8 +591,12 @@ mod tests {
         let d = data(&points);
         let cfg = GateConfig::default();
         let mut gate = Gate::new(&cfg, &mut rng::seeded(2));
-        let before = gate.fit(&d, 1, 3e-3, class_weight(&d, 0.5), &mut rng::seeded(3)).loss;
-        let after = gate.fit(&d, 200, 3e-3, class_weight(&d, 0.5), &mut rng::seeded(4)).loss;
+        let before = gate
+            .fit(&d, 1, 3e-3, class_weight(&d, 0.5), &mut rng::seeded(3))
+            .loss;
+        let after = gate
+            .fit(&d, 200, 3e-3, class_weight(&d, 0.5), &mut rng::seeded(4))
+            .loss;
         assert!(after < 0.1 * before, "loss {before} -> {after}");
         let mut g = vec![0.0f32; d.len()];
         gate.probabilities(&d.x, &mut g);
@@ -607,13 +615,14 @@ mod tests {
     fn labels_are_t_of_the_lqr_rollout() {
         // The labels must be what the evaluation's own rollout of the LQR alone says.
         let env = AcrobotConfig::default();
-        let lqr = Lqr::design(&env, &LqrConfig::default()).expect("design").feedback();
+        let lqr = Lqr::design(&env, &LqrConfig::default())
+            .expect("design")
+            .feedback();
         let criterion = Criterion::default();
         let cfg = GateConfig::default();
         let states = sample_states(&cfg, 400, &mut rng::seeded(6));
         let labels = label_states(&states, &env, lqr, &criterion);
-        let episodes =
-            eval::run_episodes(&mut FeedbackOnly(lqr), &env, &states, env.episode_steps);
+        let episodes = eval::run_episodes(&mut FeedbackOnly(lqr), &env, &states, env.episode_steps);
         let expected: Vec<bool> = episodes
             .iter()
             .map(|e| criterion.is_balanced(&e.observations))

@@ -75,7 +75,14 @@ mod tests {
         let mut r = SplitReplay::new(1, 1, 1000, p);
         for k in 0..100 {
             let balanced = k >= 50;
-            r.push(&[k as f32], &[0.0], balanced as u8 as f32, &[0.0], false, balanced);
+            r.push(
+                &[k as f32],
+                &[0.0],
+                balanced as u8 as f32,
+                &[0.0],
+                false,
+                balanced,
+            );
         }
         r
     }
@@ -108,12 +115,18 @@ mod tests {
         }
         let frac = from_all as f64 / n as f64;
         let sigma = (p * (1.0 - p) / n as f64).sqrt();
-        assert!((frac - p).abs() < 5.0 * sigma, "from D_all: {frac}, p = {p}");
+        assert!(
+            (frac - p).abs() < 5.0 * sigma,
+            "from D_all: {frac}, p = {p}"
+        );
         // Overall, a replayed row is balanced with probability p/2 + (1 - p) = 0.65.
         let share = balanced_rows as f64 / rows as f64;
         let want = p * 0.5 + (1.0 - p);
         let sigma = (want * (1.0 - want) / rows as f64).sqrt() + sigma;
-        assert!((share - want).abs() < 5.0 * sigma, "balanced share {share}, want {want}");
+        assert!(
+            (share - want).abs() < 5.0 * sigma,
+            "balanced share {share}, want {want}"
+        );
     }
 
     #[test]
