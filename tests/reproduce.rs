@@ -152,12 +152,15 @@ fn shards_partition_the_runs_and_collect_joins_them() {
         ],
         "different configurations",
     );
+    // Bad arguments, into a fresh --out (an --out made under another config is refused
+    // before them: tests/faults.rs).
+    let fresh = tmp.path().join("fresh");
     fails_with(
-        &["reproduce", "--shard", "2/2", "--out", path(&all)],
+        &["reproduce", "--shard", "2/2", "--out", path(&fresh)],
         "--shard",
     );
     fails_with(
-        &["reproduce", "--algos", "dqn", "--out", path(&all)],
+        &["reproduce", "--algos", "dqn", "--out", path(&fresh)],
         "unknown algorithm",
     );
 }

@@ -162,10 +162,13 @@ fn killed_and_resumed_equals_uninterrupted(extra: &[&str]) {
         !killed.join("eval.json").exists(),
         "the killed run got to its evaluation"
     );
-    let (partial, full) = (
-        metrics_without_wall_time(&killed).len(),
-        metrics_without_wall_time(&whole).len(),
-    );
+    // metrics.csv is written after the first checkpoint: a kill between the two leaves none.
+    let partial = if killed.join("metrics.csv").exists() {
+        metrics_without_wall_time(&killed).len()
+    } else {
+        0
+    };
+    let full = metrics_without_wall_time(&whole).len();
     assert!(
         partial < full,
         "{partial} of {full} metric rows before the resume"
