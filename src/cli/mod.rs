@@ -217,16 +217,19 @@ pub fn run(cli: Cli) -> Result<()> {
     let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &g.set)?;
     let overrides = g.config.is_some() || !g.set.is_empty() || g.preset.is_some();
     match cli.command {
-        Command::Lqr { json, env } => match systems::chain_system(env.as_deref())? {
+        Command::Lqr { json, env } => match systems::chain_system_with(env.as_deref(), g)? {
             Some(sys) => systems::lqr(&sys, json),
             None => lqr(&config, json),
         },
-        Command::Simulate(args) => match systems::chain_system(args.env.as_deref())? {
+        Command::Simulate(args) => match systems::chain_system_with(args.env.as_deref(), g)? {
             Some(sys) => systems::simulate(sys, &args),
             None => simulate(&config, &args),
         },
         Command::BalanceMap { source, out, env } => {
-            match (systems::chain_system(env.as_deref())?, source.controller) {
+            match (
+                systems::chain_system_with(env.as_deref(), g)?,
+                source.controller,
+            ) {
                 (None, _) => balance_map(&config, &source, &out),
                 (Some(sys), Some(kind)) if source.run.is_none() => {
                     systems::balance_map(sys, kind, config.eval.map_points, &out)
@@ -271,8 +274,10 @@ pub fn run(cli: Cli) -> Result<()> {
             out,
             env,
         } => match (run_dir, controller, out) {
-            (None, Some(kind), Some(out)) if systems::chain_system(env.as_deref())?.is_some() => {
-                let sys = systems::chain_system(env.as_deref())?.context("--env")?;
+            (None, Some(kind), Some(out))
+                if systems::chain_system_with(env.as_deref(), g)?.is_some() =>
+            {
+                let sys = systems::chain_system_with(env.as_deref(), g)?.context("--env")?;
                 let e = &config.eval;
                 systems::eval_controller(sys, kind, e.episodes, e.map_points, e.seed, &out)
             }

@@ -29,6 +29,58 @@ pub fn chain_system(env: Option<&str>) -> Result<Option<Arc<System>>> {
     }
 }
 
+/// [`chain_system`] with the global options applied: `--set env.KEY=VALUE` sets the field
+/// `KEY` of the system's own description (`dt`, `substeps`, `episode_steps`, `u_max`, ...: the
+/// names of a system TOML file); `eval.*` keys set the evaluation protocol; any other key,
+/// `--config` and `--preset` are refused, never ignored (they describe the paper's acrobot).
+pub fn chain_system_with(env: Option<&str>, g: &super::GlobalArgs) -> Result<Option<Arc<System>>> {
+    let Some(sys) = chain_system(env)? else {
+        return Ok(None);
+    };
+    let name = sys.name().to_string();
+    if g.config.is_some() || g.preset.is_some() {
+        bail!(
+            "--env {name}: --config and --preset describe the paper's acrobot and do not apply \
+             to this system; change it with --set env.FIELD=VALUE or a system TOML file"
+        );
+    }
+    if g.set.is_empty() {
+        return Ok(Some(sys));
+    }
+    let mut spec = toml::Value::try_from(sys.spec()).context("the system's description")?;
+    let table = spec
+        .as_table_mut()
+        .context("the system's description is not a table")?;
+    let fields = table.keys().cloned().collect::<Vec<_>>().join(", ");
+    for kv in &g.set {
+        let (key, value) = kv
+            .split_once('=')
+            .with_context(|| format!("--set {kv}: expected KEY=VALUE"))?;
+        if key.trim().starts_with("eval.") {
+            continue; // the evaluation protocol (states, seed, map points) is read from eval.*
+        }
+        let field = key
+            .trim()
+            .strip_prefix("env.")
+            .filter(|f| table.contains_key(*f));
+        let Some(field) = field else {
+            bail!(
+                "--set {key}: with --env {name} only eval.* and env.FIELD keys apply, FIELD one \
+                 of the system's: {fields}"
+            );
+        };
+        let parsed: toml::Table = toml::from_str(&format!("v = {}", value.trim()))
+            .or_else(|_| toml::from_str(&format!("v = {:?}", value.trim())))
+            .with_context(|| format!("--set {key}={value}: not a TOML value"))?;
+        table.insert(field.to_string(), parsed["v"].clone());
+    }
+    let spec: system::SystemSpec = spec
+        .try_into()
+        .with_context(|| format!("--set on --env {name}"))?;
+    let sys = System::new(spec).map_err(|e| anyhow!("--set on --env {name}: {e}"))?;
+    Ok(Some(Arc::new(sys)))
+}
+
 /// `ssac lqr --env NAME --json`. Key names are those of the acrobot's report.
 #[derive(Serialize)]
 struct LqrReport {
