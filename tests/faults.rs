@@ -6,7 +6,7 @@ mod common;
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
-use common::{eval_json, metrics_without_wall_time, ok, path};
+use common::{SSAC_SMALL, eval_json, metrics_without_wall_time, ok, path};
 
 const SAC_SMALL: &[&str] = &[
     "--algo",
@@ -358,27 +358,6 @@ fn reproduce_into_an_out_made_under_another_config_is_refused_naming_the_keys() 
         String::from_utf8_lossy(&again.stderr)
     );
 }
-
-const SSAC_SMALL: &[&str] = &[
-    "--algo",
-    "ssac",
-    "--steps",
-    "30000",
-    "--checkpoint-every",
-    "2500",
-    "--set",
-    "ssac.gate.data_steps=20000",
-    "--set",
-    "ssac.gate.pretrain_epochs=20",
-    "--set",
-    "ssac.gate.test_states=500",
-    "--set",
-    "ssac.gate.update_every=2000",
-    "--set",
-    "ssac.sac.learning_starts=2000",
-    "--set",
-    "ssac.sac.replay_batch=512",
-];
 
 const PPO_SMALL: &[&str] = &[
     "--algo",

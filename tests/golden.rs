@@ -17,7 +17,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{metrics_without_wall_time, ok, path};
+use common::{SSAC_SMALL, metrics_without_wall_time, ok, path};
 
 /// The on-policy overrides of `tests/onpolicy.rs` that shrink each rollout to a few hundred steps.
 const ONPOLICY_PPO: &[&str] = &["n_envs=2", "n_steps=64", "n_minibatches=2", "n_epochs=1"];
@@ -172,31 +172,10 @@ fn sac_outputs_are_pinned() {
 
 #[test]
 fn ssac_outputs_are_pinned() {
-    // tests/train.rs: SSAC_SMALL, seed 2.
+    // The end-to-end tests' SSAC_SMALL, seed 2.
     check(
         "ssac_acrobot",
-        &[
-            "--seed",
-            "2",
-            "--algo",
-            "ssac",
-            "--steps",
-            "30000",
-            "--checkpoint-every",
-            "2500",
-            "--set",
-            "ssac.gate.data_steps=20000",
-            "--set",
-            "ssac.gate.pretrain_epochs=20",
-            "--set",
-            "ssac.gate.test_states=500",
-            "--set",
-            "ssac.gate.update_every=2000",
-            "--set",
-            "ssac.sac.learning_starts=2000",
-            "--set",
-            "ssac.sac.replay_batch=512",
-        ],
+        &[&["--seed", "2"], SSAC_SMALL].concat(),
         &["gate.json", "balance_map.json"],
     );
 }

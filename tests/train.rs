@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use common::{eval_json, metrics_without_wall_time, ok, path, ssac};
+use common::{SSAC_SMALL, eval_json, metrics_without_wall_time, ok, path, ssac};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -20,27 +20,6 @@ const SAC_SMALL: &[&str] = &[
     "1000",
     "--set",
     "sac.learning_starts=500",
-];
-
-const SSAC_SMALL: &[&str] = &[
-    "--algo",
-    "ssac",
-    "--steps",
-    "30000",
-    "--checkpoint-every",
-    "2500",
-    "--set",
-    "ssac.gate.data_steps=20000",
-    "--set",
-    "ssac.gate.pretrain_epochs=20",
-    "--set",
-    "ssac.gate.test_states=500",
-    "--set",
-    "ssac.gate.update_every=2000",
-    "--set",
-    "ssac.sac.learning_starts=2000",
-    "--set",
-    "ssac.sac.replay_batch=512",
 ];
 
 fn train(dir: &Path, seed: &str, extra: &[&str]) -> String {

@@ -130,3 +130,26 @@ pub fn assert_pendulum_eval(eval: &Value) {
     assert!((got("mean_return") - mean).abs() < 1e-9 * mean.abs().max(1.0));
     assert!((got("std_return") - std).abs() < 1e-9 * std.max(1.0));
 }
+
+/// A small SSAC run (30,000 steps, 20,000 of them gate data) shared by the end-to-end tests:
+/// seconds, but every phase of the schedule.
+pub const SSAC_SMALL: &[&str] = &[
+    "--algo",
+    "ssac",
+    "--steps",
+    "30000",
+    "--checkpoint-every",
+    "2500",
+    "--set",
+    "ssac.gate.data_steps=20000",
+    "--set",
+    "ssac.gate.pretrain_epochs=20",
+    "--set",
+    "ssac.gate.test_states=500",
+    "--set",
+    "ssac.gate.update_every=2000",
+    "--set",
+    "ssac.sac.learning_starts=2000",
+    "--set",
+    "ssac.sac.replay_batch=512",
+];
