@@ -332,26 +332,38 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
         "LQR about the goal {:?}, u = -K (obs - goal)",
         config.lqr.goal
     ))?;
-    stdout_line(&format!("K = [{}]", fmt_row(&report.k)))?;
-    stdout_line("P =")?;
-    for row in &report.p {
-        stdout_line(&format!("  [{}]", fmt_row(row)))?;
-    }
-    stdout_line("closed-loop eigenvalues (continuous):")?;
-    for [re, im] in &report.closed_loop_eigenvalues {
-        stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
-    }
-    stdout_line(&format!(
-        "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
-        report.spectral_radius_per_substep, report.spectral_radius_held
-    ))?;
-    Ok(())
+    print_lqr(
+        &report.k,
+        &report.p,
+        &report.closed_loop_eigenvalues,
+        [
+            report.spectral_radius_per_substep,
+            report.spectral_radius_held,
+        ],
+    )
 }
 
 fn rows(m: &nalgebra::Matrix4<f64>) -> Vec<Vec<f64>> {
     (0..m.nrows())
         .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
         .collect()
+}
+
+/// The human-readable part of `ssac lqr` after its heading (the acrobot's and every system's).
+fn print_lqr(k: &[f64], p: &[Vec<f64>], eigenvalues: &[[f64; 2]], rho: [f64; 2]) -> Result<()> {
+    stdout_line(&format!("K = [{}]", fmt_row(k)))?;
+    stdout_line("P =")?;
+    for row in p {
+        stdout_line(&format!("  [{}]", fmt_row(row)))?;
+    }
+    stdout_line("closed-loop eigenvalues (continuous):")?;
+    for [re, im] in eigenvalues {
+        stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
+    }
+    stdout_line(&format!(
+        "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
+        rho[0], rho[1]
+    ))
 }
 
 fn fmt_row(row: &[f64]) -> String {

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result, anyhow, bail};
 use serde::Serialize;
 
-use super::{ControllerKind, SimulateArgs, fmt_row};
+use super::{ControllerKind, SimulateArgs, print_lqr};
 use crate::control::SystemLqr;
 use crate::env::system::{self, System};
 use crate::env::{ChainEnv, Input};
@@ -136,20 +136,15 @@ pub fn lqr(sys: &System, json: bool) -> Result<()> {
         sys.name(),
         report.state.join(", ")
     ))?;
-    stdout_line(&format!("K = [{}]", fmt_row(&report.k)))?;
-    stdout_line("P =")?;
-    for row in &report.p {
-        stdout_line(&format!("  [{}]", fmt_row(row)))?;
-    }
-    stdout_line("closed-loop eigenvalues (continuous):")?;
-    for [re, im] in &report.closed_loop_eigenvalues {
-        stdout_line(&format!("  {re:+.6} {im:+.6}i"))?;
-    }
-    stdout_line(&format!(
-        "spectral radius over one agent step: {:.4} (K every substep), {:.2} (K held)",
-        report.spectral_radius_per_substep, report.spectral_radius_held
-    ))?;
-    Ok(())
+    print_lqr(
+        &report.k,
+        &report.p,
+        &report.closed_loop_eigenvalues,
+        [
+            report.spectral_radius_per_substep,
+            report.spectral_radius_held,
+        ],
+    )
 }
 
 /// The criterion as reports write it (the keys of the acrobot's `criterion`).
