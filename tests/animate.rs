@@ -76,6 +76,117 @@ fn slow_motion_and_the_pendulum() {
 }
 
 #[test]
+fn chain_systems_animate_at_their_own_timing_and_refuse_what_does_not_apply() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("double.gif");
+    let text = ok(&[
+        "animate",
+        "--env",
+        "double-cartpole",
+        "--controller",
+        "lqr",
+        "--init=0.1,0.1,-0.1,0,0,0",
+        "--steps",
+        "20",
+        "--size",
+        "96",
+        "--out",
+        path(&out),
+    ]);
+    // 20 agent steps x 5 substeps of 10 ms: the initial state plus a frame every 5 substeps.
+    let gif = read_gif(&out);
+    assert_eq!((gif.width, gif.height, gif.frames), (96, 96, 21), "{text}");
+    assert!(gif.delays.iter().all(|&d| d == 5), "{:?}", gif.delays);
+    assert!(text.contains("LQR (balance) on double-cartpole"), "{text}");
+
+    let out = tmp.path().join("pendubot.gif");
+    ok(&[
+        "animate",
+        "--env",
+        "pendubot-realaigym",
+        "--controller",
+        "zero",
+        "--steps",
+        "4",
+        "--size",
+        "64",
+        "--out",
+        path(&out),
+    ]);
+    // 4 agent steps x 25 substeps of 2 ms = 0.2 s: the initial state and four frames.
+    assert_eq!(read_gif(&out).frames, 5);
+
+    let o = path(&out);
+    fails_with(
+        &[
+            "animate",
+            "--env",
+            "cartpole",
+            "--controller",
+            "energy",
+            "--out",
+            o,
+        ],
+        "lqr or zero",
+    );
+    fails_with(
+        &[
+            "animate",
+            "--env",
+            "cartpole",
+            "--controller",
+            "zero",
+            "--init=0,0,0",
+            "--out",
+            o,
+        ],
+        "expected 4 comma-separated numbers x,phi1,xdot,phi1dot",
+    );
+    fails_with(
+        &[
+            "animate",
+            "--env",
+            "nosuch",
+            "--controller",
+            "zero",
+            "--out",
+            o,
+        ],
+        "unknown system",
+    );
+    // --set env.FIELD is the system's own field (the acrobot's names are refused).
+    ok(&[
+        "animate",
+        "--env",
+        "cartpole",
+        "--set",
+        "env.u_max=5",
+        "--controller",
+        "zero",
+        "--steps",
+        "1",
+        "--size",
+        "32",
+        "--out",
+        o,
+    ]);
+    fails_with(
+        &[
+            "animate",
+            "--env",
+            "cartpole",
+            "--set",
+            "env.max_torque=5",
+            "--controller",
+            "zero",
+            "--out",
+            o,
+        ],
+        "u_max",
+    );
+}
+
+#[test]
 fn bad_arguments_are_refused() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let out = tmp.path().join("x.gif");

@@ -188,3 +188,28 @@ fn a_toml_system_works_like_a_name_and_bad_input_is_refused() {
         "energy swing-up",
     );
 }
+
+/// `--set env.FIELD` with a field only the chain system has (`u_max`; the acrobot calls its
+/// limit `max_torque`) reaches the system and is not read as the acrobot's configuration.
+#[test]
+fn set_env_field_of_the_system_alone() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let torques = tmp.path().join("t.json");
+    std::fs::write(&torques, "[9.0, -9.0, 3.0]").expect("write");
+    let out = json(&[
+        "--set",
+        "env.u_max=5",
+        "simulate",
+        "--env",
+        "cartpole",
+        "--init=0,3.14,0,0",
+        "--torques",
+        path(&torques),
+        "--json",
+    ]);
+    assert_eq!(nums(&out["torques"]), [5.0, -5.0, 3.0]);
+    fails_with(
+        &["--set", "env.max_torque=5", "lqr", "--env", "cartpole"],
+        "FIELD one of the system's",
+    );
+}

@@ -52,6 +52,8 @@ class SsacEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+    # ``system`` is the CLI's ``--env`` name: ``acrobot``, ``pendulum``, a built-in chain
+    # system (``cartpole``, ``double-cartpole``, ...) or a system ``FILE.toml``.
 
     def __init__(
         self,
@@ -105,22 +107,26 @@ class SsacEnv(gym.Env):
         return np.array(obs, dtype=np.float32), reward, terminated, truncated, {}
 
     def render(self):
-        """``render_mode="rgb_array"``: the system drawn to scale, ``(height, width, 3)`` uint8,
-        with the time and the last torque (the library's frame renderer, as ``ssac animate``)."""
+        """``render_mode="rgb_array"``: the system drawn to scale (with its cart and rail where
+        it has one), ``(height, width, 3)`` uint8, with the time and the last torque or force
+        (the library's frame renderer, as ``ssac animate``)."""
         if self.render_mode != "rgb_array":
             return None
         frame = self._env.render(self.width, self.height)
         return np.frombuffer(frame, dtype=np.uint8).reshape(self.height, self.width, 3)
 
 
-class AcrobotVectorEnv(VectorEnv):
-    """``num_envs`` acrobots stepped together in SIMD registers (the library's batched
-    acrobot, the one its evaluation and gate data run on).
+class SsacVectorEnv(VectorEnv):
+    """``num_envs`` copies of one system stepped together in SIMD registers (the library's
+    batched implementations, the ones its evaluation, balance maps and gate data run on): the
+    paper's acrobot, or any chain system (``system="cartpole"``, a built-in name or a
+    ``FILE.toml``).
 
     Autoreset is Gymnasium's default, next-step: the step after an episode ends resets that
     environment (its action is ignored, reward 0). ``reset(options={"reset_mask": m})`` resets
     only where ``m`` is true; ``reset(options={"states": S})`` starts from the raw states ``S``
-    (``num_envs x 4``); ``states`` are the raw states.
+    (``num_envs x state_dim``); ``states`` are the raw states. A cart that leaves its rail
+    terminates its episode.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -134,15 +140,25 @@ class AcrobotVectorEnv(VectorEnv):
         set: Overrides = None,
         render_mode: Optional[str] = None,
     ):
-        if system != "acrobot":
-            raise ValueError(f"system={system!r}: only the acrobot has a batched implementation")
         if render_mode is not None:
-            raise ValueError(f"render_mode={render_mode!r}: the vector acrobot does not render")
-        self._vec = _ssac.AcrobotVec(num_envs, config=config, preset=preset, set=overrides(set))
+            raise ValueError(f"render_mode={render_mode!r}: the vector environments do not render")
+        if system == "acrobot":
+            self._vec = _ssac.AcrobotVec(num_envs, config=config, preset=preset, set=overrides(set))
+            bounds = _ssac.Env("acrobot").obs_bounds
+            self._dim = 4
+        elif system == "pendulum":
+            raise ValueError("system='pendulum': Pendulum-v1 has no batched implementation")
+        else:
+            self._vec = _ssac.ChainVec(
+                num_envs, system, config=config, preset=preset, set=overrides(set)
+            )
+            bounds = self._vec.obs_bounds
+            self._dim = self._vec.state_dim
+        self.system = system
         self.num_envs = num_envs
         limit = np.float32(self._vec.action_limit)
         self.single_action_space = spaces.Box(-limit, limit, (1,), np.float32)
-        low, high = np.array(_ssac.Env("acrobot").obs_bounds, dtype=np.float32).T
+        low, high = np.array(bounds, dtype=np.float32).T
         self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -150,11 +166,11 @@ class AcrobotVectorEnv(VectorEnv):
 
     @property
     def states(self) -> np.ndarray:
-        """The raw states, ``num_envs x 4`` (float64; angles not wrapped)."""
+        """The raw states, ``num_envs x state_dim`` (float64; angles not wrapped)."""
         return self._rows(self._vec.states, np.float64)
 
     def _rows(self, data: bytes, dtype) -> np.ndarray:
-        return np.frombuffer(data, dtype=dtype).reshape(self.num_envs, 4).copy()
+        return np.frombuffer(data, dtype=dtype).reshape(self.num_envs, self._dim).copy()
 
     @property
     def episode_steps(self) -> int:
@@ -179,18 +195,33 @@ class AcrobotVectorEnv(VectorEnv):
         return self._rows(obs, np.float32), {}
 
     def step(self, actions):
-        # float32 as the single environment's Box: both step the same torques.
+        # float32 as the single environment's Box: both step the same inputs.
         a = np.asarray(actions, dtype=np.float32).reshape(self.num_envs).astype(np.float64)
-        obs, rewards, truncated = self._vec.step(a.tobytes())
+        obs, rewards, terminated, truncated = self._vec.step(a.tobytes())
         rewards = np.frombuffer(rewards, dtype=np.float64).copy()
+        terminated = np.array(terminated, dtype=bool)
         truncated = np.array(truncated, dtype=bool)
         if self._autoreset.any():
             obs = self._vec.reset(_seed(self.np_random), self._autoreset.tolist())
             rewards[self._autoreset] = 0.0
+            terminated[self._autoreset] = False
             truncated[self._autoreset] = False
-        terminated = np.zeros(self.num_envs, dtype=bool)
         self._autoreset = terminated | truncated
         return self._rows(obs, np.float32), rewards, terminated, truncated, {}
+
+
+class AcrobotVectorEnv(SsacVectorEnv):
+    """``num_envs`` paper acrobots stepped together in SIMD registers (``SsacVectorEnv`` with
+    ``system="acrobot"``)."""
+
+    def __init__(self, num_envs: int = 1, system: str = "acrobot", **kwargs):
+        if system != "acrobot":
+            raise ValueError(f"system={system!r}: AcrobotVectorEnv is the acrobot's; use SsacVectorEnv")
+        super().__init__(num_envs, system=system, **kwargs)
+
+
+def _vector_entry_point(name: str) -> str:
+    return "ssac.envs:AcrobotVectorEnv" if name == "acrobot" else "ssac.envs:SsacVectorEnv"
 
 
 def register_all() -> list[str]:
@@ -202,7 +233,7 @@ def register_all() -> list[str]:
             gym.register(
                 id=full,
                 entry_point="ssac.envs:SsacEnv",
-                vector_entry_point="ssac.envs:AcrobotVectorEnv" if batched else None,
+                vector_entry_point=_vector_entry_point(name) if batched else None,
                 kwargs={"system": name},
             )
         ids.append(full)

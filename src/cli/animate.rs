@@ -2,16 +2,20 @@
 //! CLI layer (the top): may import every other module.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use super::{ControllerKind, PolicyArgs, parse_init};
+use super::{ControllerKind, GlobalArgs, PolicyArgs, parse_init, systems};
 use crate::algo::run::{RunInfo, checkpoint_path};
 use crate::algo::task::EnvKind;
 use crate::cli::registry;
 use crate::config::Config;
-use crate::env::{Env, Pendulum, PendulumConfig};
+use crate::control::SystemLqr;
+use crate::env::chain::Family;
+use crate::env::system::System;
+use crate::env::{ChainEnv, Env, Input, Pendulum, PendulumConfig};
 use crate::eval::{self, TrajectoryRecord, animation};
 use crate::nn::TensorStore;
 use crate::report::animate::{self, Frame, InCharge, Overlay, Role};
@@ -20,11 +24,14 @@ use crate::report::animate::{self, Frame, InCharge, Overlay, Role};
 pub struct AnimateArgs {
     #[command(flatten)]
     pub source: PolicyArgs,
-    /// The system drawn (acrobot: --controller or an acrobot run; pendulum: a run trained with
-    /// --env pendulum, or --controller zero).
-    #[arg(long, value_enum, default_value = "acrobot")]
-    pub env: EnvKind,
-    /// Initial state: th1,th2,th1dot,th2dot for the acrobot, th,thdot for the pendulum (write
+    /// The system drawn: `acrobot` (--controller or an acrobot run), `pendulum` (a run trained
+    /// with --env pendulum, or --controller zero), or a chain system as for `ssac lqr`
+    /// (pendubot-realaigym, cartpole, double-cartpole, ..., or a FILE.toml; --controller lqr or
+    /// zero), drawn with its cart and rail where it has one.
+    #[arg(long, value_name = "NAME|FILE.toml", default_value = "acrobot")]
+    pub env: String,
+    /// Initial state: th1,th2,th1dot,th2dot for the acrobot, th,thdot for the pendulum, the
+    /// system's own state order for a chain system (`ssac lqr --env NAME` prints it; write
     /// negative values as --init=-1.57,0,0,0). Default: hanging straight down at rest.
     #[arg(long, allow_hyphen_values = true)]
     pub init: Option<String>,
@@ -44,7 +51,7 @@ pub struct AnimateArgs {
 
 const MAX_STEPS: usize = 100_000;
 
-pub fn animate(config: &Config, args: &AnimateArgs) -> Result<()> {
+pub fn animate(config: &Config, g: &GlobalArgs, args: &AnimateArgs) -> Result<()> {
     if !(16..=2048).contains(&args.size) {
         bail!("--size {}: expected 16 to 2048 pixels", args.size);
     }
@@ -54,9 +61,12 @@ pub fn animate(config: &Config, args: &AnimateArgs) -> Result<()> {
     if let Some(dir) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         crate::io::create_dir(dir)?;
     }
-    let (frames, times, summary) = match args.env {
-        EnvKind::Acrobot => acrobot(config, args)?,
-        EnvKind::Pendulum => pendulum(args)?,
+    let (frames, times, summary) = match args.env.as_str() {
+        "pendulum" => pendulum(args)?,
+        name => match systems::chain_system_with(Some(name), g)? {
+            Some(sys) => chain(sys, args)?,
+            None => acrobot(config, args)?,
+        },
     };
     animate::write_gif(&args.out, &frames, &times, args.size, args.size, args.speed)?;
     crate::io::stdout_line(&format!(
@@ -137,6 +147,7 @@ fn pendulum(args: &AnimateArgs) -> Result<Animation> {
                 name: name.clone(),
                 role: Role::SwingUp,
             }),
+            force: false,
         },
     };
     let mut frames = Vec::with_capacity(steps + 1);
@@ -158,6 +169,83 @@ fn pendulum(args: &AnimateArgs) -> Result<Animation> {
         times,
         format!("{name} on the pendulum: return {ret:.1}"),
     ))
+}
+
+/// A chain system under its LQR (every substep) or no input, a frame every
+/// [`animation::FRAME_PERIOD`] seconds; the episode ends early if the cart leaves the rail.
+fn chain(sys: Arc<System>, args: &AnimateArgs) -> Result<Animation> {
+    if args.source.run.is_some() {
+        bail!(
+            "animate --run with --env {}: trained agents on the chain systems are not wired \
+             into animate yet; use --controller lqr|zero",
+            sys.name()
+        );
+    }
+    let (gain, name, role) = match args.source.controller {
+        Some(ControllerKind::Lqr) => (
+            Some(SystemLqr::design(&sys)?.gain()),
+            "LQR (balance)",
+            Role::Balance,
+        ),
+        Some(ControllerKind::Zero) => (None, "zero input", Role::SwingUp),
+        Some(ControllerKind::Energy) => bail!(
+            "--controller energy: the energy swing-up is the paper acrobot's; for {} use lqr \
+             or zero",
+            sys.name()
+        ),
+        None => bail!("give --controller lqr|zero"),
+    };
+    let init = match &args.init {
+        Some(text) => systems::parse_init(&sys, text)?,
+        None => sys.hanging(),
+    };
+    let steps = args.steps.unwrap_or(sys.episode_steps());
+    let dt = sys.dt();
+    let stride = ((animation::FRAME_PERIOD / dt).round() as usize).max(1);
+    let force = sys.family() == Family::Cart;
+    let frame = |s: &[f64], t: f64, input: Option<f64>| Frame {
+        pose: sys.pose(s),
+        overlay: Overlay {
+            time: Some(t),
+            torque: input,
+            controller: Some(InCharge {
+                name: name.into(),
+                role,
+            }),
+            force,
+        },
+    };
+    let mut frames = vec![frame(&init, 0.0, None)];
+    let mut times = vec![0.0];
+    let mut env = ChainEnv::new(sys.clone());
+    env.reset_to(&init);
+    let dim = sys.state_dim();
+    let (mut substep, mut ret, mut terminated) = (0usize, 0.0, false);
+    let mut observations = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let input = gain.map_or(Input::Hold(0.0), Input::Feedback);
+        let step = env.step_recorded(input, |s, u| {
+            substep += 1;
+            if substep.is_multiple_of(stride) {
+                let t = substep as f64 * dt;
+                frames.push(frame(s, t, Some(u)));
+                times.push(t);
+            }
+        });
+        ret += step.reward;
+        observations.push(step.obs[..dim].to_vec());
+        if step.terminated {
+            terminated = true;
+            break;
+        }
+    }
+    let balanced = !terminated && sys.is_balanced(&observations);
+    let summary = format!(
+        "{name} on {}: return {ret:.3}, balanced: {balanced}{}",
+        sys.name(),
+        if terminated { " (left the rail)" } else { "" }
+    );
+    Ok((frames, times, summary))
 }
 
 fn parse_pendulum_init(text: &str) -> Result<(f64, f64)> {

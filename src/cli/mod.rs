@@ -211,10 +211,36 @@ pub struct SimulateArgs {
     pub json: bool,
 }
 
+impl Command {
+    /// The system a command's `--env` names (`None` without one, and for the pendulum, which
+    /// has the acrobot's configuration).
+    fn env_name(&self) -> Option<&str> {
+        match self {
+            Command::Lqr { env, .. }
+            | Command::BalanceMap { env, .. }
+            | Command::Eval { env, .. } => env.as_deref(),
+            Command::Simulate(args) => args.env.as_deref(),
+            Command::Animate(args) if args.env != "pendulum" => Some(&args.env),
+            _ => None,
+        }
+    }
+}
+
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     let g = &cli.global;
-    let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &g.set)?;
+    // A chain system takes `--set env.FIELD` as its own description's fields (see
+    // `systems::chain_system_with`); the paper acrobot's configuration gets only `eval.*`.
+    let sets: Vec<String> = match systems::chain_system(cli.command.env_name())? {
+        Some(_) => g
+            .set
+            .iter()
+            .filter(|kv| kv.trim_start().starts_with("eval."))
+            .cloned()
+            .collect(),
+        None => g.set.clone(),
+    };
+    let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &sets)?;
     let overrides = g.config.is_some() || !g.set.is_empty() || g.preset.is_some();
     match cli.command {
         Command::Lqr { json, env } => match systems::chain_system_with(env.as_deref(), g)? {
@@ -235,7 +261,8 @@ pub fn run(cli: Cli) -> Result<()> {
                     systems::balance_map(sys, kind, config.eval.map_points, &out)
                 }
                 (Some(sys), _) => bail!(
-                    "balance-map --run with --env {}: trained agents on the chain systems are                      not evaluated yet; use --controller lqr|zero",
+                    "balance-map --run with --env {}: trained agents on the chain systems are not \
+                     evaluated yet; use --controller lqr|zero",
                     sys.name()
                 ),
             }
@@ -248,7 +275,7 @@ pub fn run(cli: Cli) -> Result<()> {
             from_config,
             out,
         } => tune_energy(&config, seed, samples, refine, from_config, out.as_deref()),
-        Command::Animate(args) => animate::animate(&config, &args),
+        Command::Animate(args) => animate::animate(&config, g, &args),
         Command::Export {
             run,
             format,

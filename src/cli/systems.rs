@@ -44,40 +44,7 @@ pub fn chain_system_with(env: Option<&str>, g: &super::GlobalArgs) -> Result<Opt
              to this system; change it with --set env.FIELD=VALUE or a system TOML file"
         );
     }
-    if g.set.is_empty() {
-        return Ok(Some(sys));
-    }
-    let mut spec = toml::Value::try_from(sys.spec()).context("the system's description")?;
-    let table = spec
-        .as_table_mut()
-        .context("the system's description is not a table")?;
-    let fields = table.keys().cloned().collect::<Vec<_>>().join(", ");
-    for kv in &g.set {
-        let (key, value) = kv
-            .split_once('=')
-            .with_context(|| format!("--set {kv}: expected KEY=VALUE"))?;
-        if key.trim().starts_with("eval.") {
-            continue; // the evaluation protocol (states, seed, map points) is read from eval.*
-        }
-        let field = key
-            .trim()
-            .strip_prefix("env.")
-            .filter(|f| table.contains_key(*f));
-        let Some(field) = field else {
-            bail!(
-                "--set {key}: with --env {name} only eval.* and env.FIELD keys apply, FIELD one \
-                 of the system's: {fields}"
-            );
-        };
-        let parsed: toml::Table = toml::from_str(&format!("v = {}", value.trim()))
-            .or_else(|_| toml::from_str(&format!("v = {:?}", value.trim())))
-            .with_context(|| format!("--set {key}={value}: not a TOML value"))?;
-        table.insert(field.to_string(), parsed["v"].clone());
-    }
-    let spec: system::SystemSpec = spec
-        .try_into()
-        .with_context(|| format!("--set on --env {name}"))?;
-    let sys = System::new(spec).map_err(|e| anyhow!("--set on --env {name}: {e}"))?;
+    let sys = sys.with_overrides(&g.set).map_err(|e| anyhow!(e))?;
     Ok(Some(Arc::new(sys)))
 }
 
@@ -202,7 +169,7 @@ struct SimulateReport {
     criterion: CriterionReport,
 }
 
-fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
+pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
     let names = sys.state_names();
     let n = names.len();
     let parts: Vec<&str> = text.split(',').map(str::trim).collect();

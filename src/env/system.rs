@@ -317,6 +317,46 @@ impl System {
         System::new(spec).map_err(|e| format!("{}: {e}", path.display()))
     }
 
+    /// The system with `env.FIELD=VALUE` overrides applied to its description (`FIELD` one of
+    /// the names of a system TOML file: `dt`, `substeps`, `u_max`, `m`, ...; `VALUE` in TOML).
+    /// `eval.*` keys are skipped (they set the evaluation protocol, not the system); any other
+    /// key is refused, naming the fields that exist. The result is validated again.
+    pub fn with_overrides(&self, sets: &[String]) -> Result<System, String> {
+        if sets.is_empty() {
+            return Ok(self.clone());
+        }
+        let name = self.name();
+        let mut spec = toml::Value::try_from(&self.spec)
+            .map_err(|e| format!("the description of {name}: {e}"))?;
+        let Some(table) = spec.as_table_mut() else {
+            return Err(format!("the description of {name} is not a table"));
+        };
+        let fields = table.keys().cloned().collect::<Vec<_>>().join(", ");
+        for kv in sets {
+            let Some((key, value)) = kv.split_once('=') else {
+                return Err(format!("--set {kv}: expected KEY=VALUE"));
+            };
+            let key = key.trim();
+            if key.starts_with("eval.") {
+                continue;
+            }
+            let Some(field) = key.strip_prefix("env.").filter(|f| table.contains_key(*f)) else {
+                return Err(format!(
+                    "--set {key}: with --env {name} only eval.* and env.FIELD keys apply, FIELD \
+                     one of the system's: {fields}"
+                ));
+            };
+            let parsed: toml::Table = toml::from_str(&format!("v = {}", value.trim()))
+                .or_else(|_| toml::from_str(&format!("v = {:?}", value.trim())))
+                .map_err(|e| format!("--set {key}={value}: not a TOML value: {e}"))?;
+            table.insert(field.to_string(), parsed["v"].clone());
+        }
+        let spec: SystemSpec = spec
+            .try_into()
+            .map_err(|e| format!("--set on --env {name}: {e}"))?;
+        System::new(spec).map_err(|e| format!("--set on --env {name}: {e}"))
+    }
+
     pub fn spec(&self) -> &SystemSpec {
         &self.spec
     }

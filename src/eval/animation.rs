@@ -64,6 +64,7 @@ pub fn trajectory_frames(
                 time: Some(time),
                 torque: rec.trace.torques.get(torque_index).copied(),
                 controller: Some(in_charge(&rec.policy, balance)),
+                force: false,
             },
         });
         times.push(time);

@@ -43,9 +43,11 @@ pub struct InCharge {
 pub struct Overlay {
     /// Seconds since the start of the episode.
     pub time: Option<f64>,
-    /// The torque applied (N m).
+    /// The torque applied (N m), or the force on the cart (N) when `force` is set.
     pub torque: Option<f64>,
     pub controller: Option<InCharge>,
+    /// The input is a horizontal force on a cart: shown as `F = … N`.
+    pub force: bool,
 }
 
 /// One frame of an animation.
@@ -173,11 +175,12 @@ where
         y += line;
     }
     if let Some(tau) = overlay.torque {
-        root.draw(&Text::new(
-            format!("τ = {tau:+.2} N·m"),
-            (x, y),
-            style.clone(),
-        ))?;
+        let text = if overlay.force {
+            format!("F = {tau:+.2} N")
+        } else {
+            format!("τ = {tau:+.2} N·m")
+        };
+        root.draw(&Text::new(text, (x, y), style.clone()))?;
         y += line;
     }
     if let Some(c) = &overlay.controller {
@@ -373,6 +376,7 @@ mod tests {
                 name: "LQR".into(),
                 role: Role::Balance,
             }),
+            force: false,
         };
         let (w, h) = (120, 100);
         let rgb = render_rgb(&pose, &overlay, w, h).expect("renders");

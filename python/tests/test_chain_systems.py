@@ -1,0 +1,174 @@
+"""The chain systems (RealAIGym acrobot and pendubot, cart-pole, double and triple cart-pole,
+the paper's acrobot in the pivot family) as Gymnasium environments: one id per built-in
+system, the CLI's physics (`ssac simulate --env NAME --json`, states to 1e-12), termination
+at the rail, the batched vector environment, overrides and frames."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import ssac
+from ssac import _ssac
+
+TOL = 1e-12
+CHAIN_IDS = {name: env_id for env_id, name, _ in _ssac.systems()}
+CHAINS = list(_ssac.builtin_systems())
+
+
+def env_id(name):
+    return f"ssac/{CHAIN_IDS[name]}"
+
+
+def test_every_builtin_system_has_a_gymnasium_id():
+    assert set(CHAINS) <= set(CHAIN_IDS), set(CHAINS) - set(CHAIN_IDS)
+    for name in CHAINS:
+        spec = gym.spec(env_id(name))
+        assert spec.kwargs == {"system": name}
+        assert spec.vector_entry_point == "ssac.envs:SsacVectorEnv"
+
+
+def random_case(env, seed):
+    """A start near hanging and a random input sequence, some of it beyond the limit."""
+    rng = np.random.default_rng(seed)
+    u = env.unwrapped._env.action_limit
+    env.reset(seed=seed)
+    init = env.unwrapped.state + rng.uniform(-0.3, 0.3, env.unwrapped.state.shape)
+    inputs = rng.uniform(-1.2 * u, 1.2 * u, env.unwrapped.episode_steps).astype(np.float32)
+    return init, inputs
+
+
+def simulate(cli, tmp_path, name, init, inputs):
+    f = tmp_path / "inputs.json"
+    f.write_text(json.dumps([float(t) for t in inputs]))
+    init_arg = "--init=" + ",".join(repr(float(x)) for x in init)
+    return cli("simulate", "--env", name, init_arg, "--torques", str(f), "--json")
+
+
+@pytest.mark.parametrize("name", CHAINS)
+def test_single_env_matches_ssac_simulate(cli, tmp_path, name):
+    env = gym.make(env_id(name))
+    init, inputs = random_case(env, 11)
+    ref = simulate(cli, tmp_path, name, init, inputs)
+    env.reset(options={"state": init})
+    states, obs, rewards = [], [], []
+    for u in inputs:
+        o, r, term, trunc, _ = env.unwrapped.step(np.array([u]))
+        states.append(env.unwrapped.state)
+        obs.append(o)
+        rewards.append(r)
+        if term:
+            break
+    assert len(states) == len(ref["states"])
+    d = np.abs(np.array(states) - np.array(ref["states"])).max()
+    assert d <= TOL, f"{name}: max |state - CLI| = {d}"
+    assert np.abs(np.array(rewards) - ref["rewards"]).max() <= TOL
+    assert np.array_equal(np.array(obs), np.array(ref["observations"], dtype=np.float32))
+    assert term == ref["terminated"]
+
+
+def test_the_cart_leaving_the_rail_terminates_and_the_time_limit_truncates():
+    env = gym.make("ssac/CartPole-v0")
+    env.reset(seed=0)
+    x_max = 2.4
+    for k in range(1, 201):
+        _, _, term, trunc, _ = env.step(np.array([10.0], dtype=np.float32))
+        if term:
+            break
+    assert term and not trunc and k < 200
+    assert abs(env.unwrapped.state[0]) > x_max
+    # No input: the cart stays on the rail and the episode is truncated at 200 steps.
+    env.reset(seed=0)
+    for k in range(1, 201):
+        _, _, term, trunc, _ = env.step(np.array([0.0], dtype=np.float32))
+        assert not term
+        assert trunc == (k == 200), k
+
+
+def test_overrides_are_the_systems_fields_and_refused_otherwise(tmp_path):
+    weak = gym.make("ssac/CartPole-v0", set={"env.u_max": 4, "env.episode_steps": 90})
+    assert weak.action_space.high[0] == 4.0
+    assert weak.unwrapped.episode_steps == 90
+    with pytest.raises(ssac.SsacError, match="env.max_torque.*u_max"):
+        gym.make("ssac/CartPole-v0", set={"env.max_torque": 4})
+    with pytest.raises(ssac.SsacError, match="preset"):
+        gym.make("ssac/DoubleCartPole-v0", preset="paper")
+    with pytest.raises(ssac.SsacError, match="u_max"):
+        gym.make("ssac/CartPole-v0", set={"env.u_max": -1})
+    # A system of the user's own, from its TOML file.
+    spec = tmp_path / "pole.toml"
+    spec.write_text(
+        'name = "my-pole"\nfamily = "cart"\nm = [0.2]\nl = [0.5]\nlc = [0.25]\n'
+        "inertia = [0.004]\ng = 9.81\nm_cart = 0.8\nx_max = 1.0\nu_max = 5.0\n"
+        'integrator = "rk4"\ndt = 0.01\nsubsteps = 2\nepisode_steps = 60\n'
+    )
+    mine = ssac.SsacEnv(system=str(spec))
+    assert mine.system == "my-pole" and mine.episode_steps == 60
+    assert mine.observation_space.shape == (4,)
+
+
+@pytest.mark.parametrize("name", ["cartpole", "triple-cartpole", "pendubot-realaigym"])
+def test_vector_env_agrees_with_the_single_env_in_every_lane(name):
+    n = 10  # a full SIMD register of 8 and a partial one
+    vec = gym.make_vec(env_id(name), num_envs=n)
+    assert isinstance(vec.unwrapped, ssac.SsacVectorEnv)
+    single = gym.make(env_id(name))
+    dim = single.unwrapped.state.shape[0]
+    assert vec.observation_space.shape == (n, dim)
+    cases = [random_case(single, 50 + j) for j in range(n)]
+    inits = np.array([c[0] for c in cases])
+    vec.reset(options={"states": inits})
+    assert np.array_equal(vec.unwrapped.states, inits)
+    steps = 40
+    lanes = []
+    for k in range(steps):
+        a = np.array([c[1][k] for c in cases], dtype=np.float32).reshape(n, 1)
+        _, _, term, trunc, _ = vec.step(a)
+        lanes.append(vec.unwrapped.states)
+        if term.any():
+            break
+    lanes = np.array(lanes)
+    for j, (init, inputs) in enumerate(cases):
+        single.reset(options={"state": init})
+        for k in range(len(lanes)):
+            single.unwrapped.step(np.array([inputs[k]]))
+            # The SIMD sin/cos differs from libm's in the last bit; chaos grows it a little.
+            d = np.abs(single.unwrapped.state - lanes[k, j]).max()
+            assert d <= 1e-9, f"{name} env {j} step {k}: {d}"
+
+
+def test_vector_env_autoresets_a_terminated_cart():
+    vec = gym.make_vec("ssac/CartPole-v0", num_envs=3)
+    vec.reset(seed=2)
+    push = np.array([[10.0], [0.0], [0.0]], dtype=np.float32)
+    for _ in range(200):
+        _, _, term, trunc, _ = vec.step(push)
+        if term.any():
+            break
+    assert term.tolist() == [True, False, False] and not trunc.any()
+    obs, rew, term, trunc, _ = vec.step(push)
+    # The step after the end: the pushed cart starts afresh near the centre, reward 0.
+    assert rew[0] == 0.0 and not term[0]
+    assert abs(vec.unwrapped.states[0, 0]) < 0.1
+    assert abs(vec.unwrapped.states[1, 0]) < 2.4
+
+
+def test_frames_show_the_cart_and_its_rail():
+    env = gym.make("ssac/CartPole-v0", render_mode="rgb_array", width=200, height=200)
+    env.reset(options={"state": [-1.0, 3.1, 0.0, 0.0]})
+    left = env.render()
+    env.reset(options={"state": [1.0, 3.1, 0.0, 0.0]})
+    right = env.render()
+    assert left.shape == (200, 200, 3) and left.dtype == np.uint8
+    # The hanging pole (the dark pixels below the rail) moves with the cart: from the left
+    # half of the frame to the right half.
+    def pole_columns(frame):
+        dark = frame[110:].astype(int).max(axis=2) < 160
+        return np.nonzero(dark.any(axis=0))[0]
+
+    assert 0 < len(pole_columns(left)) and 0 < len(pole_columns(right))
+    assert pole_columns(left).max() < 100 < pole_columns(right).min()
+    # The rail: a horizontal line through the middle, wider than the cart's travel.
+    drawn = (left[90:111].astype(int).max(axis=2) < 230).sum(axis=1)
+    assert drawn.max() > 120, drawn
