@@ -166,6 +166,13 @@ impl Config {
         self.lqr.validate().map_err(|e| e.to_string())?;
         self.energy.validate()?;
         self.criterion.validate()?;
+        if self.criterion.lookback > self.env.episode_steps {
+            return Err(format!(
+                "criterion.lookback = {}, expected at most env.episode_steps = {} (no episode \
+                 could be judged balanced)",
+                self.criterion.lookback, self.env.episode_steps
+            ));
+        }
         self.eval.validate()?;
         self.ssac.validate("ssac")?;
         self.sac.validate("sac")?;

@@ -494,3 +494,156 @@ fn sigterm_checkpoints_exits_143_and_the_resume_ends_byte_identical() {
 fn ctrl_c_stops_an_on_policy_run_at_a_rollout_boundary_with_exit_130() {
     stopped_and_resumed_equals_uninterrupted(PPO_SMALL, "-INT", 130, 4_000, 20_000);
 }
+
+/// Fault 7: absurd values are refused before any work starts, each naming the key, the value
+/// and the bound (none runs, allocates or loops for ever).
+#[test]
+fn every_size_count_and_initial_state_is_bounded() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("out");
+    let o = path(&out);
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["simulate", "--init=1e308,0,0,0", "--controller", "zero"],
+            "within ±1000",
+        ),
+        (
+            &[
+                "simulate",
+                "--env",
+                "cartpole",
+                "--init=0,1e4,0,0",
+                "--controller",
+                "zero",
+            ],
+            "within ±1000",
+        ),
+        (
+            &["--set", "env.reset_center=[0,0,nan,0]", "lqr"],
+            "env.reset_center",
+        ),
+        (
+            &[
+                "--set",
+                "criterion.lookback=60",
+                "eval",
+                "--controller",
+                "lqr",
+                "--out",
+                o,
+            ],
+            "criterion.lookback = 60, expected at most env.episode_steps = 50",
+        ),
+        (
+            &[
+                "--set",
+                "eval.map_points=48109256253",
+                "balance-map",
+                "--controller",
+                "lqr",
+                "--out",
+                o,
+            ],
+            "eval.map_points = 48109256253, expected 2 to 1001",
+        ),
+        (
+            &["--set", "env.dt=1e-300", "lqr"],
+            "env.dt = 1e-300, expected 1e-6 to 1 s",
+        ),
+        (
+            &["--set", "env.substeps=20000000", "lqr"],
+            "env.substeps = 20000000, expected 1 to",
+        ),
+        (
+            &[
+                "--set",
+                "env.episode_steps=900000",
+                "--set",
+                "env.substeps=1000",
+                "lqr",
+            ],
+            "substeps per episode",
+        ),
+        (
+            &[
+                "--set",
+                "eval.episodes=100000000",
+                "eval",
+                "--controller",
+                "lqr",
+                "--out",
+                o,
+            ],
+            "eval.episodes = 100000000, expected 1 to 1000000",
+        ),
+        (
+            &[
+                "--set",
+                "sac.hidden=[100000,100000]",
+                "train",
+                "--algo",
+                "sac",
+                "--out",
+                o,
+            ],
+            "sac.hidden = [100000, 100000], expected 1 to 16 layers of 1 to 4096 units",
+        ),
+        (
+            &[
+                "--set",
+                "td3.buffer_size=100000000000",
+                "train",
+                "--algo",
+                "td3",
+                "--out",
+                o,
+            ],
+            "td3.buffer_size = 100000000000, expected 1 to 100000000",
+        ),
+        (
+            &[
+                "--set",
+                "ssac.gate.batch_size=10000000",
+                "train",
+                "--out",
+                o,
+            ],
+            "ssac.gate.batch_size = 10000000, expected 1 to 1000000",
+        ),
+        (
+            &[
+                "--set",
+                "ppo.n_envs=100000",
+                "train",
+                "--algo",
+                "ppo",
+                "--out",
+                o,
+            ],
+            "ppo.n_envs = 100000, expected 1 to 4096",
+        ),
+        (&["train", "--steps", "1e20", "--out", o], "at most 1e10"),
+        (
+            &["train", "--checkpoint-every", "0", "--out", o],
+            "--checkpoint-every 0",
+        ),
+        (&["reproduce", "--jobs", "0", "--out", o], "--jobs 0"),
+        (
+            &[
+                "--set",
+                "env.dt=1e-9",
+                "simulate",
+                "--env",
+                "cartpole",
+                "--init=0,3,0,0",
+                "--controller",
+                "zero",
+            ],
+            "dt = 1e-9, expected 1e-6 to 1 s",
+        ),
+    ];
+    for (args, needle) in cases {
+        common::fails_with(args, needle);
+    }
+    assert!(!out.exists(), "a refused command wrote {}", out.display());
+}

@@ -190,7 +190,7 @@ fn a_resumed_run_ends_where_an_uninterrupted_one_does() {
 fn the_evaluation_actor_is_the_clipped_mean_after_normalisation() {
     let dir = tempfile::tempdir().expect("dir");
     let (_, store) = run(0, dir.path(), 300, false);
-    let mut actor = OnPolicyActor::from_store(&store, "ppo").expect("actor");
+    let mut actor = OnPolicyActor::from_store(&store, "ppo", 3).expect("actor");
     let (mean, var) = actor.obs_norm.clone().expect("tiny_ppo normalises");
     let obs = [0.3f32, -0.9, 4.0, 1.0, 0.0, -7.0];
     let mut got = [0.0f32; 2];

@@ -283,13 +283,28 @@ impl Metrics {
             .to_vec();
         if shape.len() != 2 || shape[1] != columns.len() {
             bail!(
-                "checkpoint metrics have shape {shape:?} for {} columns",
+                "checkpoint tensor metrics has shape {shape:?}, but metrics.columns names {} \
+                 columns",
                 columns.len()
             );
         }
         let flat: Vec<f64> = store.get("metrics", &shape)?;
         let rows = flat.chunks(columns.len()).map(<[f64]>::to_vec).collect();
         Ok(Self { columns, rows })
+    }
+
+    /// [`Metrics::load_from`] for a loop that writes exactly `expected` columns: a checkpoint
+    /// of another algorithm (or an edited one) is refused before its rows mix with new ones.
+    pub fn load_expecting(store: &TensorStore, expected: &[&str]) -> Result<Self> {
+        let m = Self::load_from(store)?;
+        if m.columns != expected {
+            bail!(
+                "checkpoint metadata metrics.columns = {:?}, expected this run's {:?}",
+                m.columns.join(","),
+                expected.join(",")
+            );
+        }
+        Ok(m)
     }
 }
 

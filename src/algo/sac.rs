@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use super::Actor;
 use super::offpolicy::buffer::{Batch, BatchView};
 use super::offpolicy::{OffPolicyAgent, Schedule, fill_q_input};
-use crate::check::Check;
+use crate::check::{Check, MAX_BATCH, MAX_BUFFER};
 use crate::nn::{Adam, GradMode, Mlp, MlpWorkspace, SquashedGaussian, StoreError};
 use crate::nn::{Net, TensorStore, mse};
 use crate::rng::Rng;
@@ -155,10 +155,11 @@ impl SacConfig {
         c.positive("ent_coef", self.ent_coef)?;
         c.polyak("tau", self.tau)?;
         c.unit("gamma", self.gamma, false)?;
-        c.at_least_one("batch_size", self.batch_size)?;
-        c.at_least_one("buffer_size", self.buffer_size)?;
+        c.count("batch_size", self.batch_size, MAX_BATCH)?;
+        c.count("buffer_size", self.buffer_size, MAX_BUFFER)?;
         c.at_least_one("train_freq", self.train_freq)?;
         c.at_least_one("gradient_steps", self.gradient_steps)?;
+        c.count("replay_batch", self.replay_batch, 10 * MAX_BATCH)?;
         if self.replay_batch < self.batch_size {
             return c.fail(
                 "replay_batch",

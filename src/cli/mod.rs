@@ -440,8 +440,9 @@ fn parse_init(text: &str) -> Result<[f64; 4]> {
         s[i] = p
             .parse()
             .with_context(|| format!("--init {text}: `{p}` is not a number"))?;
-        if !s[i].is_finite() {
-            bail!("--init {text}: `{p}` is not finite");
+        let max = crate::eval::MAX_INIT;
+        if !(s[i].is_finite() && s[i].abs() <= max) {
+            bail!("--init {text}: `{p}`, expected a finite number within ±{max}");
         }
     }
     Ok(s)

@@ -202,9 +202,11 @@ pub fn actor_from_checkpoint(
             Ok(Box::new(learner.deterministic_actor()))
         }
         Algo::Ssac => bail!("ssac's policy is switched: use acrobot_policy_from_checkpoint"),
-        Algo::Ppo | Algo::A2c | Algo::Trpo => {
-            Ok(Box::new(OnPolicyActor::from_store(store, algo.name())?))
-        }
+        Algo::Ppo | Algo::A2c | Algo::Trpo => Ok(Box::new(OnPolicyActor::from_store(
+            store,
+            algo.name(),
+            obs_dim,
+        )?)),
     }
 }
 

@@ -188,8 +188,9 @@ pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
             .with_context(|| format!("--init {text}: {name} = `{p}` is not a number"))?;
         // Bounds that keep the physics meaningful: angles within a few turns, rates and
         // positions within what an episode can reach.
-        if !(v.is_finite() && v.abs() <= 1e3) {
-            bail!("--init {text}: {name} = {p}, expected a finite number within ±1000");
+        let max = crate::eval::MAX_INIT;
+        if !(v.is_finite() && v.abs() <= max) {
+            bail!("--init {text}: {name} = {p}, expected a finite number within ±{max}");
         }
         s.push(v);
     }

@@ -97,6 +97,14 @@ impl Default for AcrobotConfig {
     }
 }
 
+/// Bounds that keep a typo from integrating for ever: the substep (s), substeps per agent step,
+/// agent steps per episode, and substeps per episode.
+pub const MIN_DT: f64 = 1e-6;
+pub const MAX_DT: f64 = 1.0;
+pub const MAX_SUBSTEPS: usize = 100_000;
+pub const MAX_EPISODE_STEPS: usize = 1_000_000;
+pub const MAX_EPISODE_SUBSTEPS: usize = 100_000_000;
+
 impl AcrobotConfig {
     /// Checks every field; the error names the field, its value and what was expected.
     pub fn validate(&self) -> Result<(), String> {
@@ -124,11 +132,30 @@ impl AcrobotConfig {
                 return Err(format!("env.{name} = {v}, expected a finite value >= 0"));
             }
         }
-        if self.substeps == 0 {
-            return Err("env.substeps = 0, expected at least 1".into());
+        if !(MIN_DT..=MAX_DT).contains(&self.dt) {
+            return Err(format!(
+                "env.dt = {:e}, expected {MIN_DT:e} to {MAX_DT} s per substep",
+                self.dt
+            ));
         }
-        if self.episode_steps == 0 {
-            return Err("env.episode_steps = 0, expected at least 1".into());
+        if !(1..=MAX_SUBSTEPS).contains(&self.substeps) {
+            return Err(format!(
+                "env.substeps = {}, expected 1 to {MAX_SUBSTEPS}",
+                self.substeps
+            ));
+        }
+        if !(1..=MAX_EPISODE_STEPS).contains(&self.episode_steps) {
+            return Err(format!(
+                "env.episode_steps = {}, expected 1 to {MAX_EPISODE_STEPS}",
+                self.episode_steps
+            ));
+        }
+        if self.substeps * self.episode_steps > MAX_EPISODE_SUBSTEPS {
+            return Err(format!(
+                "env.substeps x env.episode_steps = {} x {}, expected at most {MAX_EPISODE_SUBSTEPS} \
+                 substeps per episode",
+                self.substeps, self.episode_steps
+            ));
         }
         for i in 0..4 {
             if !self.reset_center[i].is_finite() {

@@ -142,9 +142,8 @@ pub struct System {
     q: Vec<Vec<f64>>,
 }
 
-/// Upper bounds that keep a typo from allocating or looping without end.
-const MAX_SUBSTEPS: usize = 100_000;
-const MAX_EPISODE_STEPS: usize = 1_000_000;
+// The bounds that keep a typo from looping without end are the acrobot's.
+use super::acrobot::{MAX_DT, MAX_EPISODE_STEPS, MAX_EPISODE_SUBSTEPS, MAX_SUBSTEPS, MIN_DT};
 
 impl System {
     /// Validates a spec; the error names the field, its value and what was expected.
@@ -211,9 +210,9 @@ impl System {
                 spec.u_max
             )));
         }
-        if !(spec.dt.is_finite() && spec.dt > 0.0 && spec.dt <= 1.0) {
+        if !(MIN_DT..=MAX_DT).contains(&spec.dt) {
             return Err(field(&format!(
-                "dt = {}, expected a value in (0, 1] s",
+                "dt = {:e}, expected {MIN_DT:e} to {MAX_DT} s per substep",
                 spec.dt
             )));
         }
@@ -227,6 +226,13 @@ impl System {
             return Err(field(&format!(
                 "episode_steps = {}, expected 1 to {MAX_EPISODE_STEPS}",
                 spec.episode_steps
+            )));
+        }
+        if spec.substeps * spec.episode_steps > MAX_EPISODE_SUBSTEPS {
+            return Err(field(&format!(
+                "substeps x episode_steps = {} x {}, expected at most {MAX_EPISODE_SUBSTEPS} \
+                 substeps per episode",
+                spec.substeps, spec.episode_steps
             )));
         }
         if let Reset::Narrow { spread } = spec.reset

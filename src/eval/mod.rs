@@ -47,19 +47,35 @@ impl Default for EvalConfig {
     }
 }
 
+/// Most evaluation episodes, and most balance-map points per axis (a million cells).
+pub const MAX_EPISODES: usize = 1_000_000;
+pub const MAX_MAP_POINTS: usize = 1001;
+/// Largest magnitude of an initial state's component (rad, rad/s, m, m/s): beyond it the
+/// physics means nothing (angles lose their precision, rates blow the integrator up).
+pub const MAX_INIT: f64 = 1e3;
+
 impl EvalConfig {
     pub fn validate(&self) -> Result<(), String> {
-        if self.episodes == 0 {
-            return Err("eval.episodes = 0, expected at least 1".into());
-        }
-        if self.map_points < 2 {
+        if !(1..=MAX_EPISODES).contains(&self.episodes) {
             return Err(format!(
-                "eval.map_points = {}, expected at least 2",
+                "eval.episodes = {}, expected 1 to {MAX_EPISODES}",
+                self.episodes
+            ));
+        }
+        if !(2..=MAX_MAP_POINTS).contains(&self.map_points) {
+            return Err(format!(
+                "eval.map_points = {}, expected 2 to {MAX_MAP_POINTS} per axis",
                 self.map_points
             ));
         }
-        if self.trajectory_init.iter().any(|x| !x.is_finite()) {
-            return Err("eval.trajectory_init has a non-finite entry".into());
+        if let Some(x) = self
+            .trajectory_init
+            .iter()
+            .find(|x| !(x.is_finite() && x.abs() <= MAX_INIT))
+        {
+            return Err(format!(
+                "eval.trajectory_init has {x}, expected finite values within ±{MAX_INIT}"
+            ));
         }
         Ok(())
     }

@@ -471,6 +471,25 @@ impl<T: Real> Mlp<T> {
         mlp.load_from(store, prefix)?;
         Ok(mlp)
     }
+
+    /// [`Mlp::from_store`] for a network that must map `n_in` inputs to `n_out` outputs (a
+    /// consistent but foreign network is refused here, not by an index out of bounds later).
+    pub fn from_store_with_dims(
+        store: &TensorStore,
+        prefix: &str,
+        n_in: usize,
+        n_out: usize,
+    ) -> Result<Self, StoreError> {
+        let mlp = Self::from_store(store, prefix)?;
+        if (mlp.input_dim(), mlp.output_dim()) != (n_in, n_out) {
+            let key = format!("{prefix}.sizes");
+            return Err(store.bad_metadata(
+                &key,
+                &format!("expected a network from {n_in} inputs to {n_out} outputs"),
+            ));
+        }
+        Ok(mlp)
+    }
 }
 
 /// Reverse-mode sweep shared by [`Mlp::backward`] and [`Mlp::backward_input`].

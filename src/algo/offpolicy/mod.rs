@@ -107,7 +107,7 @@ pub fn train<E: Env>(
             rng: load_rng(&store, "loop.rng")?,
             env_steps: counters[0] as usize,
             episodes: counters[1] as usize,
-            metrics: Metrics::load_from(&store)?,
+            metrics: Metrics::load_expecting(&store, &columns)?,
             wall_before: wall[0],
         }
     } else {

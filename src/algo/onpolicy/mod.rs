@@ -99,8 +99,15 @@ impl Check<'_> {
         n: &NetSettings,
     ) -> Result<(), String> {
         self.at_least_one("total_steps", total_steps)?;
-        self.at_least_one("n_envs", r.n_envs)?;
-        self.at_least_one("n_steps", r.n_steps)?;
+        self.count("n_envs", r.n_envs, 4096)?;
+        self.count("n_steps", r.n_steps, 1_000_000)?;
+        if r.n_envs * r.n_steps > 100_000_000 {
+            return self.fail(
+                "n_steps",
+                r.n_steps.to_string(),
+                "n_envs x n_steps <= 1e8 (the rollout buffer)",
+            );
+        }
         self.unit("gamma", r.gamma, false)?;
         self.unit("gae_lambda", r.gae_lambda, true)?;
         self.widths("hidden", &n.hidden)?;
@@ -150,8 +157,8 @@ pub struct OnPolicyActor {
 
 impl OnPolicyActor {
     /// The actor saved under `prefix` in a checkpoint of the on-policy loop.
-    pub fn from_store(store: &TensorStore, prefix: &str) -> Result<Self> {
-        let pi = Mlp::from_store(store, &format!("{prefix}.policy"))?;
+    pub fn from_store(store: &TensorStore, prefix: &str, obs_dim: usize) -> Result<Self> {
+        let pi = Mlp::from_store_with_dims(store, &format!("{prefix}.policy"), obs_dim, 1)?;
         let d = pi.output_dim();
         let log_std: Vec<f32> = store.get(&format!("{prefix}.log_std"), &[d])?;
         let obs_norm = match store.metadata("normalizer.enabled") {
@@ -431,7 +438,7 @@ pub fn train<E: Env>(
         sampler.load_from(&store)?;
         let counters: Vec<u64> = store.get("loop.counters", &[3])?;
         let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
-        let metrics = Metrics::load_from(&store)?;
+        let metrics = Metrics::load_expecting(&store, &columns)?;
         LoopState {
             rng: load_rng(&store, "loop.rng")?,
             env_steps: counters[0] as usize,

@@ -136,8 +136,11 @@ impl<E: Env> VecEnv<E> {
             .shape("envs.state")
             .context("checkpoint has no envs.state")?
             .to_vec();
-        if shape.len() != 2 || shape[0] != n {
-            bail!("checkpoint holds {shape:?} environment states, this run has {n} environments");
+        if shape.len() != 2 || shape[0] != n || shape[1] == 0 {
+            bail!(
+                "checkpoint tensor envs.state has shape {shape:?}, expected [{n}, state size] \
+                 (this run has {n} environments)"
+            );
         }
         let states: Vec<f64> = store.get("envs.state", &shape)?;
         for (env, s) in self.envs.iter_mut().zip(states.chunks(shape[1])) {
@@ -148,7 +151,20 @@ impl<E: Env> VecEnv<E> {
         store.read_into("envs.obs", &[n, self.obs_dim], &mut self.obs)?;
         store.read_into("envs.episode_return", &[n], &mut self.episode_return)?;
         let lengths: Vec<u64> = store.get("envs.episode_length", &[n])?;
-        let total: usize = lengths.iter().map(|&l| l as usize * self.obs_dim).sum();
+        // The observations seen so far in each episode; lengths beyond any episode are refused
+        // before they are multiplied (no overflow, no allocation from a crafted number).
+        let total = lengths
+            .iter()
+            .try_fold(0usize, |acc, &l| {
+                usize::try_from(l)
+                    .ok()
+                    .filter(|&l| l <= crate::env::acrobot::MAX_EPISODE_STEPS)
+                    .and_then(|l| l.checked_mul(self.obs_dim))
+                    .and_then(|k| acc.checked_add(k))
+            })
+            .with_context(|| {
+                format!("checkpoint tensor envs.episode_length = {lengths:?}: not episode lengths")
+            })?;
         let seen: Vec<f32> = store.get("envs.episode_obs", &[total])?;
         let mut start = 0;
         for (i, &l) in lengths.iter().enumerate() {

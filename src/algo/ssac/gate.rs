@@ -127,8 +127,11 @@ impl GateConfig {
         c.positive("positive_weight", self.positive_weight)?;
         c.positive("pretrain_lr", self.pretrain_lr)?;
         c.positive("lr", self.lr)?;
-        c.at_least_one("batch_size", self.batch_size)?;
+        c.count("batch_size", self.batch_size, crate::check::MAX_BATCH)?;
         c.at_least_one("update_every", self.update_every)?;
+        c.at_least_one("data_steps", self.data_steps)?;
+        c.at_least_one("pretrain_epochs", self.pretrain_epochs)?;
+        c.count("test_states", self.test_states, 10_000_000)?;
         for (i, &w) in self.near_top.iter().enumerate() {
             c.non_negative(&format!("near_top[{i}]"), w)?;
         }

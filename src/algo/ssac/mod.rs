@@ -645,7 +645,7 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
         gate,
         gate_data: GateData::load_from(&store, "gate_data")?,
         replay,
-        metrics: Metrics::load_from(&store)?,
+        metrics: Metrics::load_expecting(&store, COLUMNS)?,
         env_steps: c[0] as usize,
         ssac_steps: c[1] as usize,
         episodes: c[2] as usize,
@@ -741,7 +741,7 @@ pub fn policy_from_store(
 ) -> Result<SwitchedPolicy> {
     let design = Lqr::design(&task.acrobot, &task.lqr)?;
     let lqr = design.feedback();
-    let policy = Mlp::from_store(store, "sac.policy")?;
+    let policy = Mlp::from_store_with_dims(store, "sac.policy", 4, 2)?;
     let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
     gate.mlp.load_from(store, "gate")?;
     gate.floor = cfg
