@@ -8,6 +8,10 @@ fn main() {
             ssac::io::stderr_line(&stop.to_string());
             std::process::exit(stop.exit_code());
         }
+        if let Some(stop) = e.downcast_ref::<ssac::algo::run::Stopped>() {
+            ssac::io::stderr_line(&stop.to_string());
+            std::process::exit(stop.exit_code());
+        }
         ssac::io::stderr_line(&format!("error: {e:#}"));
         std::process::exit(1);
     }

@@ -62,6 +62,22 @@ fn a_closed_stdout_neither_panics_nor_stops_a_command() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "exit {:?}: {err}", out.status);
     assert!(!err.contains("panicked"), "{err}");
+    // The chain systems' table too.
+    let child = spawn(&[
+        "simulate",
+        "--env",
+        "cartpole",
+        "--init=0,0.1,0,0",
+        "--controller",
+        "lqr",
+        "--steps",
+        "100000",
+    ]);
+    let (lines, out) = read_lines_then_close(child, 1);
+    assert!(lines[0].trim_start().starts_with("step"), "{lines:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {err}", out.status);
+    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
@@ -646,4 +662,68 @@ fn every_size_count_and_initial_state_is_bounded() {
         common::fails_with(args, needle);
     }
     assert!(!out.exists(), "a refused command wrote {}", out.display());
+}
+
+/// Fault 2 for `reproduce`: a SIGINT to the job runner alone (its runs sit in their own
+/// process group, as after a terminal's Ctrl-C reaches only the runner) is forwarded once to
+/// every running run; each checkpoints, the runner exits 130 saying how to continue, no run is
+/// left behind, and the same command then finishes the table from the checkpoints.
+#[test]
+fn reproduce_forwards_ctrl_c_to_its_runs_and_continues_from_their_checkpoints() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("table");
+    let args = [
+        "--set",
+        "sac.learning_starts=500",
+        "reproduce",
+        "--algos",
+        "sac",
+        "--seeds",
+        "2",
+        "--jobs",
+        "2",
+        "--steps",
+        "30000",
+        "--out",
+        path(&out),
+    ];
+    let mut child = spawn(&args);
+    let stderr = child.stderr.take().expect("stderr");
+    let mut reader = BufReader::new(stderr);
+    let mut seen = String::new();
+    while !seen.contains("seed 1 started") {
+        let mut line = String::new();
+        assert!(reader.read_line(&mut line).expect("read") > 0, "{seen}");
+        seen += &line;
+    }
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(sent.success());
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut reader, &mut rest).expect("read");
+    let status = child.wait().expect("wait");
+    assert_eq!(status.code(), Some(130), "{seen}{rest}");
+    assert!(rest.contains("run the same command again"), "{rest}");
+    for seed in ["seed0", "seed1"] {
+        let log =
+            std::fs::read_to_string(out.join("runs/sac").join(format!("{seed}.log"))).expect("log");
+        assert!(log.contains("the checkpoint is written"), "{seed}: {log}");
+        assert!(
+            out.join("runs/sac")
+                .join(seed)
+                .join("checkpoint.safetensors")
+                .exists()
+        );
+    }
+    let again = common::ssac(&args);
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{err}");
+    assert!(
+        err.contains("sac seed 0 resumed") && err.contains("sac seed 1 resumed"),
+        "{err}"
+    );
+    assert!(out.join("table.json").exists());
 }

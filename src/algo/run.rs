@@ -532,6 +532,21 @@ pub struct Interrupted {
     pub dir: PathBuf,
 }
 
+/// A command other than a training run stopped by a signal after its runs checkpointed
+/// (`reproduce`); `main` turns it into the exit code 128 + signal.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", signal_name(*signal))]
+pub struct Stopped {
+    pub signal: i32,
+    pub message: String,
+}
+
+impl Stopped {
+    pub fn exit_code(&self) -> i32 {
+        128 + self.signal
+    }
+}
+
 impl Interrupted {
     /// The exit code a shell gives a process killed by the signal.
     pub fn exit_code(&self) -> i32 {

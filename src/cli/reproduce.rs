@@ -12,7 +12,9 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 
-use crate::algo::run::{DirLock, RunInfo, checkpoint_path, refuse_run_dir};
+use crate::algo::run::{
+    DirLock, RunInfo, Stopped, catch_stop_signals, checkpoint_path, refuse_run_dir, stop_requested,
+};
 use crate::algo::task::EnvKind;
 use crate::cli::registry::Algo;
 use crate::config::Config;
@@ -198,6 +200,10 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
         args.out.display()
     ));
     let exe = std::env::current_exe().context("locating the ssac executable")?;
+    // Ctrl-C and SIGTERM reach this process alone (the runs have their own process group):
+    // it forwards the signal once to every running run, which checkpoints and exits, starts
+    // no new run, and exits 130 / 143 itself.
+    catch_stop_signals()?;
     let queue = Mutex::new(jobs.into_iter());
     let failures = Mutex::new(Vec::new());
     std::thread::scope(|scope| {
@@ -209,6 +215,9 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
                         Err(_) => None,
                     };
                     let Some(job) = job else { break };
+                    if stop_requested().is_some() {
+                        break;
+                    }
                     if let Err(e) = run_job(&exe, &job, (preset, config_file), &sets, steps, args) {
                         stderr_line(&format!(
                             "reproduce: {} seed {} failed: {e:#}",
@@ -222,6 +231,15 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
             });
         }
     });
+    if let Some(signal) = stop_requested() {
+        return Err(Stopped {
+            signal,
+            message: "reproduce stopped: every run it had started wrote a checkpoint; run \
+                      the same command again to continue"
+                .into(),
+        }
+        .into());
+    }
     // The model-free rows are trained; the controller rows are evaluated once.
     if args.env == EnvKind::Acrobot && args.shard.as_deref().is_none_or(|s| s.starts_with("0/")) {
         for controller in ["lqr", "energy"] {
@@ -420,10 +438,17 @@ fn run_job(
     }
     let stderr = std::fs::File::create(&log)
         .with_context(|| format!("creating the run log {}", log.display()))?;
-    let status = cmd
-        .stderr(stderr)
-        .status()
-        .with_context(|| format!("starting {}", exe.display()))?;
+    let status = run_forwarding_signals(cmd.stderr(stderr))
+        .with_context(|| format!("running {}", exe.display()))?;
+    if stop_requested().is_some() {
+        stderr_line(&format!(
+            "reproduce: {} seed {} stopped ({status}); its checkpoint is in {}",
+            job.algo,
+            job.seed,
+            job.dir.display()
+        ));
+        return Ok(());
+    }
     if !status.success() {
         bail!("exit status {status}; see {}", log.display());
     }
@@ -432,6 +457,30 @@ fn run_job(
         job.algo, job.seed
     ));
     Ok(())
+}
+
+/// Runs `cmd` in a process group of its own (so a terminal's Ctrl-C reaches only this
+/// process) and, once a stop signal has come, forwards it to the child exactly once.
+fn run_forwarding_signals(cmd: &mut Process) -> std::io::Result<std::process::ExitStatus> {
+    use std::os::unix::process::CommandExt;
+    let mut child = cmd.process_group(0).spawn()?;
+    let mut forwarded = false;
+    loop {
+        if let Some(status) = child.try_wait()? {
+            return Ok(status);
+        }
+        if let Some(signal) = stop_requested()
+            && !forwarded
+        {
+            forwarded = true;
+            let pid = libc::pid_t::try_from(child.id()).map_err(std::io::Error::other)?;
+            // SAFETY: kill(2) on our own child's pid; no memory is involved.
+            if unsafe { libc::kill(pid, signal) } != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
 }
 
 /// One row of `table.json`. Key names are a contract (`algo`, `seeds`, `mean_return`,

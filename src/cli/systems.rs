@@ -285,17 +285,21 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
         stdout_line(&serde_json::to_string_pretty(&r)?)?;
         return Ok(());
     }
-    print!("{:>4}", "step");
+    // Whole lines through `stdout_line`: a closed pipe ends the table quietly.
+    let mut header = format!("{:>4}", "step");
     for name in &r.state {
-        print!(" {name:>10}");
+        header += &format!(" {name:>10}");
     }
-    stdout_line(&format!(" {:>9} {:>8}", "input", "reward"))?;
+    stdout_line(&format!("{header} {:>9} {:>8}", "input", "reward"))?;
     for k in 0..r.rewards.len() {
-        print!("{:>4}", k + 1);
+        let mut line = format!("{:>4}", k + 1);
         for x in &r.observations[k] {
-            print!(" {x:>10.5}");
+            line += &format!(" {x:>10.5}");
         }
-        stdout_line(&format!(" {:>9.3} {:>8.4}", r.torques[k], r.rewards[k]))?;
+        stdout_line(&format!(
+            "{line} {:>9.3} {:>8.4}",
+            r.torques[k], r.rewards[k]
+        ))?;
     }
     stdout_line(&format!(
         "{}: return {:.4} over {} steps{}; balanced: {} ({})",
