@@ -466,6 +466,59 @@ fn f64_bytes<'py>(py: Python<'py>, xs: impl Iterator<Item = f64>) -> Bound<'py, 
     PyBytes::new(py, &b)
 }
 
+/// The reset mask of a vector reset (every environment without one).
+fn reset_mask(mask: Option<Vec<bool>>, n: usize) -> PyResult<Vec<bool>> {
+    let mask = mask.unwrap_or_else(|| vec![true; n]);
+    if mask.len() != n {
+        return Err(SsacError::new_err(format!(
+            "reset mask of {} entries, expected num_envs = {n}",
+            mask.len()
+        )));
+    }
+    Ok(mask)
+}
+
+/// Raw states for a vector reset: `n` finite rows of `dim` from float64 bytes.
+fn state_rows(bytes: &[u8], n: usize, dim: usize) -> PyResult<Vec<Vec<f64>>> {
+    let flat = f64s(bytes, "states")?;
+    if flat.len() != dim * n {
+        return Err(SsacError::new_err(format!(
+            "{} state numbers, expected num_envs x state_dim = ({n}, {dim})",
+            flat.len()
+        )));
+    }
+    let rows: Vec<Vec<f64>> = flat.chunks_exact(dim).map(<[f64]>::to_vec).collect();
+    for s in &rows {
+        finite_state(s, dim)?;
+    }
+    Ok(rows)
+}
+
+/// One action per environment from float64 bytes.
+fn vec_actions(bytes: &[u8], n: usize) -> PyResult<Vec<f64>> {
+    let actions = f64s(bytes, "actions")?;
+    if actions.len() != n {
+        return Err(SsacError::new_err(format!(
+            "{} actions, expected one per environment ({n})",
+            actions.len()
+        )));
+    }
+    Ok(actions)
+}
+
+/// Advances every environment's episode clock by one step: truncated where it reaches
+/// `limit` without having terminated.
+fn tick(steps: &mut [usize], limit: usize, terminated: &[bool]) -> Vec<bool> {
+    steps
+        .iter_mut()
+        .zip(terminated)
+        .map(|(s, &t)| {
+            *s += 1;
+            *s >= limit && !t
+        })
+        .collect()
+}
+
 /// `f64`s from little-endian bytes.
 pub fn f64s(bytes: &[u8], what: &str) -> PyResult<Vec<f64>> {
     if !bytes.len().is_multiple_of(8) {
@@ -529,13 +582,7 @@ impl AcrobotVec {
         mask: Option<Vec<bool>>,
     ) -> PyResult<Bound<'py, PyBytes>> {
         let n = self.batch.len();
-        let mask = mask.unwrap_or_else(|| vec![true; n]);
-        if mask.len() != n {
-            return Err(SsacError::new_err(format!(
-                "reset mask of {} entries, expected num_envs = {n}",
-                mask.len()
-            )));
-        }
+        let mask = reset_mask(mask, n)?;
         let mut rng = rng::seeded(seed);
         let states: Vec<[f64; 4]> = (0..n)
             .map(|j| {
@@ -554,21 +601,10 @@ impl AcrobotVec {
     /// Starts every environment's episode from the given raw states (`num_envs x 4` float64
     /// bytes).
     fn reset_to<'py>(&mut self, py: Python<'py>, states: &[u8]) -> PyResult<Bound<'py, PyBytes>> {
-        let flat = f64s(states, "states")?;
-        let n = self.batch.len();
-        if flat.len() != 4 * n {
-            return Err(SsacError::new_err(format!(
-                "{} state numbers, expected num_envs x 4 = ({n}, 4)",
-                flat.len()
-            )));
-        }
-        let states: Vec<[f64; 4]> = flat
-            .chunks_exact(4)
+        let states: Vec<[f64; 4]> = state_rows(states, self.batch.len(), 4)?
+            .iter()
             .map(|r| [r[0], r[1], r[2], r[3]])
             .collect();
-        for s in &states {
-            finite_state(s, 4)?;
-        }
         self.batch.reset_to(&states);
         self.steps.fill(0);
         Ok(self.observations(py))
@@ -579,23 +615,12 @@ impl AcrobotVec {
     /// the acrobot never terminates).
     fn step<'py>(&mut self, py: Python<'py>, actions: &[u8]) -> PyResult<VecStep<'py>> {
         let n = self.batch.len();
-        let actions = f64s(actions, "actions")?;
-        if actions.len() != n {
-            return Err(SsacError::new_err(format!(
-                "{} actions, expected one per environment ({n})",
-                actions.len()
-            )));
-        }
+        let actions = vec_actions(actions, n)?;
         for (c, &a) in self.commands.iter_mut().zip(actions.iter()) {
             *c = Command::Hold(a);
         }
         self.batch.step(&self.commands, &mut self.results);
-        let limit = self.config.episode_steps;
-        let mut truncated = Vec::with_capacity(n);
-        for s in self.steps.iter_mut() {
-            *s += 1;
-            truncated.push(*s >= limit);
-        }
+        let truncated = tick(&mut self.steps, self.config.episode_steps, &vec![false; n]);
         let obs = obs_bytes(py, self.results.iter().map(|r| &r.obs[..]));
         let rewards = f64_bytes(py, self.results.iter().map(|r| r.reward));
         Ok((obs, rewards, vec![false; n], truncated))
@@ -702,14 +727,7 @@ impl ChainVec {
         seed: u64,
         mask: Option<Vec<bool>>,
     ) -> PyResult<Bound<'py, PyBytes>> {
-        let n = self.batch.len();
-        let mask = mask.unwrap_or_else(|| vec![true; n]);
-        if mask.len() != n {
-            return Err(SsacError::new_err(format!(
-                "reset mask of {} entries, expected num_envs = {n}",
-                mask.len()
-            )));
-        }
+        let mask = reset_mask(mask, self.batch.len())?;
         let mut rng = rng::seeded(seed);
         let mut rows = self.rows();
         for (j, row) in rows.iter_mut().enumerate() {
@@ -725,18 +743,7 @@ impl ChainVec {
     /// Starts every environment's episode from the given raw states (`num_envs x state_dim`
     /// float64 bytes).
     fn reset_to<'py>(&mut self, py: Python<'py>, states: &[u8]) -> PyResult<Bound<'py, PyBytes>> {
-        let flat = f64s(states, "states")?;
-        let (n, dim) = (self.batch.len(), self.system.state_dim());
-        if flat.len() != dim * n {
-            return Err(SsacError::new_err(format!(
-                "{} state numbers, expected num_envs x state_dim = ({n}, {dim})",
-                flat.len()
-            )));
-        }
-        for s in flat.chunks_exact(dim) {
-            finite_state(s, dim)?;
-        }
-        let rows: Vec<&[f64]> = flat.chunks_exact(dim).collect();
+        let rows = state_rows(states, self.batch.len(), self.system.state_dim())?;
         self.batch.reset_to(&rows);
         self.steps.fill(0);
         Ok(self.observations(py))
@@ -746,26 +753,14 @@ impl ChainVec {
     /// `(observations, rewards, terminated, truncated)`; terminated where the cart left the
     /// rail.
     fn step<'py>(&mut self, py: Python<'py>, actions: &[u8]) -> PyResult<VecStep<'py>> {
-        let n = self.batch.len();
-        let actions = f64s(actions, "actions")?;
-        if actions.len() != n {
-            return Err(SsacError::new_err(format!(
-                "{} actions, expected one per environment ({n})",
-                actions.len()
-            )));
-        }
+        let actions = vec_actions(actions, self.batch.len())?;
         for (c, &a) in self.inputs.iter_mut().zip(actions.iter()) {
             *c = Input::Hold(a);
         }
         self.batch.step(&self.inputs, &mut self.results);
-        let limit = self.system.episode_steps();
         let dim = self.system.state_dim();
         let terminated: Vec<bool> = self.results.iter().map(|r| r.terminated).collect();
-        let mut truncated = Vec::with_capacity(n);
-        for (s, &t) in self.steps.iter_mut().zip(&terminated) {
-            *s += 1;
-            truncated.push(*s >= limit && !t);
-        }
+        let truncated = tick(&mut self.steps, self.system.episode_steps(), &terminated);
         let obs = obs_bytes(py, self.results.iter().map(|r| &r.obs[..dim]));
         let rewards = f64_bytes(py, self.results.iter().map(|r| r.reward));
         Ok((obs, rewards, terminated, truncated))
