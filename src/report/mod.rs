@@ -14,6 +14,7 @@
 pub mod animate;
 mod canvas;
 pub mod curves;
+mod maps;
 pub mod plots;
 
 pub use curves::{CurveSeries, aggregate_runs, learning_curve};
