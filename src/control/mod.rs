@@ -6,6 +6,7 @@
 //! the energy-pumping swing-up) or a [`LinearFeedback`] law that the environment evaluates at
 //! every substep (the LQR balance controller, docs/model.md#timing).
 
+pub mod care;
 pub mod chain_lqr;
 pub mod energy;
 pub mod lqr;

@@ -632,7 +632,6 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::PI;
 
     #[test]
     fn balance_intervals_merge_consecutive_steps() {
