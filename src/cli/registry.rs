@@ -243,7 +243,7 @@ pub fn export_model(
             let policy =
                 ssac::policy_from_store(store, &config.task(EnvKind::Acrobot), &config.ssac)?;
             policy.swingup.mlp().save_to(policy_store, "policy");
-            policy.gate.mlp.save_to(policy_store, "gate");
+            policy.gate.net.mlp.save_to(policy_store, "gate");
             policy_store.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
         }
         Algo::Sac | Algo::SacPaper | Algo::Td3 | Algo::Ppo | Algo::A2c | Algo::Trpo => {

@@ -27,7 +27,7 @@ use crate::env::{Command, LinearFeedback};
 use crate::eval::{Criterion, linspace};
 use crate::io::write_json;
 use crate::nn::bce_with_logits;
-use crate::nn::{Activation, Adam, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore};
+use crate::nn::{GradMode, Net, StoreError, TensorStore};
 use crate::report::plots;
 use crate::rng::{self, Rng};
 
@@ -305,14 +305,12 @@ pub fn class_weight(data: &GateData, w: f64) -> f64 {
     }
 }
 
-/// The gate network with its optimiser.
+/// The gate network with its optimiser and workspace (one [`Net`], as SAC's networks).
 #[derive(Clone, Debug)]
 pub struct Gate {
-    pub mlp: Mlp,
+    pub net: Net,
     /// G = 1 inside the LQR's estimated region of attraction (`roa_floor`).
     pub floor: Option<RoaFloor>,
-    opt: Adam,
-    ws: MlpWorkspace,
     grad: Vec<f32>,
 }
 
@@ -330,14 +328,9 @@ impl Gate {
         let mut sizes = vec![4];
         sizes.extend(&cfg.hidden);
         sizes.push(1);
-        let mlp = Mlp::new(&sizes, Activation::Relu, rng);
-        let opt = Adam::new(mlp.n_params(), cfg.lr);
-        let ws = mlp.workspace(cfg.batch_size);
         Self {
-            opt,
-            ws,
+            net: Net::new(&sizes, cfg.lr, cfg.batch_size, rng),
             grad: vec![0.0; cfg.batch_size],
-            mlp,
             floor: None,
         }
     }
@@ -345,10 +338,11 @@ impl Gate {
     /// G(s) = sigmoid(logit) for a batch of observations (`n x 4`).
     pub fn probabilities(&mut self, obs: &[f32], out: &mut [f32]) {
         let n = obs.len() / 4;
-        let cap = self.ws.max_batch();
+        let Net { mlp, ws, .. } = &mut self.net;
+        let cap = ws.max_batch();
         for start in (0..n).step_by(cap) {
             let end = (start + cap).min(n);
-            let logits = self.mlp.forward(&mut self.ws, &obs[4 * start..4 * end]);
+            let logits = mlp.forward(ws, &obs[4 * start..4 * end]);
             for (o, &l) in out[start..end].iter_mut().zip(logits) {
                 *o = 1.0 / (1.0 + (-l).exp());
             }
@@ -383,8 +377,8 @@ impl Gate {
         if n == 0 || epochs == 0 {
             return fit;
         }
-        self.opt.set_lr(lr);
-        let batch = self.ws.max_batch();
+        self.net.opt.set_lr(lr);
+        let batch = self.net.ws.max_batch();
         let mut order: Vec<usize> = (0..n).collect();
         let mut xb = vec![0.0f32; 4 * batch];
         let mut yb = vec![0.0f32; batch];
@@ -400,7 +394,8 @@ impl Gate {
                     xb[4 * k..4 * k + 4].copy_from_slice(&data.x[4 * i..4 * i + 4]);
                     yb[k] = data.y[i];
                 }
-                let logits = self.mlp.forward(&mut self.ws, &xb[..4 * m]);
+                let Net { mlp, ws, .. } = &mut self.net;
+                let logits = mlp.forward(ws, &xb[..4 * m]);
                 let loss = bce_with_logits(
                     logits,
                     &yb[..m],
@@ -408,10 +403,8 @@ impl Gate {
                     Some(&mut self.grad[..m]),
                 );
                 total += loss as f64 * m as f64;
-                self.mlp
-                    .backward(&mut self.ws, &self.grad[..m], GradMode::Overwrite, None);
-                let (params, grads) = self.mlp.params_and_grads_mut();
-                self.opt.step(params, grads);
+                mlp.backward(ws, &self.grad[..m], GradMode::Overwrite, None);
+                self.net.step();
             }
             fit.loss = total / n as f64;
         }
@@ -419,13 +412,11 @@ impl Gate {
     }
 
     pub fn save_to(&self, store: &mut TensorStore, prefix: &str) {
-        self.mlp.save_to(store, prefix);
-        self.opt.save_to(store, &format!("{prefix}.adam"));
+        self.net.save(store, prefix);
     }
 
     pub fn load_from(&mut self, store: &TensorStore, prefix: &str) -> Result<(), StoreError> {
-        self.mlp.load_from(store, prefix)?;
-        self.opt.load_from(store, &format!("{prefix}.adam"))
+        self.net.load(store, prefix)
     }
 }
 

@@ -743,7 +743,7 @@ pub fn policy_from_store(
     let lqr = design.feedback();
     let policy = Mlp::from_store_with_dims(store, "sac.policy", 4, 2)?;
     let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
-    gate.mlp.load_from(store, "gate")?;
+    gate.net.mlp.load_from(store, "gate")?;
     gate.floor = cfg
         .gate
         .roa_floor
