@@ -320,6 +320,51 @@ pub fn load_rng(store: &TensorStore, name: &str) -> Result<Rng> {
     serde_json::from_str(text).with_context(|| format!("checkpoint RNG state `{name}`"))
 }
 
+/// What every training loop checkpoints besides its networks and buffers, in one format
+/// (`loop.counters`, `loop.wall_time`, `loop.rng`, `metrics`): its counters (the environment
+/// steps first), the wall time so far, its RNG and its metrics.
+pub struct LoopRecord {
+    pub counters: Vec<usize>,
+    pub wall_before: f64,
+    pub rng: Rng,
+    pub metrics: Metrics,
+}
+
+impl LoopRecord {
+    /// Writes a loop's record into `store`.
+    pub fn save(
+        store: &mut TensorStore,
+        counters: &[usize],
+        wall: f64,
+        rng: &Rng,
+        metrics: &Metrics,
+    ) -> Result<()> {
+        let c: Vec<u64> = counters.iter().map(|&c| c as u64).collect();
+        store.insert("loop.counters", &[c.len()], &c);
+        store.insert("loop.wall_time", &[1], &[wall]);
+        save_rng(store, "loop.rng", rng)?;
+        metrics.save_to(store);
+        Ok(())
+    }
+
+    /// Reads the record of a loop with `n` counters that writes the metrics `columns`.
+    pub fn load(store: &TensorStore, n: usize, columns: &[&str]) -> Result<Self> {
+        let c: Vec<u64> = store.get("loop.counters", &[n])?;
+        let counters = c
+            .iter()
+            .map(|&c| usize::try_from(c))
+            .collect::<Result<_, _>>()
+            .context("checkpoint tensor loop.counters: a count beyond this machine's range")?;
+        let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
+        Ok(Self {
+            counters,
+            wall_before: wall[0],
+            rng: load_rng(store, "loop.rng")?,
+            metrics: Metrics::load_expecting(store, columns)?,
+        })
+    }
+}
+
 /// The checkpoint file of a run directory.
 pub fn checkpoint_path(dir: &Path) -> PathBuf {
     dir.join("checkpoint.safetensors")

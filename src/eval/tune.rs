@@ -130,52 +130,22 @@ struct Range {
     zero_below: f64,
 }
 
-const KP: Range = Range {
-    lo: 1.0,
-    hi: 200.0,
-    zero_below: 0.0,
-};
-const KD: Range = Range {
-    lo: 0.1,
-    hi: 40.0,
-    zero_below: 0.0,
-};
-const ALPHA: Range = Range {
-    lo: 0.01,
-    hi: 3.0,
-    zero_below: 0.03,
-};
-const KE: Range = Range {
-    lo: 0.001,
-    hi: 5.0,
-    zero_below: 0.003,
-};
-const LOOKAHEAD: Range = Range {
-    lo: 0.005,
-    hi: 0.2,
-    zero_below: 0.01,
-};
-const HANDOVER: Range = Range {
-    lo: 100.0,
-    hi: 1e6,
-    zero_below: 0.0,
-};
-const CAPTURE_HORIZON: Range = Range {
-    lo: 0.05,
-    hi: 3.0,
-    zero_below: 0.1,
-};
-const CAPTURE_COST: Range = Range {
-    lo: 10.0,
-    hi: 1e5,
-    zero_below: 0.0,
-};
+impl Range {
+    const fn new(lo: f64, hi: f64, zero_below: f64) -> Range {
+        Range { lo, hi, zero_below }
+    }
+}
+
+const KP: Range = Range::new(1.0, 200.0, 0.0);
+const KD: Range = Range::new(0.1, 40.0, 0.0);
+const ALPHA: Range = Range::new(0.01, 3.0, 0.03);
+const KE: Range = Range::new(0.001, 5.0, 0.003);
+const LOOKAHEAD: Range = Range::new(0.005, 0.2, 0.01);
+const HANDOVER: Range = Range::new(100.0, 1e6, 0.0);
+const CAPTURE_HORIZON: Range = Range::new(0.05, 3.0, 0.1);
+const CAPTURE_COST: Range = Range::new(10.0, 1e5, 0.0);
 /// `release / handover`.
-const RELEASE_RATIO: Range = Range {
-    lo: 1.0,
-    hi: 1000.0,
-    zero_below: 0.0,
-};
+const RELEASE_RATIO: Range = Range::new(1.0, 1000.0, 0.0);
 
 fn log_uniform(rng: &mut rng::Rng, r: &Range) -> f64 {
     let x = (rng.random_range(r.lo.ln()..=r.hi.ln())).exp();

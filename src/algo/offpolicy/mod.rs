@@ -9,8 +9,8 @@ use rand::Rng as _;
 pub mod buffer;
 
 use crate::algo::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
-    recent_mean, save_rng, stop_requested,
+    LoopRecord, Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path,
+    interrupted, recent_mean, stop_requested,
 };
 use crate::algo::task::{AcrobotTask, EnvKind, Task};
 use crate::env::{Env, Pendulum, PendulumConfig};
@@ -101,14 +101,13 @@ pub fn train<E: Env>(
             .with_context(|| format!("resuming from {}", path.display()))?;
         agent.load_from(&store)?;
         buffer.load_from(&store, "replay")?;
-        let counters: Vec<u64> = store.get("loop.counters", &[2])?;
-        let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
+        let r = LoopRecord::load(&store, 2, &columns)?;
         LoopState {
-            rng: load_rng(&store, "loop.rng")?,
-            env_steps: counters[0] as usize,
-            episodes: counters[1] as usize,
-            metrics: Metrics::load_expecting(&store, &columns)?,
-            wall_before: wall[0],
+            rng: r.rng,
+            env_steps: r.counters[0],
+            episodes: r.counters[1],
+            metrics: r.metrics,
+            wall_before: r.wall_before,
         }
     } else {
         LoopState {
@@ -227,14 +226,8 @@ fn save_checkpoint(
     let mut store = TensorStore::new();
     agent.save_to(&mut store);
     buffer.save_to(&mut store, "replay");
-    store.insert(
-        "loop.counters",
-        &[2],
-        &[st.env_steps as u64, st.episodes as u64],
-    );
-    store.insert("loop.wall_time", &[1], &[wall]);
-    save_rng(&mut store, "loop.rng", &st.rng)?;
-    st.metrics.save_to(&mut store);
+    let counters = [st.env_steps, st.episodes];
+    LoopRecord::save(&mut store, &counters, wall, &st.rng, &st.metrics)?;
     store.save(checkpoint_path(&opts.out))?;
     st.metrics.write_outputs(opts)
 }

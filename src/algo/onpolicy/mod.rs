@@ -34,8 +34,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::algo::Actor;
 use crate::algo::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
-    recent_mean, save_rng, stop_requested,
+    LoopRecord, Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path,
+    interrupted, recent_mean, stop_requested,
 };
 use crate::algo::task::{AcrobotTask, EnvKind, Task};
 use crate::env::{Env, Pendulum, PendulumConfig};
@@ -436,18 +436,16 @@ pub fn train<E: Env>(
             .with_context(|| format!("resuming from {}", path.display()))?;
         agent.load_from(&store)?;
         sampler.load_from(&store)?;
-        let counters: Vec<u64> = store.get("loop.counters", &[3])?;
-        let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
-        let metrics = Metrics::load_expecting(&store, &columns)?;
+        let r = LoopRecord::load(&store, 3, &columns)?;
         LoopState {
-            rng: load_rng(&store, "loop.rng")?,
-            env_steps: counters[0] as usize,
-            episodes: counters[1] as usize,
-            updates: counters[2] as usize,
-            returns: metrics.column("episode_return").unwrap_or_default(),
-            metrics,
+            rng: r.rng,
+            env_steps: r.counters[0],
+            episodes: r.counters[1],
+            updates: r.counters[2],
+            returns: r.metrics.column("episode_return").unwrap_or_default(),
+            metrics: r.metrics,
             last_stats: store.get("loop.last_stats", &[stat_columns.len()])?,
-            wall_before: wall[0],
+            wall_before: r.wall_before,
         }
     } else {
         let mut st = LoopState {
@@ -515,15 +513,9 @@ fn save_checkpoint<E: Env>(
     let mut store = TensorStore::new();
     agent.save_to(&mut store);
     sampler.save_to(&mut store)?;
-    store.insert(
-        "loop.counters",
-        &[3],
-        &[st.env_steps as u64, st.episodes as u64, st.updates as u64],
-    );
     store.insert("loop.last_stats", &[st.last_stats.len()], &st.last_stats);
-    store.insert("loop.wall_time", &[1], &[wall]);
-    save_rng(&mut store, "loop.rng", &st.rng)?;
-    st.metrics.save_to(&mut store);
+    let counters = [st.env_steps, st.episodes, st.updates];
+    LoopRecord::save(&mut store, &counters, wall, &st.rng, &st.metrics)?;
     store.save(checkpoint_path(&opts.out))?;
     st.metrics.write_outputs(opts)
 }

@@ -26,8 +26,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::algo::offpolicy::buffer::Batch;
 use crate::algo::run::{
-    Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path, interrupted, load_rng,
-    phase_label, recent_mean, save_rng, stop_requested,
+    LoopRecord, Metrics, Progress, RunOptions, WALL_TIME, check_finite, checkpoint_path,
+    interrupted, phase_label, recent_mean, stop_requested,
 };
 use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::algo::task::Task;
@@ -606,7 +606,6 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     st.gate.save_to(&mut store, "gate");
     st.gate_data.save_to(&mut store, "gate_data");
     st.replay.save_to(&mut store);
-    st.metrics.save_to(&mut store);
     let counters = [
         st.env_steps,
         st.ssac_steps,
@@ -614,11 +613,8 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
         st.balanced_episodes,
         st.since_update,
         st.next_gate_update,
-    ]
-    .map(|c| c as u64);
-    store.insert("loop.counters", &[counters.len()], &counters);
-    store.insert("loop.wall_time", &[1], &[wall]);
-    save_rng(&mut store, "loop.rng", &st.rng)?;
+    ];
+    LoopRecord::save(&mut store, &counters, wall, &st.rng, &st.metrics)?;
     let report = serde_json::to_string(&st.report).context("serialising the gate report")?;
     store.set_metadata("gate_report", &report);
     store.save(checkpoint_path(&opts.out))?;
@@ -636,24 +632,24 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
     gate.load_from(&store, "gate")?;
     let mut replay = SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob);
     replay.load_from(&store)?;
-    let c: Vec<u64> = store.get("loop.counters", &[6])?;
-    let wall: Vec<f64> = store.get("loop.wall_time", &[1])?;
+    let r = LoopRecord::load(&store, 6, COLUMNS)?;
+    let c = &r.counters;
     let report = restore_report(&store)?;
     Ok(State {
-        rng: load_rng(&store, "loop.rng")?,
         learner,
         gate,
         gate_data: GateData::load_from(&store, "gate_data")?,
         replay,
-        metrics: Metrics::load_expecting(&store, COLUMNS)?,
-        env_steps: c[0] as usize,
-        ssac_steps: c[1] as usize,
-        episodes: c[2] as usize,
-        balanced_episodes: c[3] as usize,
-        since_update: c[4] as usize,
-        next_gate_update: c[5] as usize,
+        env_steps: c[0],
+        ssac_steps: c[1],
+        episodes: c[2],
+        balanced_episodes: c[3],
+        since_update: c[4],
+        next_gate_update: c[5],
         report,
-        wall_before: wall[0],
+        wall_before: r.wall_before,
+        rng: r.rng,
+        metrics: r.metrics,
     })
 }
 
