@@ -11,8 +11,7 @@ use anyhow::Result;
 use serde::{Deserialize, Serialize};
 
 use super::onpolicy::{
-    self, ActorCritic, Check, LrSchedule, NetSettings, OnPolicyAgent, RolloutBuffer,
-    RolloutSettings,
+    self, ActorCritic, Check, LrSchedule, OnPolicyAgent, RolloutBuffer, onpolicy_views,
 };
 use super::run::{Metrics, RunOptions};
 use super::task::Task;
@@ -88,6 +87,8 @@ impl Default for A2cConfig {
     }
 }
 
+onpolicy_views!(A2cConfig);
+
 impl A2cConfig {
     /// Table I's A2C: the authors' zoo entry (16 envs, normalize, ent_coef 0) over SB2 A2C's
     /// defaults (n_steps 5, vf_coef 0.25, lr 7e-4 constant, RMSprop alpha 0.99 eps 1e-5,
@@ -143,24 +144,6 @@ impl A2cConfig {
             hidden: vec![64, 64],
             ortho_init: false,
             log_std_init: -std::f64::consts::LN_2,
-        }
-    }
-
-    pub fn rollout(&self) -> RolloutSettings {
-        RolloutSettings {
-            n_envs: self.n_envs,
-            n_steps: self.n_steps,
-            gamma: self.gamma,
-            gae_lambda: self.gae_lambda,
-            normalize: self.normalize,
-        }
-    }
-
-    pub fn net(&self) -> NetSettings {
-        NetSettings {
-            hidden: self.hidden.clone(),
-            ortho_init: self.ortho_init,
-            log_std_init: self.log_std_init,
         }
     }
 

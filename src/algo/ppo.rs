@@ -11,8 +11,8 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use super::onpolicy::{
-    self, ActorCritic, Check, LrSchedule, NetSettings, OnPolicyAgent, RolloutBuffer,
-    RolloutSettings, normalize_advantages, reset_permutation,
+    self, ActorCritic, Check, LrSchedule, OnPolicyAgent, RolloutBuffer, normalize_advantages,
+    onpolicy_views, reset_permutation,
 };
 use super::run::{Metrics, RunOptions};
 use super::task::Task;
@@ -74,6 +74,8 @@ impl Default for PpoConfig {
     }
 }
 
+onpolicy_views!(PpoConfig);
+
 impl PpoConfig {
     /// Table I's PPO: the authors' zoo entry (16 envs, normalize, n_steps 256, 8 minibatches,
     /// λ 0.94, γ 0.99, 4 epochs, ent_coef 0) over SB2 PPO2's defaults (lr 2.5e-4, clip 0.2 for
@@ -131,24 +133,6 @@ impl PpoConfig {
             hidden: vec![64, 64],
             ortho_init: true,
             log_std_init: -std::f64::consts::LN_2,
-        }
-    }
-
-    pub fn rollout(&self) -> RolloutSettings {
-        RolloutSettings {
-            n_envs: self.n_envs,
-            n_steps: self.n_steps,
-            gamma: self.gamma,
-            gae_lambda: self.gae_lambda,
-            normalize: self.normalize,
-        }
-    }
-
-    pub fn net(&self) -> NetSettings {
-        NetSettings {
-            hidden: self.hidden.clone(),
-            ortho_init: self.ortho_init,
-            log_std_init: self.log_std_init,
         }
     }
 

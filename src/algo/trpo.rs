@@ -21,9 +21,7 @@ use anyhow::Result;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use super::onpolicy::{
-    self, ActorCritic, Check, NetSettings, OnPolicyAgent, RolloutBuffer, RolloutSettings,
-};
+use super::onpolicy::{self, ActorCritic, Check, OnPolicyAgent, RolloutBuffer, onpolicy_views};
 use super::onpolicy::{normalize_advantages, reset_permutation};
 use super::run::{Metrics, RunOptions};
 use super::task::Task;
@@ -86,6 +84,8 @@ impl Default for TrpoConfig {
         Self::table1()
     }
 }
+
+onpolicy_views!(TrpoConfig);
 
 impl TrpoConfig {
     /// Table I's TRPO: the authors' zoo entry (timesteps_per_batch 1024, γ 0.99, λ 0.9,
@@ -150,24 +150,6 @@ impl TrpoConfig {
             hidden: vec![64, 64],
             ortho_init: true,
             log_std_init: -std::f64::consts::LN_2,
-        }
-    }
-
-    pub fn rollout(&self) -> RolloutSettings {
-        RolloutSettings {
-            n_envs: self.n_envs,
-            n_steps: self.n_steps,
-            gamma: self.gamma,
-            gae_lambda: self.gae_lambda,
-            normalize: self.normalize,
-        }
-    }
-
-    pub fn net(&self) -> NetSettings {
-        NetSettings {
-            hidden: self.hidden.clone(),
-            ortho_init: self.ortho_init,
-            log_std_init: self.log_std_init,
         }
     }
 

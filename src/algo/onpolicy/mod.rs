@@ -63,6 +63,33 @@ impl LrSchedule {
     }
 }
 
+/// The `rollout()` and `net()` views of an on-policy config section (PPO, A2C and TRPO name
+/// these fields alike): `onpolicy_views!(PpoConfig);`.
+macro_rules! onpolicy_views {
+    ($section:ty) => {
+        impl $section {
+            pub fn rollout(&self) -> $crate::algo::onpolicy::RolloutSettings {
+                $crate::algo::onpolicy::RolloutSettings {
+                    n_envs: self.n_envs,
+                    n_steps: self.n_steps,
+                    gamma: self.gamma,
+                    gae_lambda: self.gae_lambda,
+                    normalize: self.normalize,
+                }
+            }
+
+            pub fn net(&self) -> $crate::algo::onpolicy::NetSettings {
+                $crate::algo::onpolicy::NetSettings {
+                    hidden: self.hidden.clone(),
+                    ortho_init: self.ortho_init,
+                    log_std_init: self.log_std_init,
+                }
+            }
+        }
+    };
+}
+pub(crate) use onpolicy_views;
+
 /// How rollouts are collected: the part of a preset the shared loop reads.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RolloutSettings {
