@@ -65,7 +65,7 @@ const ALGO: &[(&str, &[&str])] = &[
     ("mod", &[]),
     ("run", &[]),
     ("task", &[]),
-    ("offpolicy", &["run", "task"]),
+    ("offpolicy", &["mod", "run", "task"]),
     ("onpolicy", &["mod", "run", "task"]),
     ("sac", &["mod", "offpolicy"]),
     ("td3", &["mod", "offpolicy"]),

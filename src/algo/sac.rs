@@ -15,7 +15,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::Actor;
+use super::offpolicy::actor::TanhActor;
 use super::offpolicy::buffer::{Batch, BatchView};
 use super::offpolicy::{OffPolicyAgent, Schedule, fill_q_input};
 use crate::check::{Check, MAX_BATCH, MAX_BUFFER};
@@ -571,7 +571,7 @@ impl SacLearner {
 
     /// A copy of the policy for deterministic evaluation.
     pub fn deterministic_policy(&self) -> DeterministicPolicy {
-        DeterministicPolicy::new(self.policy.mlp.clone(), self.act_dim)
+        TanhActor::of_mean(self.policy.mlp.clone(), self.act_dim)
     }
 }
 
@@ -618,56 +618,7 @@ impl OffPolicyAgent for SacLearner {
 }
 
 /// `a = tanh(mu(s))`: the deterministic SAC policy (eps = 0), batched.
-#[derive(Clone, Debug)]
-pub struct DeterministicPolicy {
-    mlp: Mlp,
-    act_dim: usize,
-    ws: Option<MlpWorkspace>,
-}
-
-impl DeterministicPolicy {
-    pub fn new(mlp: Mlp, act_dim: usize) -> Self {
-        Self {
-            mlp,
-            act_dim,
-            ws: None,
-        }
-    }
-
-    /// The policy network.
-    pub fn mlp(&self) -> &Mlp {
-        &self.mlp
-    }
-
-    /// Actions in [-1, 1] for `obs` (`n x obs_dim`), written to `out` (`n x act_dim`).
-    pub fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
-        let n = obs.len() / self.mlp.input_dim();
-        if self.ws.as_ref().is_none_or(|w| w.max_batch() < n) {
-            self.ws = Some(self.mlp.workspace(n.max(1)));
-        }
-        let ws = self.ws.as_mut().expect("workspace just made");
-        let head = self.mlp.forward(ws, obs);
-        let d = self.act_dim;
-        for k in 0..n {
-            for j in 0..d {
-                out[k * d + j] = head[k * 2 * d + j].tanh();
-            }
-        }
-    }
-}
-
-impl Actor for DeterministicPolicy {
-    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
-        DeterministicPolicy::actions(self, obs, out);
-    }
-    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
-        self.mlp().save_to(store, prefix);
-        store.set_metadata(
-            &format!("{prefix}.output"),
-            "[mu, log_std] per action dim; action = max_torque * tanh(mu)",
-        );
-    }
-}
+pub type DeterministicPolicy = TanhActor;
 
 #[cfg(test)]
 mod tests {

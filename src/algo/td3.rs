@@ -16,13 +16,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::Actor;
+use super::offpolicy::actor::TanhActor;
 use super::offpolicy::buffer::{Batch, BatchView};
 use super::offpolicy::fill_q_input;
 use super::offpolicy::{OffPolicyAgent, Schedule};
 use crate::check::{Check, MAX_BATCH, MAX_BUFFER};
 use crate::nn::Net;
-use crate::nn::{Activation, GradMode, Mlp, MlpWorkspace, StoreError, TensorStore, mse};
+use crate::nn::{GradMode, Mlp, MlpWorkspace, StoreError, TensorStore, mse};
 use crate::rng::Rng;
 use crate::rng::fill_normal;
 
@@ -453,7 +453,7 @@ impl Td3Learner {
 
     /// A copy of the actor for deterministic evaluation.
     pub fn deterministic_actor(&self) -> Td3Actor {
-        Td3Actor::new(self.actor.mlp.clone(), self.act_dim)
+        TanhActor::of_output(self.actor.mlp.clone(), self.act_dim)
     }
 }
 
@@ -479,59 +479,7 @@ impl OffPolicyAgent for Td3Learner {
 }
 
 /// `a = tanh(mlp(s))`: the trained TD3 actor, no exploration noise, batched.
-#[derive(Clone, Debug)]
-pub struct Td3Actor {
-    mlp: Mlp,
-    act_dim: usize,
-    ws: Option<MlpWorkspace>,
-}
-
-impl Td3Actor {
-    pub fn new(mlp: Mlp, act_dim: usize) -> Self {
-        assert_eq!(
-            mlp.output_dim(),
-            act_dim,
-            "the actor outputs one value per action"
-        );
-        assert_eq!(
-            mlp.activation(),
-            Activation::Relu,
-            "TD3's networks are ReLU"
-        );
-        Self {
-            mlp,
-            act_dim,
-            ws: None,
-        }
-    }
-
-    /// The actor network (output: pre-tanh action).
-    pub fn mlp(&self) -> &Mlp {
-        &self.mlp
-    }
-}
-
-impl Actor for Td3Actor {
-    fn actions(&mut self, obs: &[f32], out: &mut [f32]) {
-        let n = obs.len() / self.mlp.input_dim();
-        if self.ws.as_ref().is_none_or(|w| w.max_batch() < n) {
-            self.ws = Some(self.mlp.workspace(n.max(1)));
-        }
-        let ws = self.ws.as_mut().expect("workspace just made");
-        let z = self.mlp.forward(ws, obs);
-        for (a, &z) in out[..n * self.act_dim].iter_mut().zip(z) {
-            *a = z.tanh();
-        }
-    }
-
-    fn save_model(&self, store: &mut TensorStore, prefix: &str) {
-        self.mlp.save_to(store, prefix);
-        store.set_metadata(
-            &format!("{prefix}.output"),
-            "pre-tanh action per action dim; action = max_torque * tanh(output)",
-        );
-    }
-}
+pub type Td3Actor = TanhActor;
 
 #[cfg(test)]
 mod tests {

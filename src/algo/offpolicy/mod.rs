@@ -6,6 +6,7 @@
 use anyhow::{Context, Result};
 use rand::Rng as _;
 
+pub mod actor;
 pub mod buffer;
 
 use crate::algo::run::{

@@ -746,7 +746,7 @@ pub fn policy_from_store(
         .then(|| RoaFloor::estimate(&cfg.gate, &task.acrobot, &design, &cfg.train_criterion));
     Ok(SwitchedPolicy::new(
         gate,
-        DeterministicPolicy::new(policy, 1),
+        DeterministicPolicy::of_mean(policy, 1),
         lqr,
         task.acrobot.max_torque,
         cfg,
