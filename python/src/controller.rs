@@ -401,7 +401,49 @@ fn rollout_torques(
     rollout(Rollout::Torques(torques), &init, steps, &config, substeps)
 }
 
+/// One rollout of a chain system (`ssac simulate --env NAME --json`): `controller` ("lqr",
+/// "zero") or `torques`, one input per agent step; `set` holds `env.FIELD=VALUE` overrides of
+/// the system's description.
+#[pyfunction]
+#[pyo3(signature = (system, init, controller=None, torques=None, steps=None, set=Vec::new()))]
+fn rollout_system(
+    py: Python<'_>,
+    system: &str,
+    init: Vec<f64>,
+    controller: Option<String>,
+    torques: Option<Vec<f64>>,
+    steps: Option<usize>,
+    set: Vec<String>,
+) -> PyResult<String> {
+    use ssac::cli::systems::{ChainSource, rollout_report};
+    let sys = ssac::env::system::resolve(system).map_err(SsacError::new_err)?;
+    let sys = std::sync::Arc::new(sys.with_overrides(&set).map_err(SsacError::new_err)?);
+    let source = match (controller.as_deref(), torques) {
+        (None, Some(t)) => ChainSource::Inputs(t),
+        (Some(name), None) => ChainSource::Controller(match name {
+            "lqr" => ControllerKind::Lqr,
+            "zero" => ControllerKind::Zero,
+            other => {
+                return Err(SsacError::new_err(format!(
+                    "controller {other:?} on {system}: expected \"lqr\" or \"zero\" (or a \
+                     sequence of inputs)"
+                )));
+            }
+        }),
+        _ => {
+            return Err(SsacError::new_err(
+                "give a controller name (\"lqr\", \"zero\") or a sequence of inputs",
+            ));
+        }
+    };
+    let report = py
+        .detach(|| rollout_report(sys, init, source, steps))
+        .map_err(py_err)?;
+    serde_json::to_string(&report).map_err(|e| py_err(e.into()))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(rollout_system, m)?)?;
     m.add_class::<Controller>()?;
     m.add_function(wrap_pyfunction!(load, m)?)?;
     m.add_function(wrap_pyfunction!(controller, m)?)?;

@@ -140,11 +140,18 @@ def rollout(
     preset: Optional[str] = None,
     set: Overrides = None,
     substeps: bool = False,
+    env: str = "acrobot",
 ) -> dict[str, Any]:
     """One acrobot rollout from ``init`` (th1, th2, th1dot, th2dot), as ``ssac simulate
     --json``: the same keys (``observations``, ``states``, ``rewards``, ``torques``,
     ``balance_controller`` as numpy arrays; ``return``, ``balanced``, ``criterion``,
     ``policy``, ``init``), with the LQR evaluated at every substep.
+
+    ``env="cartpole"`` (any chain system: a built-in name or a ``FILE.toml``) rolls out that
+    system as ``ssac simulate --env NAME --json`` does (its keys add ``system``, ``state`` and
+    ``terminated``): ``source`` is then ``"lqr"`` (the system's LQR, every substep),
+    ``"zero"``, or a sequence of inputs, and ``set`` holds ``env.FIELD`` overrides of the
+    system's own description.
 
     ``source`` is a ``Controller``, a run directory (``ssac simulate --run``) or a sequence
     of torques, one per agent step (``ssac simulate --torques``). ``steps`` defaults to the
@@ -153,6 +160,25 @@ def rollout(
     networks from the run's own configuration. ``substeps=True`` adds ``substeps``:
     ``time``, ``states`` and ``torques`` of every integration substep.
     """
+    if env != "acrobot":
+        if config is not None or preset is not None or substeps:
+            raise ValueError(
+                f"ssac.rollout(env={env!r}): config=, preset= and substeps= are the acrobot's"
+            )
+        init = [float(x) for x in init]
+        if isinstance(source, str):
+            text = _ssac.rollout_system(env, init, controller=source, steps=steps,
+                                        set=overrides(set))
+        elif isinstance(source, (Controller, os.PathLike)):
+            raise ValueError(f"ssac.rollout(env={env!r}): give \"lqr\", \"zero\" or inputs")
+        else:
+            inputs = [float(t) for t in np.asarray(source, dtype=np.float64).ravel()]
+            text = _ssac.rollout_system(env, init, torques=inputs, steps=steps,
+                                        set=overrides(set))
+        report = json.loads(text)
+        for key in _ARRAYS:
+            report[key] = np.array(report[key])
+        return report
     kw = dict(
         steps=steps,
         config=os.fspath(config) if config is not None else None,

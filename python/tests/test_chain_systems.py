@@ -172,3 +172,26 @@ def test_frames_show_the_cart_and_its_rail():
     # The rail: a horizontal line through the middle, wider than the cart's travel.
     drawn = (left[90:111].astype(int).max(axis=2) < 230).sum(axis=1)
     assert drawn.max() > 120, drawn
+
+
+@pytest.mark.parametrize("name", ["double-cartpole", "pendubot-realaigym"])
+def test_rollout_of_a_chain_system_is_ssac_simulate(cli, tmp_path, name):
+    env = gym.make(env_id(name))
+    init, inputs = random_case(env, 5)
+    ref = simulate(cli, tmp_path, name, init, inputs)
+    r = ssac.rollout(inputs, init, env=name)
+    assert set(r) == set(ref)
+    for key in ("observations", "states", "rewards", "torques", "balance_controller"):
+        assert np.array_equal(r[key], np.array(ref[key])), key
+    for key in ("return", "balanced", "terminated", "criterion", "policy", "init", "state"):
+        assert r[key] == ref[key], key
+    # The LQR from near the top, as `ssac simulate --env NAME --controller lqr`.
+    near = [0.05] + [0.0] * (len(init) - 1)
+    ref = cli("simulate", "--env", name, "--init=" + ",".join(map(repr, near)),
+              "--controller", "lqr", "--json")
+    r = ssac.rollout("lqr", near, env=name)
+    assert np.array_equal(r["states"], np.array(ref["states"])) and r["balanced"]
+    with pytest.raises(ssac.SsacError, match="lqr"):
+        ssac.rollout("energy", near, env=name)
+    with pytest.raises(ssac.SsacError, match="init has"):
+        ssac.rollout("lqr", [0.0], env=name)

@@ -7,7 +7,7 @@ mod controllers;
 mod realaigym;
 pub mod registry;
 mod reproduce;
-mod systems;
+pub mod systems;
 mod train;
 
 use std::path::{Path, PathBuf};

@@ -147,7 +147,7 @@ impl CriterionReport {
 /// `ssac simulate --env NAME --json`; the keys of the acrobot's report plus `system`, `state`
 /// and `terminated`.
 #[derive(Serialize)]
-struct SimulateReport {
+pub struct SimulateReport {
     system: String,
     policy: String,
     /// Names of the state components, in order.
@@ -197,39 +197,56 @@ pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
     Ok(s)
 }
 
-pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
-    let init = parse_init(&sys, &args.init)?;
-    if args.run.is_some() {
+/// What drives a chain system's rollout: a sequence of inputs (one per agent step) or a
+/// built-in controller (`lqr`: the system's LQR, every substep; `zero`).
+pub enum ChainSource {
+    Inputs(Vec<f64>),
+    Controller(ControllerKind),
+}
+
+/// One rollout of a chain system from `init`, as `ssac simulate --env NAME --json` reports it
+/// (the Python package's `ssac.rollout(..., env=NAME)` returns the same).
+pub fn rollout_report(
+    sys: Arc<System>,
+    init: Vec<f64>,
+    source: ChainSource,
+    steps: Option<usize>,
+) -> Result<SimulateReport> {
+    let dim = sys.state_dim();
+    if init.len() != dim {
         bail!(
-            "simulate --run with --env {}: trained agents on the chain systems are not wired \
-             into simulate yet",
-            sys.name()
+            "init has {} numbers, {} has {dim} ({})",
+            init.len(),
+            sys.name(),
+            sys.state_names().join(",")
         );
     }
-    let (policy, torques, default_steps): (String, Option<Vec<f64>>, usize) =
-        match (&args.torques, args.controller) {
-            (Some(path), _) => {
-                let t: Vec<f64> = read_json(path).with_context(|| {
-                    format!("{}: expected a JSON array of numbers", path.display())
-                })?;
-                if let Some(i) = t.iter().position(|x| !x.is_finite()) {
-                    bail!("{}: torque {i} is not finite", path.display());
-                }
-                let n = t.len();
-                ("torque sequence".into(), Some(t), n)
+    let max = crate::eval::MAX_INIT;
+    if let Some(x) = init.iter().find(|x| !(x.is_finite() && x.abs() <= max)) {
+        bail!("init has {x}, expected finite numbers within ±{max}");
+    }
+    let (policy, torques, default_steps): (String, Option<Vec<f64>>, usize) = match source {
+        ChainSource::Inputs(t) => {
+            if let Some(i) = t.iter().position(|x| !x.is_finite()) {
+                bail!("input {i} is not finite");
             }
-            (None, Some(ControllerKind::Lqr)) => ("lqr".into(), None, sys.episode_steps()),
-            (None, Some(ControllerKind::Zero)) => ("zero".into(), None, sys.episode_steps()),
-            (None, Some(ControllerKind::Energy)) => bail!(
-                "--controller energy: the energy swing-up is the paper acrobot's; for {} use \
-                 lqr or zero",
-                sys.name()
-            ),
-            (None, None) => bail!("give --torques FILE.json or --controller"),
-        };
-    let steps = args.steps.unwrap_or(default_steps);
-    if steps == 0 {
-        bail!("--steps 0: expected at least one agent step");
+            let n = t.len();
+            ("torque sequence".into(), Some(t), n)
+        }
+        ChainSource::Controller(ControllerKind::Lqr) => ("lqr".into(), None, sys.episode_steps()),
+        ChainSource::Controller(ControllerKind::Zero) => ("zero".into(), None, sys.episode_steps()),
+        ChainSource::Controller(ControllerKind::Energy) => bail!(
+            "--controller energy: the energy swing-up is the paper acrobot's; for {} use lqr or \
+             zero",
+            sys.name()
+        ),
+    };
+    let steps = steps.unwrap_or(default_steps);
+    if steps == 0 || steps > crate::env::acrobot::MAX_EPISODE_STEPS {
+        bail!(
+            "--steps {steps}: expected 1 to {} agent steps",
+            crate::env::acrobot::MAX_EPISODE_STEPS
+        );
     }
     if let Some(t) = &torques
         && t.len() < steps
@@ -244,7 +261,6 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
     } else {
         None
     };
-    let dim = sys.state_dim();
     let mut env = ChainEnv::new(sys.clone());
     env.reset_to(&init);
     let mut r = SimulateReport {
@@ -281,6 +297,31 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
     }
     r.episode_return = r.rewards.iter().sum();
     r.balanced = !r.terminated && sys.is_balanced(&r.observations);
+    Ok(r)
+}
+
+pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
+    let init = parse_init(&sys, &args.init)?;
+    if args.run.is_some() {
+        bail!(
+            "simulate --run with --env {}: trained agents on the chain systems are not wired \
+             into simulate yet",
+            sys.name()
+        );
+    }
+    let source = match (&args.torques, args.controller) {
+        (Some(path), _) => {
+            let t: Vec<f64> = read_json(path)
+                .with_context(|| format!("{}: expected a JSON array of numbers", path.display()))?;
+            if let Some(i) = t.iter().position(|x| !x.is_finite()) {
+                bail!("{}: torque {i} is not finite", path.display());
+            }
+            ChainSource::Inputs(t)
+        }
+        (None, Some(kind)) => ChainSource::Controller(kind),
+        (None, None) => bail!("give --torques FILE.json or --controller"),
+    };
+    let r = rollout_report(sys.clone(), init, source, args.steps)?;
     if args.json {
         stdout_line(&serde_json::to_string_pretty(&r)?)?;
         return Ok(());
