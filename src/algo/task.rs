@@ -8,6 +8,46 @@ use crate::eval::Criterion;
 use crate::rng::Rng;
 
 /// Which environment a run trains on.
+/// The learning algorithms `ssac train` runs (the names of `run.json`'s `algo`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum Algo {
+    /// Switched Soft Actor-Critic (docs/algorithms.md#ssac), `[ssac]`.
+    Ssac,
+    /// Table I's SAC (Stable-Baselines 2 SAC with the authors' zoo settings), `[sac]`.
+    Sac,
+    /// The SAC inside SSAC without gate and LQR (docs/algorithms.md#sac), `[sac_paper]`.
+    SacPaper,
+    /// Table I's TD3 (Stable-Baselines 2 TD3 with the authors' zoo settings), `[td3]`.
+    Td3,
+    /// Table I's PPO (SB2 PPO2 with the authors' zoo settings), `[ppo]`.
+    Ppo,
+    /// Table I's A2C (SB2 A2C with the authors' zoo settings), `[a2c]`.
+    A2c,
+    /// Table I's TRPO (SB2 trpo_mpi with the authors' zoo settings), `[trpo]`.
+    Trpo,
+}
+
+impl Algo {
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Ssac => "ssac",
+            Algo::Sac => "sac",
+            Algo::SacPaper => "sac-paper",
+            Algo::Td3 => "td3",
+            Algo::Ppo => "ppo",
+            Algo::A2c => "a2c",
+            Algo::Trpo => "trpo",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        <Algo as clap::ValueEnum>::value_variants()
+            .iter()
+            .copied()
+            .find(|a| a.name() == name)
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum EnvKind {
     /// The paper's acrobot (docs/model.md).

@@ -4,7 +4,6 @@
 //! CLI layer (the top): may import every other module.
 
 use anyhow::{Result, bail};
-use clap::ValueEnum;
 
 use crate::algo::a2c::A2cConfig;
 use crate::algo::onpolicy::OnPolicyActor;
@@ -21,45 +20,9 @@ use crate::io::stdout_line;
 use crate::nn::TensorStore;
 use crate::rng;
 
-/// The learning algorithms `ssac train` runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, ValueEnum)]
-pub enum Algo {
-    /// Switched Soft Actor-Critic (docs/algorithms.md#ssac), `[ssac]`.
-    Ssac,
-    /// Table I's SAC (Stable-Baselines 2 SAC with the authors' zoo settings), `[sac]`.
-    Sac,
-    /// The SAC inside SSAC without gate and LQR (docs/algorithms.md#sac), `[sac_paper]`.
-    SacPaper,
-    /// Table I's TD3 (Stable-Baselines 2 TD3 with the authors' zoo settings), `[td3]`.
-    Td3,
-    /// Table I's PPO (SB2 PPO2 with the authors' zoo settings), `[ppo]`.
-    Ppo,
-    /// Table I's A2C (SB2 A2C with the authors' zoo settings), `[a2c]`.
-    A2c,
-    /// Table I's TRPO (SB2 trpo_mpi with the authors' zoo settings), `[trpo]`.
-    Trpo,
-}
+pub use crate::algo::task::Algo;
 
 impl Algo {
-    pub fn name(self) -> &'static str {
-        match self {
-            Algo::Ssac => "ssac",
-            Algo::Sac => "sac",
-            Algo::SacPaper => "sac-paper",
-            Algo::Td3 => "td3",
-            Algo::Ppo => "ppo",
-            Algo::A2c => "a2c",
-            Algo::Trpo => "trpo",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        Algo::value_variants()
-            .iter()
-            .copied()
-            .find(|a| a.name() == name)
-    }
-
     /// The preset's number of environment steps.
     pub fn default_steps(self, env: EnvKind, config: &Config) -> Result<usize> {
         Ok(match self {

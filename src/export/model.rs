@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 
 use crate::algo::run::RunInfo;
-use crate::algo::task::EnvKind;
+use crate::algo::task::{Algo, EnvKind};
 use crate::config::Config;
 use crate::control::Lqr;
 use crate::env::PendulumConfig;
@@ -97,45 +97,6 @@ pub struct Switch {
     /// Substep length (s) and substeps per agent step.
     pub dt: f64,
     pub substeps: usize,
-}
-
-/// The algorithm family of a run, from `run.json`'s `algo`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Algo {
-    Ssac,
-    Sac,
-    SacPaper,
-    Td3,
-    Ppo,
-    A2c,
-    Trpo,
-}
-
-impl Algo {
-    pub fn from_name(name: &str) -> Option<Self> {
-        Some(match name {
-            "ssac" => Algo::Ssac,
-            "sac" => Algo::Sac,
-            "sac-paper" => Algo::SacPaper,
-            "td3" => Algo::Td3,
-            "ppo" => Algo::Ppo,
-            "a2c" => Algo::A2c,
-            "trpo" => Algo::Trpo,
-            _ => return None,
-        })
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Algo::Ssac => "ssac",
-            Algo::Sac => "sac",
-            Algo::SacPaper => "sac-paper",
-            Algo::Td3 => "td3",
-            Algo::Ppo => "ppo",
-            Algo::A2c => "a2c",
-            Algo::Trpo => "trpo",
-        }
-    }
 }
 
 /// Everything the exported controller computes.
