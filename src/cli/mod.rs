@@ -7,6 +7,7 @@ mod controllers;
 mod realaigym;
 pub mod registry;
 mod reproduce;
+mod robustness;
 pub mod systems;
 mod train;
 
@@ -27,6 +28,7 @@ pub use animate::AnimateArgs;
 pub use controllers::ControllerKind;
 pub use realaigym::RealaigymArgs;
 pub use reproduce::ReproduceArgs;
+pub use robustness::RobustnessArgs;
 pub use train::TrainArgs;
 
 /// Switched Soft Actor-Critic for the acrobot swing-up and balance task.
@@ -155,6 +157,10 @@ pub enum Command {
     },
     /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
     Realaigym(RealaigymArgs),
+    /// Success against the level of each perturbation family (wrong model, measurement and
+    /// torque noise, motor lag, delay, torque pulses) on the paper's acrobot, with a balance
+    /// map per family (docs/evaluation.md#robustness).
+    Robustness(RobustnessArgs),
 }
 
 /// Which policy a command runs: a built-in controller or a trained agent.
@@ -313,6 +319,7 @@ pub fn run(cli: Cli) -> Result<()> {
             _ => bail!("give a run directory, or --controller and --out"),
         },
         Command::Realaigym(args) => realaigym::run(&args),
+        Command::Robustness(args) => robustness::robustness(&config, &args),
     }
 }
 

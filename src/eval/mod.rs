@@ -6,6 +6,7 @@
 pub mod animation;
 pub mod chain;
 pub mod criterion;
+pub mod perturb;
 pub mod protocol;
 pub mod rollout;
 pub mod tune;

@@ -1,0 +1,277 @@
+//! `ssac robustness`: success against the level of each perturbation family on the paper's
+//! acrobot (docs/evaluation.md#robustness), for a trained run or a built-in controller.
+//! CLI layer (the top): may import every other module.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, anyhow, bail};
+use clap::Args;
+use serde::Serialize;
+
+use super::{PolicyArgs, prepare_out};
+use crate::config::Config;
+use crate::eval::criterion::CriterionReport;
+use crate::eval::perturb::{
+    Family, Perturbation, default_families, level_rng, map_states, outcome, run_perturbed,
+};
+use crate::eval::{BalanceMap, mean_std, write};
+use crate::io::{stdout_line, write_atomic, write_json};
+use crate::report::plots;
+
+#[derive(Args, Debug, Clone)]
+pub struct RobustnessArgs {
+    #[command(flatten)]
+    pub source: PolicyArgs,
+    /// The system: only the paper's acrobot (`acrobot`, the default) for now.
+    #[arg(long, value_name = "NAME", default_value = "acrobot")]
+    pub env: String,
+    /// Only these families (comma-separated; default all): model:m1 ... model:i2 (or `model`
+    /// for all eight), position_noise, velocity_noise, torque_noise, motor, delay, pulse.
+    #[arg(long, value_delimiter = ',')]
+    pub families: Option<Vec<String>>,
+    /// Seeds of the stochastic families (noise, pulses): each level is run once per seed.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: u64,
+    /// Skip the balance map of each family at its map level.
+    #[arg(long)]
+    pub no_maps: bool,
+    /// Output directory (robustness.json, table.md, robustness_<family>.png/svg, maps/).
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `robustness.json`. Key names are a contract: `families` (each `name`, `unit`, `levels`,
+/// `success` (mean over seeds), `success_per_seed`, `mean_return`, `seeds`), `maps`.
+#[derive(Serialize)]
+struct Report {
+    policy: String,
+    system: &'static str,
+    episodes: usize,
+    eval_seed: u64,
+    criterion: CriterionReport,
+    families: Vec<FamilyResult>,
+    maps: Vec<MapResult>,
+}
+
+#[derive(Serialize)]
+struct FamilyResult {
+    name: String,
+    unit: String,
+    levels: Vec<f64>,
+    success: Vec<f64>,
+    success_std: Vec<f64>,
+    success_per_seed: Vec<Vec<f64>>,
+    mean_return: Vec<f64>,
+    seeds: Vec<u64>,
+}
+
+#[derive(Serialize)]
+struct MapResult {
+    family: String,
+    level: f64,
+    fraction: f64,
+    file: String,
+}
+
+fn selected(args: &RobustnessArgs) -> Result<Vec<Family>> {
+    let all = default_families();
+    let Some(names) = &args.families else {
+        return Ok(all);
+    };
+    let mut out = Vec::new();
+    for name in names {
+        let name = name.trim();
+        let matching: Vec<Family> = all
+            .iter()
+            .filter(|f| f.name == name || (name == "model" && f.name.starts_with("model:")))
+            .cloned()
+            .collect();
+        if matching.is_empty() {
+            let known: Vec<&str> = all.iter().map(|f| f.name.as_str()).collect();
+            bail!(
+                "--families: unknown family `{name}`, expected `model` or one of {}",
+                known.join(", ")
+            );
+        }
+        out.extend(matching);
+    }
+    Ok(out)
+}
+
+pub fn robustness(config: &Config, args: &RobustnessArgs) -> Result<()> {
+    if args.env != "acrobot" {
+        bail!(
+            "robustness --env {}: the perturbation families run on the paper's acrobot for now \
+             (the DFKI plants have `ssac realaigym robustness`)",
+            args.env
+        );
+    }
+    if !(1..=100).contains(&args.seeds) {
+        bail!("--seeds {}: expected 1 to 100", args.seeds);
+    }
+    let families = selected(args)?;
+    let _lock = prepare_out(config, &args.out, "robustness")?;
+    let mut policy = args.source.build(config)?;
+    let name = policy.name();
+    let inits = config.eval.initial_states(&config.env);
+    let seeds: Vec<u64> = (0..args.seeds).map(|k| config.eval.seed + k).collect();
+    let mut results = Vec::new();
+    let mut maps = Vec::new();
+    let dt = config.env.dt;
+    for fam in &families {
+        let fam_seeds: Vec<u64> = if fam.stochastic {
+            seeds.clone()
+        } else {
+            vec![config.eval.seed]
+        };
+        let mut per_seed = vec![Vec::new(); fam_seeds.len()];
+        let mut returns = Vec::new();
+        for (li, &level) in fam.levels.iter().enumerate() {
+            let p = Perturbation::of(&fam.name, level, dt).map_err(|e| anyhow!(e))?;
+            let mut r = 0.0;
+            for (si, &seed) in fam_seeds.iter().enumerate() {
+                let mut rng = level_rng(seed, &fam.name, li);
+                let (balanced, rets) = run_perturbed(
+                    policy.as_mut(),
+                    &config.env,
+                    &config.criterion,
+                    &inits,
+                    &p,
+                    &mut rng,
+                )
+                .map_err(|e| anyhow!("{} at {level}: {e}", fam.name))?;
+                let o = outcome(&balanced, &rets);
+                per_seed[si].push(o.success);
+                r += o.mean_return / fam_seeds.len() as f64;
+            }
+            returns.push(r);
+        }
+        let (success, success_std): (Vec<f64>, Vec<f64>) = (0..fam.levels.len())
+            .map(|li| mean_std(&per_seed.iter().map(|s| s[li]).collect::<Vec<_>>()))
+            .unzip();
+        let stem = args
+            .out
+            .join(format!("robustness_{}", fam.name.replace(':', "_")));
+        plots::line_plot(
+            &stem,
+            &[(name.clone(), fam.levels.clone(), success.clone())],
+            &format!("{name}: success under {}", fam.name),
+            &fam.unit,
+            "fraction balanced (T(s))",
+            false,
+        )?;
+        let line = fam
+            .levels
+            .iter()
+            .zip(&success)
+            .map(|(l, s)| format!("{l}: {:.0}%", 100.0 * s))
+            .collect::<Vec<_>>()
+            .join(", ");
+        stdout_line(&format!("{name} {}: {line}", fam.name))?;
+        if !args.no_maps {
+            maps.push(family_map(config, policy.as_mut(), fam, &name, &args.out)?);
+        }
+        results.push(FamilyResult {
+            name: fam.name.clone(),
+            unit: fam.unit.clone(),
+            levels: fam.levels.clone(),
+            success,
+            success_std,
+            success_per_seed: per_seed,
+            mean_return: returns,
+            seeds: fam_seeds,
+        });
+    }
+    let report = Report {
+        policy: name.clone(),
+        system: "acrobot",
+        episodes: inits.len(),
+        eval_seed: config.eval.seed,
+        criterion: (&config.criterion).into(),
+        families: results,
+        maps,
+    };
+    write_json(&args.out.join("robustness.json"), &report)?;
+    write_atomic(&args.out.join("table.md"), table(&report).as_bytes())?;
+    stdout_line(&format!(
+        "wrote {} and {}",
+        args.out.join("robustness.json").display(),
+        args.out.join("table.md").display()
+    ))?;
+    Ok(())
+}
+
+/// The balance map of one family at its map level (first seed).
+fn family_map(
+    config: &Config,
+    policy: &mut dyn crate::control::Policy,
+    fam: &Family,
+    name: &str,
+    out: &Path,
+) -> Result<MapResult> {
+    let (th1, th2, inits) = map_states(config.eval.map_points);
+    let p = Perturbation::of(&fam.name, fam.map_level, config.env.dt).map_err(|e| anyhow!(e))?;
+    let li = fam.levels.len(); // a stream of its own, after the curve's levels
+    let mut rng = level_rng(config.eval.seed, &fam.name, li);
+    let (flags, _) = run_perturbed(policy, &config.env, &config.criterion, &inits, &p, &mut rng)
+        .map_err(|e| anyhow!("{} map: {e}", fam.name))?;
+    let fraction = flags.iter().filter(|&&b| b).count() as f64 / flags.len().max(1) as f64;
+    let map = BalanceMap {
+        policy: format!("{name}, {} = {}", fam.name, fam.map_level),
+        th1,
+        th2: th2.clone(),
+        balanced: flags.chunks(th2.len()).map(<[bool]>::to_vec).collect(),
+        fraction,
+        criterion: (&config.criterion).into(),
+    };
+    let dir = out.join("maps");
+    crate::io::create_dir(&dir)?;
+    let stem = fam.name.replace(':', "_");
+    write::write_balance_map(&dir, &map, &stem)?;
+    Ok(MapResult {
+        family: fam.name.clone(),
+        level: fam.map_level,
+        fraction,
+        file: format!("maps/{stem}.json"),
+    })
+}
+
+fn table(r: &Report) -> String {
+    let mut s = format!(
+        "# Robustness of {} on the paper's acrobot\n\n{} fixed initial states (eval.seed {}), \
+         T(s): {}. Success: mean over seeds (± std where stochastic).\n\n",
+        r.policy, r.episodes, r.eval_seed, r.criterion.description
+    );
+    for f in &r.families {
+        s += &format!(
+            "## {} ({})\n\n| level | success | mean return |\n|---|---|---|\n",
+            f.name, f.unit
+        );
+        for i in 0..f.levels.len() {
+            let spread = if f.seeds.len() > 1 {
+                format!(" ± {:.1}%", 100.0 * f.success_std[i])
+            } else {
+                String::new()
+            };
+            s += &format!(
+                "| {} | {:.1}%{spread} | {:.2} |\n",
+                f.levels[i],
+                100.0 * f.success[i],
+                f.mean_return[i]
+            );
+        }
+        s += "\n";
+    }
+    if !r.maps.is_empty() {
+        s += "## Balance maps at one level per family\n\n| family | level | map balanced |\n|---|---|---|\n";
+        for m in &r.maps {
+            s += &format!(
+                "| {} | {} | {:.1}% |\n",
+                m.family,
+                m.level,
+                100.0 * m.fraction
+            );
+        }
+    }
+    s
+}
