@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use super::{ControllerKind, GlobalArgs, PolicyArgs, parse_init, systems};
-use crate::algo::run::{RunInfo, checkpoint_path};
+use crate::algo::run::RunInfo;
 use crate::algo::task::EnvKind;
 use crate::cli::registry;
 use crate::config::Config;
@@ -17,7 +17,6 @@ use crate::env::chain::Family;
 use crate::env::system::System;
 use crate::env::{ChainEnv, Env, Input, Pendulum, PendulumConfig};
 use crate::eval::{self, TrajectoryRecord, animation};
-use crate::nn::TensorStore;
 use crate::report::animate::{self, Frame, InCharge, Overlay, Role};
 
 #[derive(Args, Debug, Clone)]
@@ -270,18 +269,6 @@ fn run_algo(dir: &Path) -> Result<String> {
 
 /// The deterministic actor of a run trained on the pendulum (actions in [-1, 1]).
 fn pendulum_actor(dir: &Path) -> Result<Box<dyn crate::algo::Actor>> {
-    let info = RunInfo::read(dir)?;
-    let (algo, env) = super::train::parse_info(&info)?;
-    if env != EnvKind::Pendulum {
-        bail!(
-            "{} was trained on {}, not the pendulum",
-            dir.display(),
-            env.name()
-        );
-    }
-    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
-    let path = checkpoint_path(dir);
-    let store = TensorStore::load(&path)
-        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
-    registry::actor_from_checkpoint(algo, env, &config, &store)
+    let (algo, config, store) = super::train::open_run(dir, EnvKind::Pendulum)?;
+    registry::actor_from_checkpoint(algo, EnvKind::Pendulum, &config, &store)
 }

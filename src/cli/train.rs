@@ -367,20 +367,28 @@ pub fn eval_run(dir: &Path, global: &GlobalArgs, out: Option<&Path>) -> Result<(
     Ok(())
 }
 
-/// The trained acrobot policy of a run directory (its networks, built with its own config).
-pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::control::Policy>> {
+/// A run directory trained on `want`: its algorithm, its own configuration and its
+/// checkpoint (refused, naming the directory, when it was trained on another system).
+pub fn open_run(dir: &Path, want: EnvKind) -> Result<(Algo, Config, TensorStore)> {
     let info = RunInfo::read(dir)?;
     let (algo, env) = parse_info(&info)?;
-    if env != EnvKind::Acrobot {
+    if env != want {
         bail!(
-            "{} was trained on {}, not the acrobot",
+            "{} was trained on {}, not the {}",
             dir.display(),
-            env.name()
+            env.name(),
+            want.name()
         );
     }
     let config = Config::load(Some(&dir.join("config.toml")), &[])?;
     let path = checkpoint_path(dir);
     let store = TensorStore::load(&path)
         .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+    Ok((algo, config, store))
+}
+
+/// The trained acrobot policy of a run directory (its networks, built with its own config).
+pub fn trained_policy(dir: &Path) -> Result<Box<dyn crate::control::Policy>> {
+    let (algo, config, store) = open_run(dir, EnvKind::Acrobot)?;
     registry::acrobot_policy_from_checkpoint(algo, &config, &store)
 }
