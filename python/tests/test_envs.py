@@ -56,7 +56,8 @@ def test_actions_are_clipped_to_the_limit():
     "env_id,steps,kwargs",
     [
         ("ssac/Acrobot-v0", 50, {}),
-        ("ssac/Acrobot-v0", 7, {"set": {"env.episode_steps": 7}}),
+        ("ssac/Acrobot-v0", 12, {"set": {"env.episode_steps": 12}}),
+        ("ssac/Acrobot-v0", 7, {"set": {"env.episode_steps": 7, "criterion.lookback": 5}}),
         ("ssac/Pendulum-v0", 200, {}),
     ],
 )
