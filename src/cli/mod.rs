@@ -9,6 +9,7 @@ pub mod registry;
 mod reproduce;
 mod robustness;
 pub mod systems;
+mod table;
 mod train;
 
 use std::path::{Path, PathBuf};
