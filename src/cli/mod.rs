@@ -324,30 +324,11 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// `ssac lqr` output. Key names are a contract (`K`, `P`, `closed_loop_eigenvalues`).
-#[derive(Serialize)]
-struct LqrReport {
-    #[serde(rename = "K")]
-    k: [f64; 4],
-    #[serde(rename = "P")]
-    p: Vec<Vec<f64>>,
-    /// (re, im) pairs of the continuous closed loop A - BK.
-    closed_loop_eigenvalues: Vec<[f64; 2]>,
-    open_loop_eigenvalues: Vec<[f64; 2]>,
-    #[serde(rename = "A")]
-    a: Vec<Vec<f64>>,
-    #[serde(rename = "B")]
-    b: Vec<f64>,
-    /// Spectral radius of the closed loop over one agent step, K evaluated every substep.
-    spectral_radius_per_substep: f64,
-    /// The same with K's torque held for the whole agent step (unstable for the paper's K).
-    spectral_radius_held: f64,
-}
-
 fn lqr(config: &Config, json: bool) -> Result<()> {
     let lqr = Lqr::design(&config.env, &config.lqr)?;
-    let report = LqrReport {
-        k: lqr.k,
+    let report = systems::LqrReport {
+        system: None,
+        k: lqr.k.to_vec(),
         p: rows(&lqr.p),
         closed_loop_eigenvalues: lqr
             .closed_loop_eigenvalues
@@ -356,6 +337,9 @@ fn lqr(config: &Config, json: bool) -> Result<()> {
         open_loop_eigenvalues: lqr.open_loop_eigenvalues.map(|(re, im)| [re, im]).to_vec(),
         a: rows(&lqr.a),
         b: lqr.b.iter().copied().collect(),
+        q: None,
+        r: None,
+        state: None,
         spectral_radius_per_substep: lqr.discrete_spectral_radius(&config.env, true),
         spectral_radius_held: lqr.discrete_spectral_radius(&config.env, false),
     };

@@ -48,27 +48,33 @@ pub fn chain_system_with(env: Option<&str>, g: &super::GlobalArgs) -> Result<Opt
     Ok(Some(Arc::new(sys)))
 }
 
-/// `ssac lqr --env NAME --json`. Key names are those of the acrobot's report.
+/// `ssac lqr --json` (the acrobot's and every chain system's). Key names are a contract (`K`,
+/// `P`, `closed_loop_eigenvalues`, ...); a chain system adds `system`, `Q`, `R` and `state`.
 #[derive(Serialize)]
-struct LqrReport {
-    system: String,
+pub struct LqrReport {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub system: Option<String>,
     #[serde(rename = "K")]
-    k: Vec<f64>,
+    pub k: Vec<f64>,
     #[serde(rename = "P")]
-    p: Vec<Vec<f64>>,
-    closed_loop_eigenvalues: Vec<[f64; 2]>,
-    open_loop_eigenvalues: Vec<[f64; 2]>,
+    pub p: Vec<Vec<f64>>,
+    /// (re, im) pairs of the continuous closed loop A - BK.
+    pub closed_loop_eigenvalues: Vec<[f64; 2]>,
+    pub open_loop_eigenvalues: Vec<[f64; 2]>,
     #[serde(rename = "A")]
-    a: Vec<Vec<f64>>,
+    pub a: Vec<Vec<f64>>,
     #[serde(rename = "B")]
-    b: Vec<f64>,
-    #[serde(rename = "Q")]
-    q: Vec<Vec<f64>>,
-    #[serde(rename = "R")]
-    r: f64,
-    state: Vec<String>,
-    spectral_radius_per_substep: f64,
-    spectral_radius_held: f64,
+    pub b: Vec<f64>,
+    #[serde(rename = "Q", skip_serializing_if = "Option::is_none")]
+    pub q: Option<Vec<Vec<f64>>>,
+    #[serde(rename = "R", skip_serializing_if = "Option::is_none")]
+    pub r: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state: Option<Vec<String>>,
+    /// Spectral radius of the closed loop over one agent step, K evaluated every substep.
+    pub spectral_radius_per_substep: f64,
+    /// The same with K's torque held for the whole agent step.
+    pub spectral_radius_held: f64,
 }
 
 fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
@@ -81,16 +87,16 @@ pub fn lqr(sys: &System, json: bool) -> Result<()> {
     let lqr = SystemLqr::design(sys).with_context(|| format!("LQR of {}", sys.name()))?;
     let pairs = |v: &[(f64, f64)]| v.iter().map(|&(re, im)| [re, im]).collect();
     let report = LqrReport {
-        system: sys.name().into(),
+        system: Some(sys.name().into()),
         k: lqr.k.clone(),
         p: rows(&lqr.p),
         closed_loop_eigenvalues: pairs(&lqr.closed_loop_eigenvalues),
         open_loop_eigenvalues: pairs(&lqr.open_loop_eigenvalues),
         a: rows(&lqr.a),
         b: lqr.b.iter().copied().collect(),
-        q: rows(&lqr.q),
-        r: lqr.r,
-        state: sys.state_names(),
+        q: Some(rows(&lqr.q)),
+        r: Some(lqr.r),
+        state: Some(sys.state_names()),
         spectral_radius_per_substep: lqr.spectral_radius(sys, true),
         spectral_radius_held: lqr.spectral_radius(sys, false),
     };
@@ -101,7 +107,7 @@ pub fn lqr(sys: &System, json: bool) -> Result<()> {
     stdout_line(&format!(
         "LQR of {} about the goal (all zero), u = -K obs, state [{}]",
         sys.name(),
-        report.state.join(", ")
+        sys.state_names().join(", ")
     ))?;
     print_lqr(
         &report.k,
