@@ -79,6 +79,7 @@ FLAG_VALUES = {
     "--energy-config": lambda r, t: r.choice(t["files"]),
     "--families": lambda r, t: r.choice(["", "delay", "model", "wind", "model:x", ",", "pulse,,"]),
     "--no-maps": None,
+    "--compare": lambda r, t: r.choice(t["dirs"]),
     "--json": None, "--jsonl": None, "--progress-json": None, "--tensorboard": None,
     "--quick": None, "--from-config": None,
 }
@@ -97,7 +98,7 @@ COMMANDS = {
                   "--out", "--quick", "--progress-json"],
     "eval": ["--controller", "--out", "--env"],
     "robustness": ["--controller", "--run", "--env", "--families", "--seeds", "--no-maps",
-                   "--out"],
+                   "--compare", "--out"],
     "realaigym score": ["--trajectory", "--system", "--json"],
     "realaigym performance": ["--controller", "--run", "--system", "--out", "--energy-config",
                               "--json"],

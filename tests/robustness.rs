@@ -68,6 +68,25 @@ fn curves_maps_and_table_are_written_and_reproducible() {
     }
     assert!(a.join("maps/model_m2.json").exists() && a.join("maps/delay.png").exists());
     assert!(a.join("table.md").exists() && a.join("config.toml").exists());
+
+    // Side by side: one figure per family with a line per output, one table.
+    let c = tmp.path().join("both");
+    let text = ok(&[
+        "robustness",
+        "--compare",
+        path(&a),
+        path(&b),
+        "--out",
+        path(&c),
+    ]);
+    assert!(text.contains("2 controllers, 3 families"), "{text}");
+    let table = std::fs::read_to_string(c.join("table.md")).expect("table");
+    assert!(
+        table.contains("| family | level | energy | energy |"),
+        "{table}"
+    );
+    assert!(table.contains("| delay | 0 | 100% | 100% |"), "{table}");
+    assert!(c.join("robustness_model_m2.png").exists());
 }
 
 #[test]

@@ -8,20 +8,34 @@ use anyhow::{Result, anyhow, bail};
 use clap::Args;
 use serde::Serialize;
 
-use super::{PolicyArgs, prepare_out};
+use super::{ControllerKind, PolicyArgs, prepare_out};
 use crate::config::Config;
 use crate::eval::criterion::CriterionReport;
 use crate::eval::perturb::{
     Family, Perturbation, default_families, level_rng, map_states, outcome, run_perturbed,
 };
 use crate::eval::{BalanceMap, mean_std, write};
-use crate::io::{stdout_line, write_atomic, write_json};
+use crate::io::{read_json, stdout_line, write_atomic, write_json};
 use crate::report::plots;
 
 #[derive(Args, Debug, Clone)]
 pub struct RobustnessArgs {
-    #[command(flatten)]
-    pub source: PolicyArgs,
+    /// A built-in controller.
+    #[arg(
+        long,
+        value_enum,
+        required_unless_present_any = ["run", "compare"],
+        conflicts_with_all = ["run", "compare"]
+    )]
+    pub controller: Option<ControllerKind>,
+    /// A trained agent: the run directory `ssac train` wrote (its networks, gate and LQR as
+    /// trained; the plant from this command's configuration).
+    #[arg(long, value_name = "RUN_DIR", conflicts_with = "compare")]
+    pub run: Option<PathBuf>,
+    /// Instead of running: draw the results of earlier `ssac robustness --out` directories side
+    /// by side (one figure per family, one line per controller, and a combined table.md).
+    #[arg(long, value_name = "DIR", num_args = 1..)]
+    pub compare: Option<Vec<PathBuf>>,
     /// The system: only the paper's acrobot (`acrobot`, the default) for now.
     #[arg(long, value_name = "NAME", default_value = "acrobot")]
     pub env: String,
@@ -42,10 +56,10 @@ pub struct RobustnessArgs {
 
 /// `robustness.json`. Key names are a contract: `families` (each `name`, `unit`, `levels`,
 /// `success` (mean over seeds), `success_per_seed`, `mean_return`, `seeds`), `maps`.
-#[derive(Serialize)]
+#[derive(Serialize, serde::Deserialize)]
 struct Report {
     policy: String,
-    system: &'static str,
+    system: String,
     episodes: usize,
     eval_seed: u64,
     criterion: CriterionReport,
@@ -53,7 +67,7 @@ struct Report {
     maps: Vec<MapResult>,
 }
 
-#[derive(Serialize)]
+#[derive(Serialize, serde::Deserialize)]
 struct FamilyResult {
     name: String,
     unit: String,
@@ -65,7 +79,7 @@ struct FamilyResult {
     seeds: Vec<u64>,
 }
 
-#[derive(Serialize)]
+#[derive(Serialize, serde::Deserialize)]
 struct MapResult {
     family: String,
     level: f64,
@@ -99,6 +113,9 @@ fn selected(args: &RobustnessArgs) -> Result<Vec<Family>> {
 }
 
 pub fn robustness(config: &Config, args: &RobustnessArgs) -> Result<()> {
+    if let Some(dirs) = &args.compare {
+        return compare(dirs, &args.out);
+    }
     if args.env != "acrobot" {
         bail!(
             "robustness --env {}: the perturbation families run on the paper's acrobot for now \
@@ -111,7 +128,11 @@ pub fn robustness(config: &Config, args: &RobustnessArgs) -> Result<()> {
     }
     let families = selected(args)?;
     let _lock = prepare_out(config, &args.out, "robustness")?;
-    let mut policy = args.source.build(config)?;
+    let source = PolicyArgs {
+        controller: args.controller,
+        run: args.run.clone(),
+    };
+    let mut policy = source.build(config)?;
     let name = policy.name();
     let inits = config.eval.initial_states(&config.env);
     let seeds: Vec<u64> = (0..args.seeds).map(|k| config.eval.seed + k).collect();
@@ -184,7 +205,7 @@ pub fn robustness(config: &Config, args: &RobustnessArgs) -> Result<()> {
     }
     let report = Report {
         policy: name.clone(),
-        system: "acrobot",
+        system: "acrobot".into(),
         episodes: inits.len(),
         eval_seed: config.eval.seed,
         criterion: (&config.criterion).into(),
@@ -234,6 +255,70 @@ fn family_map(
         fraction,
         file: format!("maps/{stem}.json"),
     })
+}
+
+/// `--compare`: the curves of several earlier outputs on one figure per family, and one
+/// table (rows: family and level; columns: the controllers).
+fn compare(dirs: &[PathBuf], out: &Path) -> Result<()> {
+    if dirs.len() < 2 {
+        bail!("--compare: give at least two `ssac robustness --out` directories");
+    }
+    let reports: Vec<Report> = dirs
+        .iter()
+        .map(|d| read_json(&d.join("robustness.json")))
+        .collect::<Result<_>>()?;
+    crate::algo::run::refuse_run_dir(out, "robustness --compare")?;
+    let _lock = crate::algo::run::DirLock::acquire(out)?;
+    let names: Vec<String> = reports.iter().map(|r| r.policy.clone()).collect();
+    let mut md = format!(
+        "# Robustness side by side\n\n{}\n\n",
+        dirs.iter()
+            .zip(&names)
+            .map(|(d, n)| format!("- {n}: `{}`", d.display()))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    md += &format!(
+        "| family | level | {} |\n|---|---|{}\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    );
+    for fam in &reports[0].families {
+        let mut series = Vec::new();
+        for (r, name) in reports.iter().zip(&names) {
+            let Some(f) = r.families.iter().find(|f| f.name == fam.name) else {
+                bail!("--compare: {name} has no family {}", fam.name);
+            };
+            if f.levels != fam.levels {
+                bail!("--compare: {name} ran {} at other levels", fam.name);
+            }
+            series.push((name.clone(), f.levels.clone(), f.success.clone()));
+        }
+        let stem = out.join(format!("robustness_{}", fam.name.replace(':', "_")));
+        plots::line_plot(
+            &stem,
+            &series,
+            &format!("success under {}", fam.name),
+            &fam.unit,
+            "fraction balanced (T(s))",
+            false,
+        )?;
+        for (i, level) in fam.levels.iter().enumerate() {
+            let cells: Vec<String> = series
+                .iter()
+                .map(|(_, _, s)| format!("{:.0}%", 100.0 * s[i]))
+                .collect();
+            md += &format!("| {} | {level} | {} |\n", fam.name, cells.join(" | "));
+        }
+    }
+    write_atomic(&out.join("table.md"), md.as_bytes())?;
+    stdout_line(&format!(
+        "{} controllers, {} families; wrote {}",
+        names.len(),
+        reports[0].families.len(),
+        out.join("table.md").display()
+    ))?;
+    Ok(())
 }
 
 fn table(r: &Report) -> String {
