@@ -110,13 +110,25 @@ fn unknown_families_other_systems_and_run_directories_are_refused() {
         &[
             "robustness",
             "--controller",
-            "lqr",
+            "energy",
             "--env",
             "cartpole",
             "--out",
             o,
         ],
-        "paper's acrobot",
+        "lqr or zero",
+    );
+    fails_with(
+        &[
+            "robustness",
+            "--controller",
+            "lqr",
+            "--env",
+            "nosuch",
+            "--out",
+            o,
+        ],
+        "unknown system",
     );
     fails_with(
         &[
@@ -130,4 +142,49 @@ fn unknown_families_other_systems_and_run_directories_are_refused() {
         ],
         "--seeds 0",
     );
+}
+
+#[test]
+fn a_chain_system_is_judged_on_its_balance_map() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("cp");
+    let text = ok(&[
+        "--set",
+        "eval.map_points=9",
+        "robustness",
+        "--env",
+        "cartpole",
+        "--controller",
+        "lqr",
+        "--families",
+        "model:m_cart,torque_noise",
+        "--seeds",
+        "2",
+        "--out",
+        path(&out),
+    ]);
+    assert!(text.contains("lqr on cartpole model:m_cart"), "{text}");
+    let v = read_json(&out.join("robustness.json"));
+    assert_eq!(
+        (v["system"].as_str(), v["episodes"].as_u64()),
+        (Some("cartpole"), Some(81))
+    );
+    // Level 0 is the plain balance map of the same grid.
+    let map_dir = tmp.path().join("map");
+    ok(&[
+        "--set",
+        "eval.map_points=9",
+        "balance-map",
+        "--env",
+        "cartpole",
+        "--controller",
+        "lqr",
+        "--out",
+        path(&map_dir),
+    ]);
+    let map = read_json(&map_dir.join("balance_map.json"));
+    let noise = &v["families"][1];
+    assert_eq!(noise["name"], "torque_noise");
+    assert_eq!(noise["success"][0].as_f64(), map["fraction"].as_f64());
+    assert!(out.join("system.toml").exists() && out.join("robustness_model_m_cart.png").exists());
 }

@@ -227,6 +227,7 @@ impl Command {
             | Command::BalanceMap { env, .. }
             | Command::Eval { env, .. } => env.as_deref(),
             Command::Simulate(args) => args.env.as_deref(),
+            Command::Robustness(args) => Some(&args.env),
             Command::Animate(args) if args.env != "pendulum" => Some(&args.env),
             _ => None,
         }
@@ -320,7 +321,7 @@ pub fn run(cli: Cli) -> Result<()> {
             _ => bail!("give a run directory, or --controller and --out"),
         },
         Command::Realaigym(args) => realaigym::run(&args),
-        Command::Robustness(args) => robustness::robustness(&config, &args),
+        Command::Robustness(args) => robustness::robustness(&config, g, &args),
     }
 }
 

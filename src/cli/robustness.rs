@@ -36,7 +36,8 @@ pub struct RobustnessArgs {
     /// by side (one figure per family, one line per controller, and a combined table.md).
     #[arg(long, value_name = "DIR", num_args = 1..)]
     pub compare: Option<Vec<PathBuf>>,
-    /// The system: only the paper's acrobot (`acrobot`, the default) for now.
+    /// The system: the paper's acrobot (default), or a chain system as for `ssac lqr` (then
+    /// --controller lqr|zero, every family judged on the system's balance-map grid).
     #[arg(long, value_name = "NAME", default_value = "acrobot")]
     pub env: String,
     /// Only these families (comma-separated; default all): model:m1 ... model:i2 (or `model`
@@ -87,8 +88,7 @@ struct MapResult {
     file: String,
 }
 
-fn selected(args: &RobustnessArgs) -> Result<Vec<Family>> {
-    let all = default_families();
+fn selected(args: &RobustnessArgs, all: Vec<Family>) -> Result<Vec<Family>> {
     let Some(names) = &args.families else {
         return Ok(all);
     };
@@ -112,21 +112,17 @@ fn selected(args: &RobustnessArgs) -> Result<Vec<Family>> {
     Ok(out)
 }
 
-pub fn robustness(config: &Config, args: &RobustnessArgs) -> Result<()> {
+pub fn robustness(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs) -> Result<()> {
     if let Some(dirs) = &args.compare {
         return compare(dirs, &args.out);
-    }
-    if args.env != "acrobot" {
-        bail!(
-            "robustness --env {}: the perturbation families run on the paper's acrobot for now \
-             (the DFKI plants have `ssac realaigym robustness`)",
-            args.env
-        );
     }
     if !(1..=100).contains(&args.seeds) {
         bail!("--seeds {}: expected 1 to 100", args.seeds);
     }
-    let families = selected(args)?;
+    if let Some(sys) = super::systems::chain_system_with(Some(&args.env), g)? {
+        return chain(config, &sys, args);
+    }
+    let families = selected(args, default_families())?;
     let _lock = prepare_out(config, &args.out, "robustness")?;
     let source = PolicyArgs {
         controller: args.controller,
@@ -211,6 +207,117 @@ pub fn robustness(config: &Config, args: &RobustnessArgs) -> Result<()> {
         criterion: (&config.criterion).into(),
         families: results,
         maps,
+    };
+    write_json(&args.out.join("robustness.json"), &report)?;
+    write_atomic(&args.out.join("table.md"), table(&report).as_bytes())?;
+    stdout_line(&format!(
+        "wrote {} and {}",
+        args.out.join("robustness.json").display(),
+        args.out.join("table.md").display()
+    ))?;
+    Ok(())
+}
+
+/// A chain system under its LQR (or no input): every family's success is the fraction of
+/// the balance map's grid (`eval.map_points` per axis) that satisfies the system's T(s).
+fn chain(config: &Config, sys: &crate::env::System, args: &RobustnessArgs) -> Result<()> {
+    use crate::eval::chain::map_starts;
+    use crate::eval::perturb::{chain_families, run_perturbed_chain};
+    let (gain, name) = match (&args.run, args.controller) {
+        (Some(_), _) => bail!(
+            "robustness --run with --env {}: trained agents on the chain systems do not exist \
+             yet; use --controller lqr|zero",
+            sys.name()
+        ),
+        (None, Some(ControllerKind::Lqr)) => {
+            (Some(crate::control::SystemLqr::design(sys)?.gain()), "lqr")
+        }
+        (None, Some(ControllerKind::Zero)) => (None, "zero"),
+        (None, Some(ControllerKind::Energy)) => bail!(
+            "--controller energy: the energy swing-up is the paper acrobot's; for {} use lqr \
+             or zero",
+            sys.name()
+        ),
+        (None, None) => bail!("give --controller lqr|zero"),
+    };
+    let families = selected(args, chain_families(sys))?;
+    let _lock = prepare_out(config, &args.out, "robustness")?;
+    crate::io::write_atomic(
+        &args.out.join("system.toml"),
+        toml::to_string(sys.spec())?.as_bytes(),
+    )?;
+    let (_, _, inits) = map_starts(sys, config.eval.map_points);
+    let seeds: Vec<u64> = (0..args.seeds).map(|k| config.eval.seed + k).collect();
+    let mut results = Vec::new();
+    for fam in &families {
+        let fam_seeds = if fam.stochastic {
+            seeds.clone()
+        } else {
+            vec![config.eval.seed]
+        };
+        let mut per_seed = vec![Vec::new(); fam_seeds.len()];
+        let mut returns = Vec::new();
+        for (li, &level) in fam.levels.iter().enumerate() {
+            let p = Perturbation::of_chain(&fam.name, level, sys.dt()).map_err(|e| anyhow!(e))?;
+            let mut r = 0.0;
+            for (si, &seed) in fam_seeds.iter().enumerate() {
+                let mut rng = level_rng(seed, &fam.name, li);
+                let (flags, rets) = run_perturbed_chain(sys, gain, &inits, &p, &mut rng)
+                    .map_err(|e| anyhow!("{} at {level}: {e}", fam.name))?;
+                let o = outcome(&flags, &rets);
+                per_seed[si].push(o.success);
+                r += o.mean_return / fam_seeds.len() as f64;
+            }
+            returns.push(r);
+        }
+        let (success, success_std): (Vec<f64>, Vec<f64>) = (0..fam.levels.len())
+            .map(|li| mean_std(&per_seed.iter().map(|s| s[li]).collect::<Vec<_>>()))
+            .unzip();
+        plots::line_plot(
+            args.out
+                .join(format!("robustness_{}", fam.name.replace(':', "_"))),
+            &[(name.to_string(), fam.levels.clone(), success.clone())],
+            &format!("{name} on {}: success under {}", sys.name(), fam.name),
+            &fam.unit,
+            "fraction of the balance map balanced",
+            false,
+        )?;
+        let line = fam
+            .levels
+            .iter()
+            .zip(&success)
+            .map(|(l, s)| format!("{l}: {:.0}%", 100.0 * s))
+            .collect::<Vec<_>>()
+            .join(", ");
+        stdout_line(&format!("{name} on {} {}: {line}", sys.name(), fam.name))?;
+        results.push(FamilyResult {
+            name: fam.name.clone(),
+            unit: fam.unit.clone(),
+            levels: fam.levels.clone(),
+            success,
+            success_std,
+            success_per_seed: per_seed,
+            mean_return: returns,
+            seeds: fam_seeds,
+        });
+    }
+    let c = sys.criterion();
+    let report = Report {
+        policy: name.into(),
+        system: sys.name().into(),
+        episodes: inits.len(),
+        eval_seed: config.eval.seed,
+        criterion: CriterionReport {
+            norm: crate::eval::criterion::Norm::L2,
+            threshold: c.threshold,
+            lookback: c.lookback,
+            description: format!(
+                "L2 < {} over the last {} steps, staying on the rail (from the {}x{} balance map)",
+                c.threshold, c.lookback, config.eval.map_points, config.eval.map_points
+            ),
+        },
+        families: results,
+        maps: Vec::new(),
     };
     write_json(&args.out.join("robustness.json"), &report)?;
     write_atomic(&args.out.join("table.md"), table(&report).as_bytes())?;

@@ -188,11 +188,25 @@ pub struct ChainMap {
 }
 
 pub fn balance_map(sys: &Arc<System>, policy: &mut dyn ChainPolicy, points: usize) -> ChainMap {
-    let MapSlice {
-        coords,
-        names,
-        ranges,
-    } = sys.map_slice();
+    let (x, y, inits) = map_starts(sys, points);
+    let episodes = run_episodes(sys, policy, &inits);
+    let flags: Vec<bool> = episodes.iter().map(|e| e.balanced).collect();
+    let fraction = flags.iter().filter(|&&b| b).count() as f64 / flags.len().max(1) as f64;
+    ChainMap {
+        system: sys.name().into(),
+        policy: policy.name(),
+        axes: sys.map_slice().names,
+        balanced: flags.chunks(y.len().max(1)).map(<[bool]>::to_vec).collect(),
+        x,
+        y,
+        fraction,
+    }
+}
+
+/// The balance map's grid of initial states (the system's [`MapSlice`], `points` per axis,
+/// the rest at the goal): the two axes and the states, `x` major.
+pub fn map_starts(sys: &System, points: usize) -> (Vec<f64>, Vec<f64>, Vec<Vec<f64>>) {
+    let MapSlice { coords, ranges, .. } = sys.map_slice();
     let axis = |(lo, hi): (f64, f64)| -> Vec<f64> {
         (0..points)
             .map(|i| lo + (hi - lo) * i as f64 / points as f64)
@@ -210,16 +224,5 @@ pub fn balance_map(sys: &Arc<System>, policy: &mut dyn ChainPolicy, points: usiz
             })
         })
         .collect();
-    let episodes = run_episodes(sys, policy, &inits);
-    let flags: Vec<bool> = episodes.iter().map(|e| e.balanced).collect();
-    let fraction = flags.iter().filter(|&&b| b).count() as f64 / flags.len().max(1) as f64;
-    ChainMap {
-        system: sys.name().into(),
-        policy: policy.name(),
-        axes: names,
-        balanced: flags.chunks(y.len().max(1)).map(<[bool]>::to_vec).collect(),
-        x,
-        y,
-        fraction,
-    }
+    (x, y, inits)
 }

@@ -163,6 +163,23 @@ impl Perturbation {
         Ok(p)
     }
 
+    /// [`Perturbation::of`] for a chain system: any `model:PARAM` is accepted here (the
+    /// system's plant checks that it has the parameter).
+    pub fn of_chain(family: &str, level: f64, dt: f64) -> Result<Perturbation, String> {
+        match family.strip_prefix("model:") {
+            Some(param) => {
+                if !(level.is_finite() && level > 0.0) {
+                    return Err(format!("{family}: factor {level}, expected > 0"));
+                }
+                Ok(Perturbation {
+                    model: Some((param.to_string(), level)),
+                    ..Perturbation::default()
+                })
+            }
+            None => Perturbation::of(family, level, dt),
+        }
+    }
+
     /// The plant: the nominal model with the mismatch applied.
     pub fn plant(&self, nominal: &AcrobotConfig) -> Result<AcrobotConfig, String> {
         let mut c = nominal.clone();
@@ -321,6 +338,193 @@ pub fn level_rng(seed: u64, family: &str, level: usize) -> Rng {
     rng::stream(seed, &format!("robustness/{family}/{level}"))
 }
 
+// ---------------------------------------------------------------------------------------------
+// The chain systems (`ssac robustness --env NAME`)
+// ---------------------------------------------------------------------------------------------
+
+/// The families of a chain system: a mismatch of every link's mass, length and centre of mass
+/// (and the cart's mass), and the noise, motor, delay and pulse families of the acrobot, with
+/// torque noise and pulses as fractions of the system's input limit `u_max`. Run from the
+/// balance map's grid (the LQR cannot swing up, so its success from hanging down is 0).
+pub fn chain_families(sys: &crate::env::System) -> Vec<Family> {
+    let model = [0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2];
+    let links = sys.chain().links;
+    let mut params: Vec<String> = Vec::new();
+    for i in 1..=links {
+        params.extend([format!("m{i}"), format!("l{i}"), format!("lc{i}")]);
+    }
+    if sys.family() == crate::env::chain::Family::Cart {
+        params.push("m_cart".into());
+    }
+    let mut out: Vec<Family> = params
+        .iter()
+        .map(|p| Family {
+            name: format!("model:{p}"),
+            unit: format!("plant {p} / nominal {p}"),
+            levels: model.to_vec(),
+            map_level: 1.1,
+            stochastic: false,
+        })
+        .collect();
+    for f in default_families() {
+        if f.name.starts_with("model:") {
+            continue;
+        }
+        let (unit, levels, map_level) = match f.name.as_str() {
+            "torque_noise" => (
+                "std of the input added at every substep (x u_max)".to_string(),
+                vec![0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5],
+                0.05,
+            ),
+            "pulse" => (
+                "a 0.1 s input pulse of this size at a random time (x u_max)".to_string(),
+                vec![0.0, 0.25, 0.5, 1.0, 2.0, 4.0],
+                1.0,
+            ),
+            "position_noise" => (
+                "std of the measured positions (rad; m for the cart)".to_string(),
+                f.levels.clone(),
+                f.map_level,
+            ),
+            _ => (f.unit.clone(), f.levels.clone(), f.map_level),
+        };
+        out.push(Family {
+            unit,
+            levels,
+            map_level,
+            ..f
+        });
+    }
+    out
+}
+
+/// A chain system's plant under a model mismatch `(parameter, factor)` (`m2`, `lc1`,
+/// `m_cart`, ...).
+fn chain_plant(
+    sys: &crate::env::System,
+    model: &Option<(String, f64)>,
+) -> Result<crate::env::System, String> {
+    let Some((param, factor)) = model else {
+        return Ok(sys.clone());
+    };
+    let mut spec = sys.spec().clone();
+    let index = |p: &str, prefix: &str| -> Option<usize> {
+        p.strip_prefix(prefix)?
+            .parse::<usize>()
+            .ok()?
+            .checked_sub(1)
+    };
+    let field: Option<&mut f64> = if param == "m_cart" {
+        spec.m_cart.as_mut()
+    } else if let Some(i) = index(param, "lc") {
+        spec.lc.get_mut(i)
+    } else if let Some(i) = index(param, "m") {
+        spec.m.get_mut(i)
+    } else if let Some(i) = index(param, "l") {
+        spec.l.get_mut(i)
+    } else {
+        None
+    };
+    let Some(field) = field else {
+        return Err(format!("model:{param}: not a parameter of {}", sys.name()));
+    };
+    *field *= factor;
+    crate::env::System::new(spec)
+}
+
+/// [`run_perturbed`] for a chain system: `gain` is the nominal LQR (every substep), `None` no
+/// input. A cart that leaves its rail ends its episode as a failure.
+pub fn run_perturbed_chain(
+    sys: &crate::env::System,
+    gain: Option<crate::env::Gain>,
+    inits: &[Vec<f64>],
+    p: &Perturbation,
+    rng: &mut Rng,
+) -> Result<(Vec<bool>, Vec<f64>), String> {
+    use crate::env::chain::MAX_STATE;
+    let plant = chain_plant(sys, &p.model)?;
+    let (dim, dt, substeps, steps) = (
+        sys.state_dim(),
+        plant.dt(),
+        plant.substeps(),
+        plant.episode_steps(),
+    );
+    let limit = sys.u_max();
+    let total = steps * substeps;
+    let pulse_len = ((PULSE_DURATION / dt).round() as usize).clamp(1, total.max(1));
+    let noise = |sd: f64| Normal::new(0.0, sd.max(f64::MIN_POSITIVE)).map_err(|e| e.to_string());
+    let (pos_noise, vel_noise, u_noise) = (
+        noise(p.position_noise)?,
+        noise(p.velocity_noise)?,
+        noise(p.torque_noise * limit)?,
+    );
+    let motor = if p.motor_tau > 0.0 {
+        1.0 - (-dt / p.motor_tau).exp()
+    } else {
+        1.0
+    };
+    let coords = dim / 2;
+    let mut flags = Vec::with_capacity(inits.len());
+    let mut returns = Vec::with_capacity(inits.len());
+    for init in inits {
+        let mut s = [0.0; MAX_STATE];
+        s[..dim].copy_from_slice(&init[..dim]);
+        let mut history: std::collections::VecDeque<[f64; MAX_STATE]> =
+            std::iter::repeat_n(s, p.delay + 1).collect();
+        let start = rng.random_range(0..=total - pulse_len);
+        let pulse = if rng.random_bool(0.5) { 1.0 } else { -1.0 } * p.pulse * limit;
+        let (mut applied, mut ret, mut failed) = (0.0f64, 0.0, false);
+        let mut observations: Vec<Vec<f64>> = Vec::with_capacity(steps);
+        let mut obs = [0.0; MAX_STATE];
+        'episode: for step in 0..steps {
+            for k in 0..substeps {
+                let t = step * substeps + k;
+                let commanded = match gain {
+                    Some(g) => {
+                        let mut m = history[0];
+                        for (i, x) in m.iter_mut().enumerate().take(dim) {
+                            let sd = if i < coords { &pos_noise } else { &vel_noise };
+                            let level = if i < coords {
+                                p.position_noise
+                            } else {
+                                p.velocity_noise
+                            };
+                            if level > 0.0 {
+                                *x += sd.sample(rng);
+                            }
+                        }
+                        plant.observe(&m, &mut obs);
+                        g.input(&obs[..dim])
+                    }
+                    None => 0.0,
+                }
+                .clamp(-limit, limit);
+                applied += motor * (commanded - applied);
+                let mut u = applied;
+                if p.torque_noise > 0.0 {
+                    u += u_noise.sample(rng);
+                }
+                if (start..start + pulse_len).contains(&t) {
+                    u += pulse;
+                }
+                plant.chain().substep(plant.integrator(), dt, &mut s, u);
+                history.push_back(s);
+                history.pop_front();
+            }
+            plant.observe(&s, &mut obs);
+            observations.push(obs[..dim].to_vec());
+            ret += plant.reward(&s);
+            if plant.off_rail(&s) || s[..dim].iter().any(|x| !x.is_finite()) {
+                failed = true;
+                break 'episode;
+            }
+        }
+        flags.push(!failed && plant.is_balanced(&observations));
+        returns.push(ret);
+    }
+    Ok((flags, returns))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -420,6 +624,36 @@ mod tests {
             run("position_noise", 0.002, 7)
         );
         assert_ne!(run("pulse", 50.0, 7).1, run("pulse", 50.0, 8).1);
+    }
+
+    /// A chain system without perturbation: the balance map's own flags (the same scalar
+    /// `ChainEnv` physics as `ssac balance-map --env NAME`).
+    #[test]
+    fn chain_without_perturbation_is_the_balance_map() {
+        use crate::env::system::builtin;
+        use crate::eval::chain::{LqrOnly, balance_map, map_starts};
+        for name in ["cartpole", "pendubot-realaigym"] {
+            let sys = std::sync::Arc::new(builtin(name).expect("built-in"));
+            let mut lqr = LqrOnly::design(&sys).expect("LQR");
+            let map = balance_map(&sys, &mut lqr, 9);
+            let (_, _, inits) = map_starts(&sys, 9);
+            let p = Perturbation::of_chain("delay", 0.0, sys.dt()).expect("family");
+            let (flags, _) =
+                run_perturbed_chain(&sys, Some(lqr.0), &inits, &p, &mut rng::seeded(0))
+                    .expect("runs");
+            let expected: Vec<bool> = map.balanced.concat();
+            assert_eq!(flags, expected, "{name}");
+            assert!(
+                flags.iter().any(|&b| b),
+                "{name}: the LQR balances some cells"
+            );
+            // A mismatch the plant does not have is refused; one it has changes the plant.
+            let bad = Perturbation::of_chain("model:m9", 1.1, sys.dt()).expect("parses");
+            assert!(run_perturbed_chain(&sys, None, &inits, &bad, &mut rng::seeded(0)).is_err());
+            let heavy = Perturbation::of_chain("model:m1", 1.2, sys.dt()).expect("parses");
+            let plant = chain_plant(&sys, &heavy.model).expect("plant");
+            assert!((plant.spec().m[0] / sys.spec().m[0] - 1.2).abs() < 1e-12);
+        }
     }
 
     #[test]
