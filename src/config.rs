@@ -48,6 +48,10 @@ pub struct Config {
     pub eval: EvalConfig,
     /// `--algo ssac` (the default): Switched Soft Actor-Critic (docs/algorithms.md#ssac).
     pub ssac: SsacConfig,
+    /// `--algo ssac` on a chain system (`--env cartpole`, ..., docs/systems.md#ssac): the paper's
+    /// settings, except that the gate learns only from labelled LQR rollouts (no online labels
+    /// from SSAC's own episodes, which shrank the gate's basin on the cart-pole).
+    pub ssac_chain: SsacConfig,
     /// `--algo sac`: Table I's SAC, Stable-Baselines 2 with the authors' zoo entry
     /// (docs/algorithms.md#sac-table1).
     pub sac: SacConfig,
@@ -90,6 +94,7 @@ impl Default for Config {
             criterion: Criterion::default(),
             eval: EvalConfig::default(),
             ssac: SsacConfig::default(),
+            ssac_chain: SsacConfig::chain(),
             sac: SacConfig::table1(),
             sac_paper: SacConfig::paper(),
             sac_pendulum: SacConfig::pendulum(),
@@ -175,6 +180,7 @@ impl Config {
         }
         self.eval.validate()?;
         self.ssac.validate("ssac")?;
+        self.ssac_chain.validate("ssac_chain")?;
         self.sac.validate("sac")?;
         self.sac_paper.validate("sac_paper")?;
         self.sac_pendulum.validate("sac_pendulum")?;
@@ -196,7 +202,29 @@ impl Config {
             acrobot: self.env.clone(),
             criterion: self.criterion.clone(),
             lqr: self.lqr.clone(),
+            system: None,
         }
+    }
+
+    /// The acrobot presets count time in the paper's agent steps of 0.2 s. On a chain system
+    /// with agent step `agent_dt`, training keeps their meaning in seconds: every learner's
+    /// discount becomes `γ^(agent_dt / 0.2)` per step (the discount per second, SYSTEMS.md's
+    /// rule for SSAC), and the gate's `min_negative_steps` (the time the LQR gets before a
+    /// failure counts against a state) is scaled by `0.2 / agent_dt`. The paper acrobot keeps
+    /// its numbers unchanged. Returns the configuration so rescaled.
+    pub fn for_agent_step(&self, agent_dt: f64) -> Config {
+        let mut c = self.clone();
+        let steps = c.ssac_chain.gate.min_negative_steps as f64 * 0.2 / agent_dt;
+        c.ssac_chain.gate.min_negative_steps = steps.round() as usize;
+        let per_step = |g: &mut f64| *g = g.powf(agent_dt / 0.2);
+        per_step(&mut c.ssac_chain.sac.gamma);
+        per_step(&mut c.sac.gamma);
+        per_step(&mut c.sac_paper.gamma);
+        per_step(&mut c.td3.gamma);
+        per_step(&mut c.ppo.gamma);
+        per_step(&mut c.a2c.gamma);
+        per_step(&mut c.trpo.gamma);
+        c
     }
 
     /// The resolved configuration as TOML (written into every output directory).

@@ -173,6 +173,7 @@ fn observations(env: EnvKind, n: usize) -> Vec<Vec<f64>> {
                 let th: f64 = rng.random_range(-PI..PI);
                 vec![th.cos(), th.sin(), rng.random_range(-8.0..8.0)]
             }
+            EnvKind::Chain => unreachable!("export covers the acrobot and the pendulum"),
         })
         .collect()
 }

@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use common::{SSAC_SMALL, eval_json, metrics_without_wall_time, ok, path, ssac};
+use common::{SSAC_CHAIN_SMALL, SSAC_SMALL, eval_json, metrics_without_wall_time, ok, path, ssac};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
@@ -171,6 +171,11 @@ fn sac_resume_after_sigkill_is_exact() {
 #[test]
 fn ssac_resume_after_sigkill_is_exact() {
     killed_and_resumed_equals_uninterrupted(SSAC_SMALL);
+}
+
+#[test]
+fn ssac_on_a_chain_system_resumes_exactly() {
+    killed_and_resumed_equals_uninterrupted(SSAC_CHAIN_SMALL);
 }
 
 #[test]

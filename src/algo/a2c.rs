@@ -168,7 +168,7 @@ impl A2cConfig {
 
 pub fn train(task: &Task, cfg: &A2cConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = A2c::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    let mut agent = A2c::new(task.obs_dim(), 1, cfg, &mut init);
     onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 

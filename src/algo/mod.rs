@@ -22,8 +22,9 @@ pub mod td3;
 pub mod trpo;
 
 use crate::control::Policy;
-use crate::env::Command;
-use crate::env::write_obs;
+use crate::env::chain::MAX_STATE;
+use crate::env::{Command, Input, write_obs};
+use crate::eval::chain::ChainPolicy;
 use crate::nn::TensorStore;
 
 /// Anything that maps a batch of observations to actions in `[-1, 1]` (a trained actor in
@@ -85,6 +86,50 @@ impl<A: Actor> Policy for ActorPolicy<A> {
         self.actor.actions(&self.obs, &mut self.act);
         for (c, &a) in commands.iter_mut().zip(&self.act) {
             *c = Command::Hold(self.limit * a as f64);
+        }
+    }
+}
+
+/// A trained actor on a chain system as an evaluation [`ChainPolicy`]: input `limit * a`,
+/// held for the agent step.
+pub struct ChainActorPolicy<A: Actor> {
+    pub actor: A,
+    pub limit: f64,
+    pub name: String,
+    dim: usize,
+    obs: Vec<f32>,
+    act: Vec<f32>,
+}
+
+impl<A: Actor> ChainActorPolicy<A> {
+    /// `dim`: the system's observation size.
+    pub fn new(actor: A, limit: f64, dim: usize, name: &str) -> Self {
+        Self {
+            actor,
+            limit,
+            name: name.to_string(),
+            dim,
+            obs: Vec::new(),
+            act: Vec::new(),
+        }
+    }
+}
+
+impl<A: Actor> ChainPolicy for ChainActorPolicy<A> {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn reset(&mut self, _n: usize) {}
+    fn act(&mut self, obs: &[[f64; MAX_STATE]], inputs: &mut [Input]) {
+        let (n, d) = (obs.len(), self.dim);
+        self.obs.resize(d * n, 0.0);
+        self.act.resize(n, 0.0);
+        for (k, o) in obs.iter().enumerate() {
+            write_obs(&o[..d], &mut self.obs[d * k..d * k + d]);
+        }
+        self.actor.actions(&self.obs, &mut self.act);
+        for (u, &a) in inputs.iter_mut().zip(&self.act) {
+            *u = Input::Hold(self.limit * a as f64);
         }
     }
 }

@@ -165,7 +165,7 @@ impl PpoConfig {
 
 pub fn train(task: &Task, cfg: &PpoConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = Ppo::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    let mut agent = Ppo::new(task.obs_dim(), 1, cfg, &mut init);
     onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 

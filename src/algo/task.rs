@@ -2,8 +2,10 @@
 //! task an algorithm needs besides its own section. Algo layer: imports eval, control, env and
 //! ground, never the aggregate configuration.
 
+use std::sync::Arc;
+
 use crate::control::LqrConfig;
-use crate::env::{Acrobot, AcrobotConfig, Env, Transition};
+use crate::env::{Acrobot, AcrobotConfig, Env, System, Transition};
 use crate::eval::Criterion;
 use crate::rng::Rng;
 
@@ -54,6 +56,10 @@ pub enum EnvKind {
     Acrobot,
     /// Gymnasium's Pendulum-v1 (docs/model.md#pendulum), for validating the algorithms.
     Pendulum,
+    /// A chain system (docs/systems.md): a built-in name or a TOML file, carried by
+    /// [`Task::system`]; run.json names the system.
+    #[value(skip)]
+    Chain,
 }
 
 impl EnvKind {
@@ -61,14 +67,16 @@ impl EnvKind {
         match self {
             EnvKind::Acrobot => "acrobot",
             EnvKind::Pendulum => "pendulum",
+            EnvKind::Chain => "chain",
         }
     }
 
-    /// Observation size.
+    /// Observation size (a chain system's is its state size: [`Task::obs_dim`]).
     pub fn obs_dim(self) -> usize {
         match self {
             EnvKind::Acrobot => 4,
             EnvKind::Pendulum => 3,
+            EnvKind::Chain => 0,
         }
     }
 
@@ -90,6 +98,30 @@ pub struct Task {
     pub acrobot: AcrobotConfig,
     pub criterion: Criterion,
     pub lqr: LqrConfig,
+    /// The chain system of [`EnvKind::Chain`] (its own timing, limits, reward, T(s) and LQR
+    /// weights); `None` for the acrobot and the pendulum.
+    pub system: Option<Arc<System>>,
+}
+
+impl Task {
+    /// The task on a chain system.
+    pub fn chain(sys: Arc<System>) -> Task {
+        Task {
+            kind: EnvKind::Chain,
+            acrobot: AcrobotConfig::default(),
+            criterion: Criterion::default(),
+            lqr: LqrConfig::default(),
+            system: Some(sys),
+        }
+    }
+
+    /// Observation size.
+    pub fn obs_dim(&self) -> usize {
+        match &self.system {
+            Some(sys) => sys.state_dim(),
+            None => self.kind.obs_dim(),
+        }
+    }
 }
 
 /// The acrobot with the success criterion, so training logs which episodes balanced.

@@ -192,7 +192,7 @@ impl TrpoConfig {
 
 pub fn train(task: &Task, cfg: &TrpoConfig, opts: &RunOptions, resume: bool) -> Result<Metrics> {
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut agent = Trpo::new(task.kind.obs_dim(), 1, cfg, &mut init);
+    let mut agent = Trpo::new(task.obs_dim(), 1, cfg, &mut init);
     onpolicy::train_on(task, &mut agent, &cfg.rollout(), opts, resume)
 }
 

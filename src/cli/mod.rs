@@ -3,6 +3,7 @@
 //! CLI layer (the top): may import every other module.
 
 mod animate;
+mod chain_run;
 mod controllers;
 mod realaigym;
 pub mod registry;
@@ -234,19 +235,33 @@ impl Command {
     }
 }
 
+/// `acrobot` or `pendulum`: an environment with its own configuration sections.
+fn is_builtin_env(env: &str) -> bool {
+    crate::algo::task::EnvKind::from_name(env).is_some()
+}
+
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> Result<()> {
     let g = &cli.global;
     // A chain system takes `--set env.FIELD` as its own description's fields (see
     // `systems::chain_system_with`); the paper acrobot's configuration gets only `eval.*`.
-    let sets: Vec<String> = match systems::chain_system(cli.command.env_name())? {
-        Some(_) => g
+    let sets: Vec<String> = match &cli.command {
+        // Training on a chain system: env.* keys describe the system, the rest the learner.
+        Command::Train(args) if args.resume.is_none() && !is_builtin_env(&args.env) => g
             .set
             .iter()
-            .filter(|kv| kv.trim_start().starts_with("eval."))
+            .filter(|kv| !kv.trim_start().starts_with("env."))
             .cloned()
             .collect(),
-        None => g.set.clone(),
+        _ => match systems::chain_system(cli.command.env_name())? {
+            Some(_) => g
+                .set
+                .iter()
+                .filter(|kv| kv.trim_start().starts_with("eval."))
+                .cloned()
+                .collect(),
+            None => g.set.clone(),
+        },
     };
     let config = Config::load_preset(g.preset.as_deref(), g.config.as_deref(), &sets)?;
     let overrides = g.config.is_some() || !g.set.is_empty() || g.preset.is_some();
@@ -301,7 +316,7 @@ pub fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Command::Train(args) => train::train(config, overrides, &args),
+        Command::Train(args) => train::train(config, overrides, &g.set, &args),
         Command::Reproduce(args) => reproduce::reproduce(&cli.global, &args),
         Command::Eval {
             run_dir,

@@ -10,7 +10,8 @@ use crate::algo::onpolicy::OnPolicyActor;
 use crate::algo::ppo::PpoConfig;
 use crate::algo::run::{Metrics, RunOptions};
 use crate::algo::sac::{SacConfig, SacLearner};
-use crate::algo::task::EnvKind;
+use crate::algo::ssac::SsacConfig;
+use crate::algo::task::{EnvKind, Task};
 use crate::algo::td3::{Td3Config, Td3Learner};
 use crate::algo::trpo::TrpoConfig;
 use crate::algo::{Actor, ActorPolicy, a2c, offpolicy, ppo, ssac, trpo};
@@ -28,7 +29,7 @@ impl Algo {
         Ok(match self {
             Algo::Ssac => {
                 require_acrobot(self, env)?;
-                config.ssac.total_steps
+                ssac_preset(config, env).total_steps
             }
             Algo::Sac | Algo::SacPaper => sac_preset(config, self, env)?.total_steps,
             Algo::Td3 => td3_preset(config, env).total_steps,
@@ -40,9 +41,9 @@ impl Algo {
 }
 
 fn require_acrobot(algo: Algo, env: EnvKind) -> Result<()> {
-    if env != EnvKind::Acrobot {
+    if env == EnvKind::Pendulum {
         bail!(
-            "--algo {} runs on the acrobot only (it has no preset for {})",
+            "--algo {} runs on the acrobot and the chain systems (it has no preset for {})",
             algo.name(),
             env.name()
         );
@@ -50,16 +51,24 @@ fn require_acrobot(algo: Algo, env: EnvKind) -> Result<()> {
     Ok(())
 }
 
+/// The SSAC preset: `[ssac]` on the paper acrobot, `[ssac_chain]` on a chain system.
+pub fn ssac_preset(config: &Config, env: EnvKind) -> &SsacConfig {
+    match env {
+        EnvKind::Chain => &config.ssac_chain,
+        EnvKind::Acrobot | EnvKind::Pendulum => &config.ssac,
+    }
+}
+
 /// The SAC preset of an algorithm and environment.
 pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfig> {
     Ok(match (algo, env) {
-        (Algo::Sac, EnvKind::Acrobot) => &config.sac,
+        (Algo::Sac, EnvKind::Acrobot | EnvKind::Chain) => &config.sac,
         (Algo::Sac, EnvKind::Pendulum) => &config.sac_pendulum,
         (Algo::SacPaper, _) => {
             require_acrobot(algo, env)?;
             &config.sac_paper
         }
-        (Algo::Ssac, _) => &config.ssac.sac,
+        (Algo::Ssac, _) => &ssac_preset(config, env).sac,
         (Algo::Td3, _) => bail!("--algo td3 has a TD3 preset, not a SAC one"),
         (Algo::Ppo | Algo::A2c | Algo::Trpo, _) => bail!("--algo {} is not SAC", algo.name()),
     })
@@ -68,7 +77,7 @@ pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfi
 /// The TD3 preset of an environment.
 pub fn td3_preset(config: &Config, env: EnvKind) -> &Td3Config {
     match env {
-        EnvKind::Acrobot => &config.td3,
+        EnvKind::Acrobot | EnvKind::Chain => &config.td3,
         EnvKind::Pendulum => &config.td3_pendulum,
     }
 }
@@ -76,7 +85,7 @@ pub fn td3_preset(config: &Config, env: EnvKind) -> &Td3Config {
 /// The PPO preset of an environment.
 pub fn ppo_preset(config: &Config, env: EnvKind) -> &PpoConfig {
     match env {
-        EnvKind::Acrobot => &config.ppo,
+        EnvKind::Acrobot | EnvKind::Chain => &config.ppo,
         EnvKind::Pendulum => &config.ppo_pendulum,
     }
 }
@@ -84,7 +93,7 @@ pub fn ppo_preset(config: &Config, env: EnvKind) -> &PpoConfig {
 /// The A2C preset of an environment.
 pub fn a2c_preset(config: &Config, env: EnvKind) -> &A2cConfig {
     match env {
-        EnvKind::Acrobot => &config.a2c,
+        EnvKind::Acrobot | EnvKind::Chain => &config.a2c,
         EnvKind::Pendulum => &config.a2c_pendulum,
     }
 }
@@ -92,7 +101,7 @@ pub fn a2c_preset(config: &Config, env: EnvKind) -> &A2cConfig {
 /// The TRPO preset of an environment.
 pub fn trpo_preset(config: &Config, env: EnvKind) -> &TrpoConfig {
     match env {
-        EnvKind::Acrobot => &config.trpo,
+        EnvKind::Acrobot | EnvKind::Chain => &config.trpo,
         EnvKind::Pendulum => &config.trpo_pendulum,
     }
 }
@@ -106,12 +115,35 @@ pub fn train(
     opts: &RunOptions,
     resume: bool,
 ) -> Result<Metrics> {
-    let task = config.task(env);
+    train_task(algo, &config.task(env), config, opts, resume)
+}
+
+/// Trains one run on a chain system (`system`), with the presets' discounts rescaled to its
+/// agent step ([`Config::for_agent_step`]).
+pub fn train_chain(
+    algo: Algo,
+    system: std::sync::Arc<crate::env::System>,
+    config: &Config,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<Metrics> {
+    let config = config.for_agent_step(system.agent_dt());
+    train_task(algo, &Task::chain(system), &config, opts, resume)
+}
+
+fn train_task(
+    algo: Algo,
+    task: &Task,
+    config: &Config,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<Metrics> {
+    let env = task.kind;
     let mut init = rng::stream(opts.seed, "network-initialisation");
     match algo {
         Algo::Ssac => {
             require_acrobot(algo, env)?;
-            let outcome = ssac::train(&task, &config.ssac, opts, resume)?;
+            let outcome = ssac::train(task, ssac_preset(config, env), opts, resume)?;
             let g = &outcome.gate_report;
             let _ = stdout_line(&format!(
                 "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
@@ -129,17 +161,17 @@ pub fn train(
         }
         Algo::Sac | Algo::SacPaper => {
             let cfg = sac_preset(config, algo, env)?;
-            let mut learner = SacLearner::new(env.obs_dim(), 1, cfg, &mut init);
-            offpolicy::train_on(&task, &mut learner, cfg.schedule(), opts, resume)
+            let mut learner = SacLearner::new(task.obs_dim(), 1, cfg, &mut init);
+            offpolicy::train_on(task, &mut learner, cfg.schedule(), opts, resume)
         }
         Algo::Td3 => {
             let cfg = td3_preset(config, env);
-            let mut learner = Td3Learner::new(env.obs_dim(), 1, cfg, &mut init);
-            offpolicy::train_on(&task, &mut learner, cfg.schedule(), opts, resume)
+            let mut learner = Td3Learner::new(task.obs_dim(), 1, cfg, &mut init);
+            offpolicy::train_on(task, &mut learner, cfg.schedule(), opts, resume)
         }
-        Algo::Ppo => ppo::train(&task, ppo_preset(config, env), opts, resume),
-        Algo::A2c => a2c::train(&task, a2c_preset(config, env), opts, resume),
-        Algo::Trpo => trpo::train(&task, trpo_preset(config, env), opts, resume),
+        Algo::Ppo => ppo::train(task, ppo_preset(config, env), opts, resume),
+        Algo::A2c => a2c::train(task, a2c_preset(config, env), opts, resume),
+        Algo::Trpo => trpo::train(task, trpo_preset(config, env), opts, resume),
     }
 }
 
@@ -150,7 +182,17 @@ pub fn actor_from_checkpoint(
     config: &Config,
     store: &TensorStore,
 ) -> Result<Box<dyn Actor>> {
-    let obs_dim = env.obs_dim();
+    actor_with_inputs(algo, env, env.obs_dim(), config, store)
+}
+
+/// [`actor_from_checkpoint`] for observations of size `obs_dim` (a chain system's).
+pub fn actor_with_inputs(
+    algo: Algo,
+    env: EnvKind,
+    obs_dim: usize,
+    config: &Config,
+    store: &TensorStore,
+) -> Result<Box<dyn Actor>> {
     match algo {
         Algo::Sac | Algo::SacPaper => {
             let cfg = sac_preset(config, algo, env)?;

@@ -429,10 +429,24 @@ fn compare(dirs: &[PathBuf], out: &Path) -> Result<()> {
 }
 
 fn table(r: &Report) -> String {
+    let (on, states) = if r.system == "acrobot" {
+        (
+            "the paper's acrobot".to_string(),
+            format!(
+                "{} fixed initial states (eval.seed {})",
+                r.episodes, r.eval_seed
+            ),
+        )
+    } else {
+        (
+            r.system.clone(),
+            format!("{} initial states (the balance-map grid)", r.episodes),
+        )
+    };
     let mut s = format!(
-        "# Robustness of {} on the paper's acrobot\n\n{} fixed initial states (eval.seed {}), \
-         T(s): {}. Success: mean over seeds (± std where stochastic).\n\n",
-        r.policy, r.episodes, r.eval_seed, r.criterion.description
+        "# Robustness of {} on {on}\n\n{states}, T(s): {}. Success: mean over seeds (± std \
+         where stochastic).\n\n",
+        r.policy, r.criterion.description
     );
     for f in &r.families {
         s += &format!(

@@ -375,8 +375,13 @@ fn controller(sys: &System, kind: ControllerKind) -> Result<Box<dyn ChainPolicy>
 /// Creates `out` and writes the system's resolved description (`system.toml`) into it.
 fn prepare_out(sys: &System, out: &Path) -> Result<()> {
     create_dir(out)?;
+    write_system(sys, out)
+}
+
+/// Writes the system's resolved description into `dir/system.toml`.
+pub fn write_system(sys: &System, dir: &Path) -> Result<()> {
     let text = toml::to_string(sys.spec()).context("serialising the system")?;
-    write_atomic(&out.join("system.toml"), text.as_bytes())
+    write_atomic(&dir.join("system.toml"), text.as_bytes())
 }
 
 fn write_map(out: &Path, map: &ChainMap) -> Result<()> {
@@ -423,23 +428,40 @@ pub fn balance_map(
     Ok(())
 }
 
-/// `eval.json` of a controller on a chain system.
+/// `eval.json` on a chain system, of a controller or of a trained run (which adds `algo`,
+/// `seed`, `env_steps`, `partial`, `last_episode_return` and `wall_time_s`).
 #[derive(Serialize)]
-struct ControllerEval {
-    system: String,
-    policy: String,
+pub struct ChainEval {
+    pub system: String,
+    pub policy: String,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub run: Option<RunSummary>,
     /// From the system's reset distribution (narrow by default).
-    mean_return: f64,
-    std_return: f64,
-    episodes: usize,
-    eval_seed: u64,
-    eval_balanced_fraction: f64,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub episodes: usize,
+    pub eval_seed: u64,
+    pub eval_balanced_fraction: f64,
+    /// Episodes from the reset that left the rail.
+    pub eval_terminated: usize,
     /// From the wide reset (every angle uniform on the circle).
-    wide_reset_balanced_fraction: f64,
-    map_balanced_fraction: f64,
-    map_axes: [String; 2],
-    criterion: CriterionReport,
-    returns: Vec<f64>,
+    pub wide_reset_balanced_fraction: f64,
+    pub map_balanced_fraction: f64,
+    pub map_axes: [String; 2],
+    pub map_points: usize,
+    pub criterion: CriterionReport,
+    pub returns: Vec<f64>,
+}
+
+/// The trained run behind a [`ChainEval`].
+#[derive(Serialize)]
+pub struct RunSummary {
+    pub algo: String,
+    pub seed: u64,
+    pub env_steps: usize,
+    pub partial: bool,
+    pub last_episode_return: f64,
+    pub wall_time_s: f64,
 }
 
 /// `ssac eval --env NAME --controller lqr|zero --out DIR`: success and return from the reset
@@ -454,38 +476,54 @@ pub fn eval_controller(
 ) -> Result<()> {
     prepare_out(&sys, out)?;
     let mut policy = controller(&sys, kind)?;
+    evaluate_policy(&sys, policy.as_mut(), episodes, points, seed, out, None).map(|_| ())
+}
+
+/// Evaluates `policy` on `sys` into `out` (`eval.json`, `balance_map.*`) and prints a summary.
+pub fn evaluate_policy(
+    sys: &Arc<System>,
+    policy: &mut dyn ChainPolicy,
+    episodes: usize,
+    points: usize,
+    seed: u64,
+    out: &Path,
+    run: Option<RunSummary>,
+) -> Result<ChainEval> {
     let narrow = chain::run_episodes(
-        &sys,
-        policy.as_mut(),
-        &chain::reset_starts(&sys, episodes, seed, false),
+        sys,
+        policy,
+        &chain::reset_starts(sys, episodes, seed, false),
     );
-    let wide = chain::run_episodes(
-        &sys,
-        policy.as_mut(),
-        &chain::reset_starts(&sys, episodes, seed, true),
-    );
-    let map = chain::balance_map(&sys, policy.as_mut(), points);
+    let wide = chain::run_episodes(sys, policy, &chain::reset_starts(sys, episodes, seed, true));
+    let map = chain::balance_map(sys, policy, points);
     write_map(out, &map)?;
     let o = chain::outcome(&narrow);
-    let report = ControllerEval {
+    let report = ChainEval {
         system: sys.name().into(),
         policy: policy.name(),
+        run,
         mean_return: o.mean_return,
         std_return: o.std_return,
         episodes: o.episodes,
         eval_seed: seed,
         eval_balanced_fraction: o.balanced_fraction,
+        eval_terminated: o.terminated,
         wide_reset_balanced_fraction: chain::outcome(&wide).balanced_fraction,
         map_balanced_fraction: map.fraction,
         map_axes: map.axes.clone(),
-        criterion: CriterionReport::of(&sys),
+        map_points: points,
+        criterion: CriterionReport::of(sys),
         returns: narrow.iter().map(|e| e.episode_return()).collect(),
     };
     write_json(&out.join("eval.json"), &report)?;
+    let who = match &report.run {
+        Some(r) => format!("{} seed {}", r.algo, r.seed),
+        None => report.policy.clone(),
+    };
     stdout_line(&format!(
         "{} on {}: return {:.2} ± {:.2} over {} starts of the reset ({:.1}% balanced), {:.1}% \
          from the wide reset; balance map {:.1}% ({}); wrote {}",
-        report.policy,
+        who,
         report.system,
         report.mean_return,
         report.std_return,
@@ -496,5 +534,5 @@ pub fn eval_controller(
         report.criterion.description,
         out.display()
     ))?;
-    Ok(())
+    Ok(report)
 }

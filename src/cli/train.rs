@@ -15,21 +15,25 @@ use crate::algo::run::{
 use crate::algo::task::EnvKind;
 use crate::cli::registry;
 use crate::cli::registry::Algo;
+use crate::cli::systems::{self, RunSummary};
 use crate::config::Config;
+use crate::env::System;
 use crate::eval::protocol::{self, AcrobotEval, RunFacts};
 use crate::io::{stderr_line, stdout_line, write_json};
 use crate::nn::TensorStore;
+use std::sync::Arc;
 
-use super::GlobalArgs;
+use super::{GlobalArgs, chain_run};
 
 #[derive(Args, Debug, Clone)]
 pub struct TrainArgs {
     /// Algorithm (its preset is the config section of the same name, `-` as `_`).
     #[arg(long, value_enum, default_value = "ssac")]
     pub algo: Algo,
-    /// Environment.
-    #[arg(long, value_enum, default_value = "acrobot")]
-    pub env: EnvKind,
+    /// Environment: `acrobot` (the paper's), `pendulum` (Pendulum-v1), or a chain system — a
+    /// built-in name (`ssac systems` lists them) or a system FILE.toml.
+    #[arg(long, default_value = "acrobot")]
+    pub env: String,
     /// Seed of every random draw of the run.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -67,9 +71,16 @@ pub fn parse_steps(steps: f64) -> Result<usize> {
     Ok(steps as usize)
 }
 
-pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result<()> {
+/// `ssac train`. On a chain system `--set env.FIELD=VALUE` sets a field of the system's
+/// description (`sets`); the configuration `config` has the other keys.
+pub fn train(
+    config: Config,
+    global_overrides: bool,
+    sets: &[String],
+    args: &TrainArgs,
+) -> Result<()> {
     // The lock is held until the run is evaluated: one writer per run directory.
-    let (dir, info, config, resume, _lock) = match &args.resume {
+    let (dir, info, config, resume, _lock, system) = match &args.resume {
         Some(dir) => {
             if global_overrides {
                 bail!("--resume continues with the run's own config.toml: drop --config/--set");
@@ -84,12 +95,14 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
                     dir.display()
                 );
             }
-            (dir.clone(), info, config, true, lock)
+            let system = chain_run::run_system(dir, &info)?;
+            (dir.clone(), info, config, true, lock, system)
         }
         None => {
             let dir = args.out.clone().context("--out DIR is required")?;
-            let (info, lock) = new_run(&config, args, &dir)?;
-            (dir, info, config, false, lock)
+            let system = chain_run::train_system(&args.env, sets)?;
+            let (info, lock) = new_run(&config, args, &dir, system.as_deref())?;
+            (dir, info, config, false, lock, system)
         }
     };
     let opts = RunOptions {
@@ -104,7 +117,10 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
     };
     let (algo, env) = parse_info(&info)?;
     run::catch_stop_signals()?;
-    let metrics = registry::train(algo, env, &config, &opts, resume)?;
+    let metrics = match &system {
+        Some(sys) => registry::train_chain(algo, sys.clone(), &config, &opts, resume)?,
+        None => registry::train(algo, env, &config, &opts, resume)?,
+    };
     // A signal during the last episode: the training is complete and checkpointed; the
     // evaluation is left to the resume.
     run::interrupted(&opts, info.total_steps)?;
@@ -112,15 +128,24 @@ pub fn train(config: Config, global_overrides: bool, args: &TrainArgs) -> Result
 }
 
 /// Creates the run directory with its `config.toml` and `run.json`, and locks it.
-pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<(RunInfo, DirLock)> {
-    let default_steps = args.algo.default_steps(args.env, config)?;
+pub fn new_run(
+    config: &Config,
+    args: &TrainArgs,
+    dir: &Path,
+    system: Option<&System>,
+) -> Result<(RunInfo, DirLock)> {
+    let kind = match system {
+        Some(_) => EnvKind::Chain,
+        None => EnvKind::from_name(&args.env).with_context(|| format!("--env {}", args.env))?,
+    };
+    let default_steps = args.algo.default_steps(kind, config)?;
     let total = args.steps.map(parse_steps).transpose()?;
     if args.checkpoint_every == 0 {
         bail!("--checkpoint-every 0: expected at least 1 environment step between checkpoints");
     }
     let info = RunInfo {
         algo: args.algo.name().into(),
-        env: args.env.name().into(),
+        env: system.map_or(kind.name(), System::name).into(),
         seed: args.seed,
         total_steps: total.unwrap_or(default_steps),
         checkpoint_every: args.checkpoint_every,
@@ -139,6 +164,9 @@ pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<(RunInfo
         );
     }
     config.write_to(dir)?;
+    if let Some(sys) = system {
+        systems::write_system(sys, dir)?;
+    }
     info.write(dir)?;
     Ok((info, lock))
 }
@@ -146,8 +174,8 @@ pub fn new_run(config: &Config, args: &TrainArgs, dir: &Path) -> Result<(RunInfo
 pub fn parse_info(info: &RunInfo) -> Result<(Algo, EnvKind)> {
     let algo = Algo::from_name(&info.algo)
         .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
-    let env = EnvKind::from_name(&info.env)
-        .with_context(|| format!("run.json: unknown env `{}`", info.env))?;
+    // Any other name is a chain system, described by the run's system.toml.
+    let env = EnvKind::from_name(&info.env).unwrap_or(EnvKind::Chain);
     Ok((algo, env))
 }
 
@@ -164,9 +192,13 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
     let (algo, env) = parse_info(info)?;
     let store = load_checkpoint(dir)?;
     let mut model = TensorStore::new();
-    registry::export_model(&mut model, algo, env, config, &store)?;
+    match &chain_run::run_system(dir, info)? {
+        Some(sys) => chain_run::export_model(&mut model, algo, config, &store, sys)?,
+        None => registry::export_model(&mut model, algo, env, config, &store)?,
+    }
     model.save(dir.join("model.safetensors"))?;
-    evaluate_into(dir, config, config, info, metrics, &store).map(|_| ())
+    let system = chain_run::run_system(dir, info)?;
+    evaluate_into(dir, config, config, info, metrics, &store, system.as_ref()).map(|_| ())
 }
 
 fn load_checkpoint(dir: &Path) -> Result<TensorStore> {
@@ -185,6 +217,7 @@ fn evaluate_into(
     info: &RunInfo,
     metrics: &Metrics,
     store: &TensorStore,
+    system: Option<&Arc<System>>,
 ) -> Result<Option<AcrobotEval>> {
     let (algo, env) = parse_info(info)?;
     let wall = last(metrics, WALL_TIME);
@@ -256,6 +289,24 @@ fn evaluate_into(
                 out.display()
             ))?;
             Ok(Some(e))
+        }
+        EnvKind::Chain => {
+            let sys = system.with_context(|| {
+                format!(
+                    "run.json's env `{}`: a chain system without its description",
+                    info.env
+                )
+            })?;
+            let run = RunSummary {
+                algo: facts.algo,
+                seed: facts.seed,
+                env_steps: facts.env_steps,
+                partial: facts.partial,
+                last_episode_return: facts.last_episode_return,
+                wall_time_s: facts.wall_time_s,
+            };
+            chain_run::evaluate(out, trained, &config.eval, run, store, sys)?;
+            Ok(None)
         }
         EnvKind::Pendulum => {
             let mut actor = registry::actor_from_checkpoint(algo, env, trained, store)?;
@@ -355,7 +406,19 @@ pub fn eval_run(dir: &Path, global: &GlobalArgs, out: Option<&Path>) -> Result<(
     }
     let _lock = DirLock::acquire(out)?;
     config.write_to(out)?;
-    if let Some(e) = evaluate_into(out, &trained, &config, &info, &metrics, &store)? {
+    let system = chain_run::run_system(dir, &info)?;
+    if let Some(sys) = &system {
+        systems::write_system(sys, out)?;
+    }
+    if let Some(e) = evaluate_into(
+        out,
+        &trained,
+        &config,
+        &info,
+        &metrics,
+        &store,
+        system.as_ref(),
+    )? {
         let report = EvalElsewhere {
             eval: &e,
             run_dir: dir.display().to_string(),
@@ -374,9 +437,9 @@ pub fn open_run(dir: &Path, want: EnvKind) -> Result<(Algo, Config, TensorStore)
     let (algo, env) = parse_info(&info)?;
     if env != want {
         bail!(
-            "{} was trained on {}, not the {}",
+            "{} was trained on {} (run.json's env), not the {}",
             dir.display(),
-            env.name(),
+            info.env,
             want.name()
         );
     }

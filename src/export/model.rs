@@ -119,8 +119,14 @@ impl Model {
         let info = RunInfo::read(dir)?;
         let algo = Algo::from_name(&info.algo)
             .with_context(|| format!("{}: unknown algo `{}`", dir.display(), info.algo))?;
-        let env = EnvKind::from_name(&info.env)
-            .with_context(|| format!("{}: unknown env `{}`", dir.display(), info.env))?;
+        let Some(env) = EnvKind::from_name(&info.env) else {
+            bail!(
+                "{}: a run on `{}`; export and ssac.load take runs on the paper acrobot and the \
+                 pendulum (chain-system runs are evaluated with `ssac eval RUN_DIR`)",
+                dir.display(),
+                info.env
+            );
+        };
         let config = Config::load(Some(&dir.join("config.toml")), &[])?;
         let path = dir.join("model.safetensors");
         let store = TensorStore::load(&path).with_context(|| {
@@ -180,6 +186,7 @@ impl Model {
         let max_torque = match env {
             EnvKind::Acrobot => config.env.max_torque,
             EnvKind::Pendulum => PendulumConfig::default().max_torque,
+            EnvKind::Chain => bail!("export of runs on a chain system is not available yet"),
         };
         let switch = match algo {
             Algo::Ssac => {

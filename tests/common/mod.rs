@@ -153,3 +153,28 @@ pub const SSAC_SMALL: &[&str] = &[
     "--set",
     "ssac.sac.replay_batch=512",
 ];
+
+/// [`SSAC_SMALL`] on the cart-pole (`[ssac_chain]`): 40,000 steps, 20,000 of them gate data
+/// (100 LQR rollouts of 200 steps).
+pub const SSAC_CHAIN_SMALL: &[&str] = &[
+    "--env",
+    "cartpole",
+    "--algo",
+    "ssac",
+    "--steps",
+    "40000",
+    "--checkpoint-every",
+    "5000",
+    "--set",
+    "ssac_chain.gate.data_steps=20000",
+    "--set",
+    "ssac_chain.gate.pretrain_epochs=20",
+    "--set",
+    "ssac_chain.gate.test_states=500",
+    "--set",
+    "ssac_chain.gate.update_every=4000",
+    "--set",
+    "ssac_chain.sac.learning_starts=2000",
+    "--set",
+    "ssac_chain.sac.replay_batch=512",
+];

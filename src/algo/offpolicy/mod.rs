@@ -3,7 +3,7 @@
 //! implement [`OffPolicyAgent`]; this module knows none of them. May import `algo::run`,
 //! `algo::task`, env, nn and ground.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use rand::Rng as _;
 
 pub mod actor;
@@ -14,7 +14,7 @@ use crate::algo::run::{
     interrupted, recent_mean, stop_requested,
 };
 use crate::algo::task::{AcrobotTask, EnvKind, Task};
-use crate::env::{Env, Pendulum, PendulumConfig};
+use crate::env::{ChainEnv, Env, Pendulum, PendulumConfig};
 use crate::nn::{StoreError, TensorStore};
 use crate::rng::{self, Rng};
 use buffer::{Batch, ReplayBuffer};
@@ -65,12 +65,22 @@ pub fn train_on(
     opts: &RunOptions,
     resume: bool,
 ) -> Result<Metrics> {
+    if let Some(sys) = &task.system {
+        return train(
+            &mut ChainEnv::new(sys.clone()),
+            agent,
+            schedule,
+            opts,
+            resume,
+        );
+    }
     match task.kind {
         EnvKind::Acrobot => train(&mut AcrobotTask::new(task), agent, schedule, opts, resume),
         EnvKind::Pendulum => {
             let mut pendulum = Pendulum::new(PendulumConfig::default());
             train(&mut pendulum, agent, schedule, opts, resume)
         }
+        EnvKind::Chain => bail!("a chain task without its system"),
     }
 }
 

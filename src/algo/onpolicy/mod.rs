@@ -38,7 +38,7 @@ use crate::algo::run::{
     interrupted, recent_mean, stop_requested,
 };
 use crate::algo::task::{AcrobotTask, EnvKind, Task};
-use crate::env::{Env, Pendulum, PendulumConfig};
+use crate::env::{ChainEnv, Env, Pendulum, PendulumConfig};
 use crate::nn::{Mlp, MlpWorkspace, StoreError, TensorStore};
 use crate::rng::{self, Rng};
 
@@ -557,6 +557,10 @@ pub fn train_on(
     resume: bool,
 ) -> Result<Metrics> {
     let n = settings.n_envs;
+    if let Some(sys) = &task.system {
+        let envs = (0..n).map(|_| ChainEnv::new(sys.clone())).collect();
+        return train(envs, agent, settings, opts, resume);
+    }
     match task.kind {
         EnvKind::Acrobot => {
             let envs = (0..n).map(|_| AcrobotTask::new(task)).collect();
@@ -568,5 +572,6 @@ pub fn train_on(
                 .collect();
             train(envs, agent, settings, opts, resume)
         }
+        EnvKind::Chain => bail!("a chain task without its system"),
     }
 }

@@ -162,15 +162,30 @@ pub enum PosWeightBasis {
     All,
 }
 
-/// Labelled states: `x` is `n x 4` observations, `y` is 1.0 (the LQR balances from there) or
-/// 0.0.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Labelled states: `x` is `n x dim` observations, `y` is 1.0 (the LQR balances from there) or
+/// 0.0. `dim` is 4 for the acrobot (the default), the system's observation size otherwise.
+#[derive(Clone, Debug, PartialEq)]
 pub struct GateData {
     pub x: Vec<f32>,
     pub y: Vec<f32>,
+    pub dim: usize,
+}
+
+impl Default for GateData {
+    fn default() -> Self {
+        Self::new(4)
+    }
 }
 
 impl GateData {
+    pub fn new(dim: usize) -> Self {
+        Self {
+            x: Vec::new(),
+            y: Vec::new(),
+            dim,
+        }
+    }
+
     pub fn len(&self) -> usize {
         self.y.len()
     }
@@ -183,26 +198,27 @@ impl GateData {
         self.y.iter().filter(|&&y| y > 0.5).count()
     }
 
-    pub fn push(&mut self, obs: &[f64; 4], label: bool) {
-        let mut o = [0.0f32; 4];
-        write_obs(obs, &mut o);
-        self.x.extend_from_slice(&o);
+    /// Adds one labelled observation (its first `dim` entries).
+    pub fn push(&mut self, obs: &[f64], label: bool) {
+        self.x.extend(obs[..self.dim].iter().map(|&v| v as f32));
         self.y.push(label as u8 as f32);
     }
 
     pub fn save_to(&self, store: &mut TensorStore, prefix: &str) {
-        store.insert(&format!("{prefix}.x"), &[self.len(), 4], &self.x);
+        store.insert(&format!("{prefix}.x"), &[self.len(), self.dim], &self.x);
         store.insert(&format!("{prefix}.y"), &[self.len()], &self.y);
     }
 
-    pub fn load_from(store: &TensorStore, prefix: &str) -> Result<Self, StoreError> {
+    /// Reads data of observation size `dim` (the run's system's).
+    pub fn load_from(store: &TensorStore, prefix: &str, dim: usize) -> Result<Self, StoreError> {
         let n = store
             .shape(&format!("{prefix}.y"))
             .and_then(|s| s.first().copied())
             .unwrap_or(0);
         Ok(Self {
-            x: store.get(&format!("{prefix}.x"), &[n, 4])?,
+            x: store.get(&format!("{prefix}.x"), &[n, dim])?,
             y: store.get(&format!("{prefix}.y"), &[n])?,
+            dim,
         })
     }
 }
@@ -312,6 +328,8 @@ pub struct Gate {
     /// G = 1 inside the LQR's estimated region of attraction (`roa_floor`).
     pub floor: Option<RoaFloor>,
     grad: Vec<f32>,
+    /// Observation size (4 for the acrobot).
+    dim: usize,
 }
 
 /// One gate-training summary.
@@ -324,31 +342,44 @@ pub struct GateFit {
 }
 
 impl Gate {
+    /// The acrobot's gate (4 inputs).
     pub fn new(cfg: &GateConfig, rng: &mut Rng) -> Self {
-        let mut sizes = vec![4];
+        Self::with_inputs(cfg, 4, rng)
+    }
+
+    /// A gate over observations of size `dim`.
+    pub fn with_inputs(cfg: &GateConfig, dim: usize, rng: &mut Rng) -> Self {
+        let mut sizes = vec![dim];
         sizes.extend(&cfg.hidden);
         sizes.push(1);
         Self {
             net: Net::new(&sizes, cfg.lr, cfg.batch_size, rng),
             grad: vec![0.0; cfg.batch_size],
             floor: None,
+            dim,
         }
     }
 
-    /// G(s) = sigmoid(logit) for a batch of observations (`n x 4`).
+    /// Observation size.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// G(s) = sigmoid(logit) for a batch of observations (`n x dim`).
     pub fn probabilities(&mut self, obs: &[f32], out: &mut [f32]) {
-        let n = obs.len() / 4;
+        let d = self.dim;
+        let n = obs.len() / d;
         let Net { mlp, ws, .. } = &mut self.net;
         let cap = ws.max_batch();
         for start in (0..n).step_by(cap) {
             let end = (start + cap).min(n);
-            let logits = mlp.forward(ws, &obs[4 * start..4 * end]);
+            let logits = mlp.forward(ws, &obs[d * start..d * end]);
             for (o, &l) in out[start..end].iter_mut().zip(logits) {
                 *o = 1.0 / (1.0 + (-l).exp());
             }
         }
         if let Some(floor) = &self.floor {
-            for (o, x) in out[..n].iter_mut().zip(obs.chunks_exact(4)) {
+            for (o, x) in out[..n].iter_mut().zip(obs.chunks_exact(d)) {
                 if floor.contains(x) {
                     *o = 1.0;
                 }
@@ -380,7 +411,8 @@ impl Gate {
         self.net.opt.set_lr(lr);
         let batch = self.net.ws.max_batch();
         let mut order: Vec<usize> = (0..n).collect();
-        let mut xb = vec![0.0f32; 4 * batch];
+        let d = self.dim;
+        let mut xb = vec![0.0f32; d * batch];
         let mut yb = vec![0.0f32; batch];
         for _ in 0..epochs {
             // Fisher-Yates with the run's RNG (deterministic).
@@ -391,11 +423,11 @@ impl Gate {
             for chunk in order.chunks(batch) {
                 let m = chunk.len();
                 for (k, &i) in chunk.iter().enumerate() {
-                    xb[4 * k..4 * k + 4].copy_from_slice(&data.x[4 * i..4 * i + 4]);
+                    xb[d * k..d * k + d].copy_from_slice(&data.x[d * i..d * i + d]);
                     yb[k] = data.y[i];
                 }
                 let Net { mlp, ws, .. } = &mut self.net;
-                let logits = mlp.forward(ws, &xb[..4 * m]);
+                let logits = mlp.forward(ws, &xb[..d * m]);
                 let loss = bce_with_logits(
                     logits,
                     &yb[..m],

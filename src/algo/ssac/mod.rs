@@ -11,10 +11,12 @@
 //!    labels from every episode in which it handed over, and is refit periodically.
 
 pub mod gate;
+pub mod plant;
 pub mod replay;
 pub mod switch;
 
-pub use switch::{Switch, SwitchedPolicy, hysteresis};
+pub use plant::{AcrobotPlant, ChainPlant, Plant};
+pub use switch::{ChainSwitchedPolicy, Switch, SwitchedPolicy, hysteresis};
 
 use std::path::Path;
 use std::time::Instant;
@@ -32,7 +34,7 @@ use crate::algo::run::{
 use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::algo::task::Task;
 use crate::control::Lqr;
-use crate::env::{Acrobot, AcrobotConfig, LinearFeedback, write_obs};
+use crate::env::{System, write_obs};
 use crate::eval::Criterion;
 use crate::io::write_json;
 use crate::nn::{Mlp, TensorStore};
@@ -41,7 +43,8 @@ use crate::rng::{self, Rng};
 use gate::{
     Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis, RoaFloor,
 };
-use replay::SplitReplay;
+use replay::{End, SplitReplay};
+use std::sync::Arc;
 
 /// SSAC's hyperparameters (docs/algorithms.md#ssac-settings; the appendix of the paper).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -94,6 +97,16 @@ impl Default for SsacConfig {
 }
 
 impl SsacConfig {
+    /// `[ssac_chain]`: SSAC on a chain system. The gate learns from labelled LQR rollouts only
+    /// (`online_labels = "none"`): with the paper's observed online labels the cart-pole's
+    /// gate recall fell from 0.92 to 0.05–0.12 over training (seed 0) and the runs balanced 0–5%
+    /// of the reset distribution, against 100% without them.
+    pub fn chain() -> Self {
+        let mut c = Self::default();
+        c.gate.online_labels = OnlineLabels::None;
+        c
+    }
+
     pub fn validate(&self, section: &str) -> Result<(), String> {
         if !(0.0..=1.0).contains(&self.needle_lookup_prob) {
             return Err(format!(
@@ -163,12 +176,14 @@ pub struct SsacOutcome {
 }
 
 /// Per-episode record of the switched rollout.
-struct EpisodeRecord {
-    obs: Vec<[f64; 4]>,
-    next_obs: Vec<[f64; 4]>,
+struct EpisodeRecord<O> {
+    obs: Vec<O>,
+    next_obs: Vec<O>,
     actions: Vec<f32>,
     rewards: Vec<f64>,
     on: Vec<bool>,
+    /// The episode ended in a terminal state (a cart left its rail).
+    terminated: bool,
 }
 
 const COLUMNS: &[&str] = &[
@@ -211,26 +226,48 @@ struct State {
     wall_before: f64,
 }
 
-/// Trains SSAC; with `resume`, continues from the checkpoint in `opts.out`.
+/// Trains SSAC on the task's system (the paper's acrobot, or a chain system); with `resume`,
+/// continues from the checkpoint in `opts.out`.
 pub fn train(
     task: &Task,
     cfg: &SsacConfig,
     opts: &RunOptions,
     resume: bool,
 ) -> Result<SsacOutcome> {
-    let design = Lqr::design(&task.acrobot, &task.lqr)?;
-    let lqr = design.feedback();
-    let env_cfg = &task.acrobot;
-    let criterion = &cfg.train_criterion;
-    let test = gate::test_set(&cfg.gate, env_cfg, lqr, criterion, opts.seed);
-    let floor = cfg
-        .gate
-        .roa_floor
-        .then(|| RoaFloor::estimate(&cfg.gate, env_cfg, &design, criterion));
+    match &task.system {
+        Some(sys) => {
+            plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
+            train_on(&mut ChainPlant::new(sys.clone())?, cfg, opts, resume)
+        }
+        None => {
+            let design = Lqr::design(&task.acrobot, &task.lqr)?;
+            train_on(
+                &mut AcrobotPlant::new(&task.acrobot, design, cfg),
+                cfg,
+                opts,
+                resume,
+            )
+        }
+    }
+}
+
+/// Algorithm 1 of the paper on one [`Plant`].
+fn train_on<P: Plant>(
+    plant: &mut P,
+    cfg: &SsacConfig,
+    opts: &RunOptions,
+    resume: bool,
+) -> Result<SsacOutcome> {
+    let dim = plant.obs_dim();
+    let test = plant.gate_data(
+        cfg.gate.test_states,
+        &mut rng::stream(opts.seed, "gate-test-states"),
+    );
+    let floor = plant.roa_floor();
     let mut st = if resume {
-        load_state(cfg, opts)?
+        load_state(cfg, opts, dim)?
     } else {
-        let st = pretrain(env_cfg, cfg, opts, lqr, &test, floor)?;
+        let st = pretrain(plant, cfg, opts, &test, floor)?;
         if stop_requested().is_some() {
             // Stopped during the gate's data or pre-training: keep what is done.
             save_state(&st, opts, st.wall_before)?;
@@ -240,7 +277,6 @@ pub fn train(
     };
     st.gate.floor = floor;
     st.report.roa_floor = floor;
-    let randomized = cfg.randomize_masses > 0.0 || cfg.randomize_velocity.iter().any(|&w| w > 0.0);
     let mut progress = Progress::phase(
         opts,
         &phase_label(3, 3, "SSAC"),
@@ -248,41 +284,38 @@ pub fn train(
         st.env_steps,
         st.wall_before,
     );
-    let mut env = Acrobot::new(env_cfg.clone());
-    let limit = env_cfg.max_torque;
-    let switch = Switch::new(lqr, limit, cfg);
-    let mut batch = Batch::new(4, 1, cfg.sac.replay_batch);
+    let limit = plant.limit();
+    let mut batch = Batch::new(dim, 1, cfg.sac.replay_batch);
     let mut g = [0.0f32];
-    let mut o32 = [0.0f32; 4];
+    let mut o32 = vec![0.0f32; dim];
     let mut a = [0.0f32];
     let mut returns = st.metrics.column("episode_return").unwrap_or_default();
     let mut next_checkpoint = (st.env_steps / opts.checkpoint_every + 1) * opts.checkpoint_every;
-    let steps_per_episode = env_cfg.episode_steps;
+    let steps_per_episode = plant.episode_steps();
     let mut ep = EpisodeRecord {
         obs: Vec::with_capacity(steps_per_episode),
         next_obs: Vec::with_capacity(steps_per_episode),
         actions: Vec::with_capacity(steps_per_episode),
         rewards: Vec::with_capacity(steps_per_episode),
         on: Vec::with_capacity(steps_per_episode),
+        terminated: false,
     };
 
     while st.env_steps < opts.total_steps {
         // One switched episode (Algorithm 1 of the paper).
-        if randomized {
-            env = Acrobot::new(randomized_plant(env_cfg, cfg, &mut st.rng));
-        }
-        let mut obs = env.reset(&mut st.rng);
+        let mut obs = plant.reset(&mut st.rng);
         let mut active = false;
         ep.obs.clear();
         ep.next_obs.clear();
         ep.actions.clear();
         ep.rewards.clear();
         ep.on.clear();
+        ep.terminated = false;
         let exploring = st.ssac_steps < cfg.sac.learning_starts;
         loop {
-            write_obs(&obs, &mut o32);
+            write_obs(obs.as_ref(), &mut o32);
             st.gate.probabilities(&o32, &mut g);
-            active = switch.balancing(active, g[0] as f64);
+            active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
             if !active {
                 if exploring {
                     a[0] = st.rng.random_range(-1.0..1.0);
@@ -290,11 +323,10 @@ pub fn train(
                     st.learner.act(&o32, &mut st.rng, false, &mut a);
                 }
             }
-            let command = switch.command(active, a[0]);
-            let r = env.step(command);
+            let r = plant.step(active, a[0]);
             // Under the LQR the stored action is its mean torque over the step, scaled.
             let action = if active {
-                (r.torque / limit).clamp(-1.0, 1.0) as f32
+                (r.input / limit).clamp(-1.0, 1.0) as f32
             } else {
                 a[0]
             };
@@ -307,11 +339,15 @@ pub fn train(
             st.ssac_steps += 1;
             st.since_update += 1;
             obs = r.obs;
+            if r.terminated {
+                ep.terminated = true;
+                break;
+            }
             if r.truncated || st.env_steps >= opts.total_steps {
                 break;
             }
         }
-        let balanced = criterion.is_balanced(&ep.next_obs);
+        let balanced = !ep.terminated && plant.is_balanced(&ep.next_obs);
         store_episode(&mut st, &ep, balanced, cfg.store_balance_steps);
         add_gate_labels(
             &mut st.gate_data,
@@ -337,7 +373,7 @@ pub fn train(
         if cfg.gate.online_updates && st.ssac_steps >= st.next_gate_update {
             st.next_gate_update += cfg.gate.update_every;
             if cfg.gate.rollout_labels > 0 && !st.replay.d_all.is_empty() {
-                add_rollout_labels(&mut st, cfg, env_cfg, lqr);
+                add_rollout_labels(&mut st, cfg, plant);
             }
             let pos_weight = match cfg.gate.pos_weight_basis {
                 PosWeightBasis::Pretrain => st.report.pretrain.pos_weight,
@@ -413,8 +449,7 @@ pub fn train(
     st.report.final_samples = st.gate_data.len();
     st.report.final_positives = st.gate_data.positives();
     save_state(&st, opts, progress.elapsed())?;
-    let maps = gate::gate_maps(&mut st.gate, &cfg.gate, 101);
-    gate::write_gate_maps(&opts.out, &maps, "after")?;
+    plant.write_gate_maps(&mut st.gate, &opts.out, "after")?;
     write_json(&opts.out.join("gate.json"), &st.report)?;
     write_training_plots(&opts.out, &st.metrics)?;
     Ok(SsacOutcome {
@@ -427,36 +462,30 @@ pub fn train(
 }
 
 /// Gate data, gate pre-training, and the state at the start of SSAC.
-fn pretrain(
-    env_cfg: &AcrobotConfig,
+fn pretrain<P: Plant>(
+    plant: &P,
     cfg: &SsacConfig,
     opts: &RunOptions,
-    lqr: LinearFeedback,
     test: &GateData,
     floor: Option<RoaFloor>,
 ) -> Result<State> {
+    let dim = plant.obs_dim();
+    let episode_steps = plant.episode_steps();
     let mut rng = rng::seeded(opts.seed);
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
-    let mut gate = Gate::new(&cfg.gate, &mut init);
+    let learner = SacLearner::new(dim, 1, &cfg.sac, &mut init);
+    let mut gate = Gate::with_inputs(&cfg.gate, dim, &mut init);
     gate.floor = floor;
     let spinner = Progress::spinner(opts, &phase_label(1, 3, "gate data: LQR rollouts"));
     let t = Instant::now();
-    let data = gate::generate(
-        &cfg.gate,
-        env_cfg,
-        lqr,
-        &cfg.train_criterion,
-        cfg.gate.data_steps,
-        &mut rng,
-    );
+    let data = plant.gate_data(cfg.gate.data_steps / episode_steps.max(1), &mut rng);
     let generation_seconds = t.elapsed().as_secs_f64();
     if let Some(s) = spinner {
         s.finish_with_message(format!(
             "{}: {} rollouts, {} steps",
             phase_label(1, 3, "gate data"),
             HumanCount(data.len() as u64),
-            HumanCount((data.len() * env_cfg.episode_steps) as u64)
+            HumanCount((data.len() * episode_steps) as u64)
         ));
     }
     let spinner = Progress::spinner(opts, &phase_label(2, 3, "gate pre-training"));
@@ -478,9 +507,8 @@ fn pretrain(
         ));
     }
     let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
-    let maps = gate::gate_maps(&mut gate, &cfg.gate, 101);
-    gate::write_gate_maps(&opts.out, &maps, "before")?;
-    let data_steps = data.len() * env_cfg.episode_steps;
+    plant.write_gate_maps(&mut gate, &opts.out, "before")?;
+    let data_steps = data.len() * episode_steps;
     let report = GateReport {
         data_steps,
         rollouts: data.len(),
@@ -496,7 +524,7 @@ fn pretrain(
         learner,
         gate,
         gate_data: data,
-        replay: SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob),
+        replay: SplitReplay::new(dim, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob),
         metrics: Metrics::new(COLUMNS),
         env_steps: data_steps,
         ssac_steps: 0,
@@ -509,18 +537,30 @@ fn pretrain(
     })
 }
 
-fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balance: bool) {
+fn store_episode<O: AsRef<[f64]>>(
+    st: &mut State,
+    ep: &EpisodeRecord<O>,
+    balanced: bool,
+    store_balance: bool,
+) {
     let last = ep.obs.len().saturating_sub(1);
+    let dim = ep.obs.first().map_or(0, |o| o.as_ref().len());
+    let (mut o, mut n) = (vec![0.0f32; dim], vec![0.0f32; dim]);
     for k in 0..ep.obs.len() {
         if ep.on[k] && !store_balance {
             continue;
         }
-        let (mut o, mut n) = ([0.0f32; 4], [0.0f32; 4]);
-        write_obs(&ep.obs[k], &mut o);
-        write_obs(&ep.next_obs[k], &mut n);
+        write_obs(ep.obs[k].as_ref(), &mut o);
+        write_obs(ep.next_obs[k].as_ref(), &mut n);
         let (a, r) = ([ep.actions[k]], ep.rewards[k] as f32);
-        // Time limits are not terminal (docs/model.md#episodes): the last step is a truncation.
-        st.replay.push(&o, &a, r, &n, k == last, balanced);
+        // Time limits are not terminal (docs/model.md#episodes): the last step is a truncation,
+        // unless a cart left its rail there.
+        let end = match (k == last, ep.terminated) {
+            (false, _) => End::Continues,
+            (true, true) => End::Terminal,
+            (true, false) => End::TimeLimit,
+        };
+        st.replay.push(&o, &a, r, &n, end, balanced);
     }
 }
 
@@ -531,9 +571,9 @@ fn store_episode(st: &mut State, ep: &EpisodeRecord, balanced: bool, store_balan
 /// `Observed` (default): only states from which the LQR stayed in charge to the end are
 /// labelled, by the outcome the LQR itself produced — a hand-back to the swing-up policy, or
 /// too few steps left to settle, says nothing about the LQR's basin.
-fn add_gate_labels(
+fn add_gate_labels<O: AsRef<[f64]>>(
     data: &mut GateData,
-    ep: &EpisodeRecord,
+    ep: &EpisodeRecord<O>,
     balanced: bool,
     labels: OnlineLabels,
     min_negative_steps: usize,
@@ -549,20 +589,20 @@ fn add_gate_labels(
         OnlineLabels::Spec => {
             if balanced {
                 for k in start..n {
-                    data.push(&ep.obs[k], true);
+                    data.push(ep.obs[k].as_ref(), true);
                 }
             } else {
                 for (o, _) in ep.obs.iter().zip(&ep.on).filter(|(_, on)| **on) {
-                    data.push(o, false);
+                    data.push(o.as_ref(), false);
                 }
             }
         }
         OnlineLabels::Observed if to_the_end => {
             for k in start..n {
                 if balanced {
-                    data.push(&ep.obs[k], true);
+                    data.push(ep.obs[k].as_ref(), true);
                 } else if n - k >= min_negative_steps {
-                    data.push(&ep.obs[k], false);
+                    data.push(ep.obs[k].as_ref(), false);
                 }
             }
         }
@@ -572,32 +612,12 @@ fn add_gate_labels(
 
 /// `rollout_labels` states drawn from `D_all` (where the swing-up policy and the LQR have
 /// been), each labelled by T of a whole LQR episode from it, as the pre-training data.
-fn add_rollout_labels(st: &mut State, cfg: &SsacConfig, env: &AcrobotConfig, lqr: LinearFeedback) {
+fn add_rollout_labels<P: Plant>(st: &mut State, cfg: &SsacConfig, plant: &P) {
     let n = cfg.gate.rollout_labels;
-    let mut batch = Batch::new(4, 1, n);
+    let dim = plant.obs_dim();
+    let mut batch = Batch::new(dim, 1, n);
     st.replay.d_all.sample_into(&mut st.rng, n, &mut batch);
-    let states: Vec<[f64; 4]> = batch.obs[..4 * n]
-        .chunks_exact(4)
-        .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
-        .collect();
-    let labels = gate::label_states(&states, env, lqr, &cfg.train_criterion);
-    for (s, &l) in states.iter().zip(&labels) {
-        st.gate_data.push(s, l);
-    }
-}
-
-/// The plant of one randomised training episode (`randomize_masses`, `randomize_velocity`).
-fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng) -> AcrobotConfig {
-    let mut plant = nominal.clone();
-    let w = cfg.randomize_masses;
-    if w > 0.0 {
-        plant.m1 *= 1.0 + rng.random_range(-w..w);
-        plant.m2 *= 1.0 + rng.random_range(-w..w);
-    }
-    for (k, &v) in cfg.randomize_velocity.iter().enumerate() {
-        plant.reset_spread[2 + k] = plant.reset_spread[2 + k].max(v);
-    }
-    plant
+    plant.label_observations(&batch.obs[..dim * n], &mut st.gate_data);
 }
 
 fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
@@ -621,16 +641,16 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     st.metrics.write_outputs(opts)
 }
 
-fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
+fn load_state(cfg: &SsacConfig, opts: &RunOptions, dim: usize) -> Result<State> {
     let path = checkpoint_path(&opts.out);
     let store =
         TensorStore::load(&path).with_context(|| format!("resuming from {}", path.display()))?;
     let mut init = rng::stream(opts.seed, "network-initialisation");
-    let mut learner = SacLearner::new(4, 1, &cfg.sac, &mut init);
-    let mut gate = Gate::new(&cfg.gate, &mut init);
+    let mut learner = SacLearner::new(dim, 1, &cfg.sac, &mut init);
+    let mut gate = Gate::with_inputs(&cfg.gate, dim, &mut init);
     learner.load_from(&store, "sac")?;
     gate.load_from(&store, "gate")?;
-    let mut replay = SplitReplay::new(4, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob);
+    let mut replay = SplitReplay::new(dim, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob);
     replay.load_from(&store)?;
     let r = LoopRecord::load(&store, 6, COLUMNS)?;
     let c = &r.counters;
@@ -638,7 +658,7 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions) -> Result<State> {
     Ok(State {
         learner,
         gate,
-        gate_data: GateData::load_from(&store, "gate_data")?,
+        gate_data: GateData::load_from(&store, "gate_data", dim)?,
         replay,
         env_steps: c[0],
         ssac_steps: c[1],
@@ -753,9 +773,31 @@ pub fn policy_from_store(
     ))
 }
 
+/// The trained switched policy on a chain system, from a checkpoint or model file.
+pub fn chain_policy_from_store(
+    store: &TensorStore,
+    sys: &Arc<System>,
+    cfg: &SsacConfig,
+) -> Result<ChainSwitchedPolicy> {
+    let dim = sys.state_dim();
+    let gain = crate::control::SystemLqr::design(sys)?.gain();
+    let policy = Mlp::from_store_with_dims(store, "sac.policy", dim, 2)?;
+    let mut gate = Gate::with_inputs(&cfg.gate, dim, &mut rng::seeded(0));
+    gate.net.mlp.load_from(store, "gate")?;
+    Ok(ChainSwitchedPolicy::new(
+        gate,
+        DeterministicPolicy::of_mean(policy, 1),
+        gain,
+        sys.u_max(),
+        cfg,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
+    use super::plant::randomized_plant;
     use super::*;
+    use crate::env::AcrobotConfig;
 
     #[test]
     fn randomized_plants_stay_in_range_and_default_to_nominal() {

@@ -17,6 +17,17 @@ pub struct SplitReplay {
     pub p: f64,
 }
 
+/// How a stored transition relates to the end of its episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The episode goes on.
+    Continues,
+    /// A true terminal state (a cart left its rail): the next value is zero.
+    Terminal,
+    /// The episode's time limit: not terminal, the next value is bootstrapped.
+    TimeLimit,
+}
+
 impl SplitReplay {
     pub fn new(obs_dim: usize, act_dim: usize, capacity: usize, p: f64) -> Self {
         Self {
@@ -33,14 +44,15 @@ impl SplitReplay {
         action: &[f32],
         reward: f32,
         next_obs: &[f32],
-        truncated: bool,
+        end: End,
         balanced: bool,
     ) {
+        let (terminated, truncated) = (end == End::Terminal, end == End::TimeLimit);
         self.d_all
-            .push(obs, action, reward, next_obs, false, truncated);
+            .push(obs, action, reward, next_obs, terminated, truncated);
         if balanced {
             self.d_bal
-                .push(obs, action, reward, next_obs, false, truncated);
+                .push(obs, action, reward, next_obs, terminated, truncated);
         }
     }
 
@@ -80,7 +92,7 @@ mod tests {
                 &[0.0],
                 balanced as u8 as f32,
                 &[0.0],
-                false,
+                End::Continues,
                 balanced,
             );
         }
@@ -132,7 +144,7 @@ mod tests {
     #[test]
     fn an_empty_d_bal_means_d_all() {
         let mut r = SplitReplay::new(1, 1, 10, 0.0);
-        r.push(&[1.0], &[0.0], 0.0, &[0.0], false, false);
+        r.push(&[1.0], &[0.0], 0.0, &[0.0], End::Continues, false);
         let mut batch = Batch::new(1, 1, 2);
         let mut rng = rng::seeded(0);
         assert!((0..100).all(|_| r.sample_into(&mut rng, 2, &mut batch)));

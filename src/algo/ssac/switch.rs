@@ -6,7 +6,9 @@ use super::SsacConfig;
 use super::gate::Gate;
 use crate::algo::sac::DeterministicPolicy;
 use crate::control::Policy;
-use crate::env::{Command, LinearFeedback, write_obs};
+use crate::env::chain::MAX_STATE;
+use crate::env::{Command, Gain, Input, LinearFeedback, write_obs};
+use crate::eval::chain::ChainPolicy;
 
 /// The hysteresis of docs/algorithms.md#hysteresis: on above `on`, off below `off`, else unchanged.
 #[inline]
@@ -111,6 +113,76 @@ impl Policy for SwitchedPolicy {
         for k in 0..n {
             self.active[k] = self.switch.balancing(self.active[k], self.g[k] as f64);
             commands[k] = self.switch.command(self.active[k], self.a[k]);
+        }
+    }
+}
+
+/// The switched policy on a chain system, as an evaluation [`ChainPolicy`]: the gate and the
+/// hysteresis decide once per agent step; the system's LQR then acts at every substep, or the
+/// deterministic swing-up policy's input (`u_max tanh(mu)`) is held.
+pub struct ChainSwitchedPolicy {
+    pub gate: Gate,
+    pub swingup: DeterministicPolicy,
+    pub gain: Gain,
+    pub limit: f64,
+    on: f64,
+    off: f64,
+    dim: usize,
+    active: Vec<bool>,
+    obs: Vec<f32>,
+    g: Vec<f32>,
+    a: Vec<f32>,
+}
+
+impl ChainSwitchedPolicy {
+    pub fn new(
+        gate: Gate,
+        swingup: DeterministicPolicy,
+        gain: Gain,
+        limit: f64,
+        cfg: &SsacConfig,
+    ) -> Self {
+        Self {
+            dim: gate.dim(),
+            gate,
+            swingup,
+            gain,
+            limit,
+            on: cfg.hysteresis_on,
+            off: cfg.hysteresis_off,
+            active: Vec::new(),
+            obs: Vec::new(),
+            g: Vec::new(),
+            a: Vec::new(),
+        }
+    }
+}
+
+impl ChainPolicy for ChainSwitchedPolicy {
+    fn name(&self) -> String {
+        "ssac".into()
+    }
+    fn reset(&mut self, n: usize) {
+        self.active = vec![false; n];
+    }
+    fn act(&mut self, obs: &[[f64; MAX_STATE]], inputs: &mut [Input]) {
+        let (n, d) = (obs.len(), self.dim);
+        self.active.resize(n, false);
+        self.obs.resize(d * n, 0.0);
+        self.g.resize(n, 0.0);
+        self.a.resize(n, 0.0);
+        for (k, o) in obs.iter().enumerate() {
+            write_obs(&o[..d], &mut self.obs[d * k..d * k + d]);
+        }
+        self.gate.probabilities(&self.obs, &mut self.g);
+        self.swingup.actions(&self.obs, &mut self.a);
+        for k in 0..n {
+            self.active[k] = hysteresis(self.active[k], self.g[k] as f64, self.on, self.off);
+            inputs[k] = if self.active[k] {
+                Input::Feedback(self.gain)
+            } else {
+                Input::Hold(self.limit * self.a[k] as f64)
+            };
         }
     }
 }

@@ -1,0 +1,419 @@
+//! What SSAC's training loop needs of the system it trains on: resets, one switched agent step,
+//! T(s), labelled LQR rollouts for the gate, and the gate's figures. [`AcrobotPlant`] is the
+//! paper's acrobot (with its domain randomisation, region-of-attraction floor and gate maps);
+//! [`ChainPlant`] is any chain system of `env::system` (docs/systems.md), balanced by its own
+//! LQR. May import the rest of `algo`, eval, control, env and ground.
+
+use std::f64::consts::PI;
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::Result;
+use rand::Rng as _;
+use rayon::prelude::*;
+
+use super::SsacConfig;
+use super::gate::{self, Gate, GateData, RoaFloor};
+use super::switch::Switch;
+use crate::control::{Lqr, LqrError, SystemLqr};
+use crate::env::chain::MAX_STATE;
+use crate::env::{Acrobot, AcrobotConfig, ChainEnv, Gain, Input, System};
+use crate::eval::Criterion;
+use crate::eval::chain::{LqrOnly, map_starts, run_episodes};
+use crate::io::write_json;
+use crate::report::plots;
+use crate::rng::Rng;
+
+/// One switched agent step of a [`Plant`].
+#[derive(Clone, Copy, Debug)]
+pub struct PlantStep<O> {
+    pub obs: O,
+    pub reward: f64,
+    /// The input applied (under the LQR its mean over the substeps).
+    pub input: f64,
+    /// The episode reached its step limit.
+    pub truncated: bool,
+    /// A true terminal state (a cart left its rail).
+    pub terminated: bool,
+}
+
+/// A system SSAC trains on.
+pub trait Plant {
+    /// One observation (the acrobot's `[f64; 4]`, or [`ChainObs`]).
+    type Obs: Copy + AsRef<[f64]>;
+    fn obs_dim(&self) -> usize;
+    /// Input limit: the swing-up action `a` in [-1, 1] is the input `limit * a`, held.
+    fn limit(&self) -> f64;
+    fn episode_steps(&self) -> usize;
+    /// Starts a training episode (on a freshly randomised plant where that is configured).
+    fn reset(&mut self, rng: &mut Rng) -> Self::Obs;
+    /// One agent step: the LQR at every substep while `balancing`, else `limit * swingup` held.
+    fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<Self::Obs>;
+    /// T(s) of training over an episode's post-step observations.
+    fn is_balanced(&self, observations: &[Self::Obs]) -> bool;
+    /// `n` initial states from the gate's pre-training distribution, each labelled by T of a
+    /// whole LQR episode from it.
+    fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData;
+    /// Labels observations (`n x obs_dim`) the same way and adds them to `data`.
+    fn label_observations(&self, obs: &[f32], data: &mut GateData);
+    /// The LQR region-of-attraction floor under the gate, where configured.
+    fn roa_floor(&self) -> Option<RoaFloor>;
+    /// The gate's figures, `gate_map_{tag}_*`.
+    fn write_gate_maps(&self, gate: &mut Gate, dir: &Path, tag: &str) -> Result<()>;
+}
+
+/// The paper's acrobot, its LQR every substep.
+pub struct AcrobotPlant {
+    nominal: AcrobotConfig,
+    env: Acrobot,
+    switch: Switch,
+    design: Lqr,
+    cfg: SsacConfig,
+    randomized: bool,
+}
+
+impl AcrobotPlant {
+    pub fn new(nominal: &AcrobotConfig, design: Lqr, cfg: &SsacConfig) -> Self {
+        let switch = Switch::new(design.feedback(), nominal.max_torque, cfg);
+        Self {
+            nominal: nominal.clone(),
+            env: Acrobot::new(nominal.clone()),
+            switch,
+            design,
+            cfg: cfg.clone(),
+            randomized: cfg.randomize_masses > 0.0
+                || cfg.randomize_velocity.iter().any(|&w| w > 0.0),
+        }
+    }
+
+    fn criterion(&self) -> &Criterion {
+        &self.cfg.train_criterion
+    }
+}
+
+impl Plant for AcrobotPlant {
+    type Obs = [f64; 4];
+
+    fn obs_dim(&self) -> usize {
+        4
+    }
+    fn limit(&self) -> f64 {
+        self.nominal.max_torque
+    }
+    fn episode_steps(&self) -> usize {
+        self.nominal.episode_steps
+    }
+    fn reset(&mut self, rng: &mut Rng) -> [f64; 4] {
+        if self.randomized {
+            self.env = Acrobot::new(randomized_plant(&self.nominal, &self.cfg, rng));
+        }
+        self.env.reset(rng)
+    }
+    fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<[f64; 4]> {
+        let r = self.env.step(self.switch.command(balancing, swingup));
+        PlantStep {
+            obs: r.obs,
+            reward: r.reward,
+            input: r.torque,
+            truncated: r.truncated,
+            terminated: false,
+        }
+    }
+    fn is_balanced(&self, observations: &[[f64; 4]]) -> bool {
+        self.criterion().is_balanced(observations)
+    }
+    fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData {
+        let steps = n * self.nominal.episode_steps;
+        let lqr = self.design.feedback();
+        gate::generate(
+            &self.cfg.gate,
+            &self.nominal,
+            lqr,
+            self.criterion(),
+            steps,
+            rng,
+        )
+    }
+    fn label_observations(&self, obs: &[f32], data: &mut GateData) {
+        let states: Vec<[f64; 4]> = obs
+            .chunks_exact(4)
+            .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
+            .collect();
+        let labels = gate::label_states(
+            &states,
+            &self.nominal,
+            self.design.feedback(),
+            self.criterion(),
+        );
+        for (s, &l) in states.iter().zip(&labels) {
+            data.push(s, l);
+        }
+    }
+    fn roa_floor(&self) -> Option<RoaFloor> {
+        self.cfg.gate.roa_floor.then(|| {
+            RoaFloor::estimate(
+                &self.cfg.gate,
+                &self.nominal,
+                &self.design,
+                self.criterion(),
+            )
+        })
+    }
+    fn write_gate_maps(&self, gate: &mut Gate, dir: &Path, tag: &str) -> Result<()> {
+        let maps = gate::gate_maps(gate, &self.cfg.gate, 101);
+        gate::write_gate_maps(dir, &maps, tag)
+    }
+}
+
+/// The plant of one randomised training episode (`randomize_masses`, `randomize_velocity`).
+pub fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng) -> AcrobotConfig {
+    let mut plant = nominal.clone();
+    let w = cfg.randomize_masses;
+    if w > 0.0 {
+        plant.m1 *= 1.0 + rng.random_range(-w..w);
+        plant.m2 *= 1.0 + rng.random_range(-w..w);
+    }
+    for (k, &v) in cfg.randomize_velocity.iter().enumerate() {
+        plant.reset_spread[2 + k] = plant.reset_spread[2 + k].max(v);
+    }
+    plant
+}
+
+/// An observation of a chain system: the first `n` entries of `v`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChainObs {
+    v: [f64; MAX_STATE],
+    n: usize,
+}
+
+impl ChainObs {
+    pub fn new(v: [f64; MAX_STATE], n: usize) -> Self {
+        Self { v, n }
+    }
+}
+
+impl AsRef<[f64]> for ChainObs {
+    fn as_ref(&self) -> &[f64] {
+        &self.v[..self.n]
+    }
+}
+
+/// The gate's pre-training boxes on a chain system (docs/systems.md#ssac-on-a-system): half
+/// the states near the goal, half everywhere.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChainGateBoxes {
+    /// Near the goal: each angle ± this (rad)...
+    pub near_angle: f64,
+    /// ... the cart ± this (m) ...
+    pub near_x: f64,
+    /// ... and every velocity ± this.
+    pub near_velocity: f64,
+    /// Everywhere: angles uniform on the circle, the cart anywhere on its rail, link rates ±
+    /// this (rad/s) ...
+    pub link_rate: f64,
+    /// ... and the cart's speed ± this (m/s).
+    pub cart_speed: f64,
+}
+
+impl Default for ChainGateBoxes {
+    fn default() -> Self {
+        Self {
+            near_angle: 0.3,
+            near_x: 0.3,
+            near_velocity: 1.0,
+            link_rate: 10.0,
+            cart_speed: 3.0,
+        }
+    }
+}
+
+/// A chain system (`--env NAME` or a TOML file), balanced by its LQR at every substep.
+pub struct ChainPlant {
+    sys: Arc<System>,
+    env: ChainEnv,
+    gain: Gain,
+    boxes: ChainGateBoxes,
+}
+
+impl ChainPlant {
+    pub fn new(sys: Arc<System>) -> Result<Self, LqrError> {
+        let gain = SystemLqr::design(&sys)?.gain();
+        Ok(Self {
+            env: ChainEnv::new(sys.clone()),
+            sys,
+            gain,
+            boxes: ChainGateBoxes::default(),
+        })
+    }
+
+    /// Initial states for the gate's labels: the first half near the goal, the rest
+    /// everywhere (in the state's order, one draw per coordinate).
+    pub fn sample_states(&self, n: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
+        let dim = self.sys.state_dim();
+        let nc = dim / 2;
+        let b = &self.boxes;
+        let x_max = self.sys.x_max().unwrap_or(0.0);
+        let sym = |rng: &mut Rng, w: f64| {
+            if w > 0.0 {
+                rng.random_range(-w..w)
+            } else {
+                0.0
+            }
+        };
+        (0..n)
+            .map(|k| {
+                (0..dim)
+                    .map(|i| {
+                        // Coordinate i, or the rate of coordinate i - nc.
+                        let angular = self.sys.is_angle(i % nc);
+                        match (k < n / 2, i < nc, angular) {
+                            (true, true, true) => sym(rng, b.near_angle),
+                            (true, true, false) => sym(rng, b.near_x),
+                            (true, false, _) => sym(rng, b.near_velocity),
+                            (false, true, true) => rng.random_range(-PI..PI),
+                            (false, true, false) => sym(rng, x_max),
+                            (false, false, true) => sym(rng, b.link_rate),
+                            (false, false, false) => sym(rng, b.cart_speed),
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// T(LQR episode) from each initial state, in parallel chunks of the batched system (the
+    /// states are fixed up front, so the labels do not depend on the number of threads).
+    pub fn label_states(&self, states: &[Vec<f64>]) -> Vec<bool> {
+        const CHUNK: usize = 1024;
+        states
+            .par_chunks(CHUNK)
+            .flat_map_iter(|chunk| {
+                let mut lqr = LqrOnly(self.gain);
+                run_episodes(&self.sys, &mut lqr, chunk)
+                    .into_iter()
+                    .map(|e| e.balanced)
+            })
+            .collect()
+    }
+}
+
+impl Plant for ChainPlant {
+    type Obs = ChainObs;
+
+    fn obs_dim(&self) -> usize {
+        self.sys.state_dim()
+    }
+    fn limit(&self) -> f64 {
+        self.sys.u_max()
+    }
+    fn episode_steps(&self) -> usize {
+        self.sys.episode_steps()
+    }
+    fn reset(&mut self, rng: &mut Rng) -> ChainObs {
+        self.env.reset_random(rng);
+        ChainObs::new(self.env.obs(), self.sys.state_dim())
+    }
+    fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<ChainObs> {
+        let input = if balancing {
+            Input::Feedback(self.gain)
+        } else {
+            Input::Hold(self.sys.u_max() * swingup as f64)
+        };
+        let r = self.env.step(input);
+        PlantStep {
+            obs: ChainObs::new(r.obs, self.sys.state_dim()),
+            reward: r.reward,
+            input: r.input,
+            truncated: r.truncated,
+            terminated: r.terminated,
+        }
+    }
+    fn is_balanced(&self, observations: &[ChainObs]) -> bool {
+        self.sys.is_balanced(observations)
+    }
+    fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData {
+        let states = self.sample_states(n, rng);
+        let labels = self.label_states(&states);
+        let mut data = GateData::new(self.obs_dim());
+        let mut o = [0.0; MAX_STATE];
+        for (s, &l) in states.iter().zip(&labels) {
+            self.sys.observe(s, &mut o);
+            data.push(&o, l);
+        }
+        data
+    }
+    fn label_observations(&self, obs: &[f32], data: &mut GateData) {
+        let states: Vec<Vec<f64>> = obs
+            .chunks_exact(self.obs_dim())
+            .map(|o| o.iter().map(|&x| x as f64).collect())
+            .collect();
+        let labels = self.label_states(&states);
+        for (s, &l) in states.iter().zip(&labels) {
+            data.push(s, l);
+        }
+    }
+    fn roa_floor(&self) -> Option<RoaFloor> {
+        None
+    }
+    /// G over the system's balance-map slice (the rest at the goal): `gate_map_{tag}_slice`.
+    fn write_gate_maps(&self, gate: &mut Gate, dir: &Path, tag: &str) -> Result<()> {
+        let (x, y, starts) = map_starts(&self.sys, 101);
+        let dim = self.obs_dim();
+        let mut obs = Vec::with_capacity(dim * starts.len());
+        let mut o = [0.0; MAX_STATE];
+        for s in &starts {
+            self.sys.observe(s, &mut o);
+            obs.extend(o[..dim].iter().map(|&v| v as f32));
+        }
+        let mut p = vec![0.0f32; starts.len()];
+        gate.probabilities(&obs, &mut p);
+        let g: Vec<Vec<f64>> = p
+            .chunks(y.len().max(1))
+            .map(|r| r.iter().map(|&v| v as f64).collect())
+            .collect();
+        let names = self.sys.map_slice().names;
+        let map = gate::GateMap {
+            slice: "the balance-map slice, the rest at the goal".into(),
+            x_name: names[0].clone(),
+            y_name: names[1].clone(),
+            x,
+            y,
+            g,
+        };
+        let stem = dir.join(format!("gate_map_{tag}_slice"));
+        write_json(&stem.with_extension("json"), &map)?;
+        plots::heatmap(
+            &stem,
+            &map.x,
+            &map.y,
+            &map.g,
+            &format!("Gate G(s) {tag} training on {}", self.sys.name()),
+            &map.x_name,
+            &map.y_name,
+            "G(s)",
+            (0.0, 1.0),
+        )
+    }
+}
+
+/// Settings that exist only for the paper acrobot, refused on a chain system (whose gate
+/// samples [`ChainGateBoxes`] rather than `ssac.gate.near_top`).
+pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String> {
+    let acrobot_only = [
+        ("ssac.randomize_masses", cfg.randomize_masses != 0.0),
+        (
+            "ssac.randomize_velocity",
+            cfg.randomize_velocity.iter().any(|&w| w != 0.0),
+        ),
+        ("ssac.gate.roa_floor", cfg.gate.roa_floor),
+    ];
+    for (key, set) in acrobot_only {
+        if set {
+            return Err(format!(
+                "{key} is the paper acrobot's; it is not available on {}",
+                sys.name()
+            ));
+        }
+    }
+    Ok(())
+}

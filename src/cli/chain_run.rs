@@ -1,0 +1,146 @@
+//! Training runs on a chain system (`ssac train --env NAME|FILE.toml`): which system a run is
+//! on (its `system.toml`), its trained policy, `model.safetensors`, and its evaluation.
+//! CLI layer (the top): may import every other module.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use anyhow::{Context, Result, anyhow, bail};
+
+use super::registry::{self, Algo};
+use super::systems::{self, ChainEval, RunSummary};
+use crate::algo::run::RunInfo;
+use crate::algo::task::EnvKind;
+use crate::algo::{ChainActorPolicy, ssac};
+use crate::config::Config;
+use crate::env::system::{self, System};
+use crate::eval::EvalConfig;
+use crate::eval::chain::ChainPolicy;
+use crate::nn::TensorStore;
+
+/// The chain system `ssac train --env` names (`None`: the paper's acrobot or the pendulum),
+/// with the `env.FIELD=VALUE` keys of `sets` applied to its description.
+pub fn train_system(env: &str, sets: &[String]) -> Result<Option<Arc<System>>> {
+    if EnvKind::from_name(env).is_some() {
+        return Ok(None);
+    }
+    let sys = system::resolve(env).map_err(|e| anyhow!("--env {env}: {e}"))?;
+    if EnvKind::from_name(sys.name()).is_some() {
+        bail!(
+            "--env {env}: the system is named `{}`, which is reserved for the built-in \
+             environment; rename it in the file",
+            sys.name()
+        );
+    }
+    let env_sets: Vec<String> = only_env_keys(sets);
+    let sys = sys.with_overrides(&env_sets).map_err(|e| anyhow!(e))?;
+    Ok(Some(Arc::new(sys)))
+}
+
+/// The `env.*` keys of `--set`: on a chain system they describe the system, every other key
+/// the learner and the evaluation.
+pub fn only_env_keys(sets: &[String]) -> Vec<String> {
+    sets.iter()
+        .filter(|kv| kv.trim_start().starts_with("env."))
+        .cloned()
+        .collect()
+}
+
+/// The system a run directory trained on: `None` for the acrobot and the pendulum, else the
+/// run's `system.toml` (which must name the system of `run.json`).
+pub fn run_system(dir: &Path, info: &RunInfo) -> Result<Option<Arc<System>>> {
+    if EnvKind::from_name(&info.env).is_some() {
+        return Ok(None);
+    }
+    let path = dir.join("system.toml");
+    let sys = System::from_toml_file(&path).map_err(|e| {
+        anyhow!(
+            "run.json's env `{}` is a chain system, whose description {} should hold: {e}",
+            info.env,
+            path.display()
+        )
+    })?;
+    if sys.name() != info.env {
+        bail!(
+            "{} describes `{}` but run.json's env is `{}`",
+            path.display(),
+            sys.name(),
+            info.env
+        );
+    }
+    Ok(Some(Arc::new(sys)))
+}
+
+/// The trained policy of a chain-system run, as the evaluation runs it.
+pub fn trained_policy(
+    algo: Algo,
+    config: &Config,
+    store: &TensorStore,
+    sys: &Arc<System>,
+) -> Result<Box<dyn ChainPolicy>> {
+    let dim = sys.state_dim();
+    Ok(match algo {
+        Algo::Ssac => Box::new(ssac::chain_policy_from_store(
+            store,
+            sys,
+            &config.ssac_chain,
+        )?),
+        _ => {
+            let actor = registry::actor_with_inputs(algo, EnvKind::Chain, dim, config, store)?;
+            Box::new(ChainActorPolicy::new(actor, sys.u_max(), dim, algo.name()))
+        }
+    })
+}
+
+/// `model.safetensors` of a chain-system run: the swing-up policy (and for SSAC the gate),
+/// named as the acrobot's.
+pub fn export_model(
+    model: &mut TensorStore,
+    algo: Algo,
+    config: &Config,
+    store: &TensorStore,
+    sys: &Arc<System>,
+) -> Result<()> {
+    model.set_metadata("algo", algo.name());
+    model.set_metadata("system", sys.name());
+    match algo {
+        Algo::Ssac => {
+            let policy = ssac::chain_policy_from_store(store, sys, &config.ssac_chain)?;
+            policy.swingup.mlp().save_to(model, "policy");
+            policy.gate.net.mlp.save_to(model, "gate");
+            model.set_metadata("gate", "nn.Sequential of Linear/ReLU; G = sigmoid(output)");
+        }
+        _ => {
+            let dim = sys.state_dim();
+            let actor = registry::actor_with_inputs(algo, EnvKind::Chain, dim, config, store)?;
+            actor.save_model(model, "policy");
+        }
+    }
+    Ok(())
+}
+
+/// Evaluates a chain-system run's trained policy (built with its own configuration
+/// `trained`) into `out`: `eval.json` (return and T(s) from `eval.episodes` starts of the reset
+/// drawn with `eval.seed`, the wide reset, the balance map over the system's slice with
+/// `eval.map_points` per axis) and `balance_map.*`.
+pub fn evaluate(
+    out: &Path,
+    trained: &Config,
+    eval: &EvalConfig,
+    run: RunSummary,
+    store: &TensorStore,
+    sys: &Arc<System>,
+) -> Result<ChainEval> {
+    let algo = Algo::from_name(&run.algo)
+        .with_context(|| format!("run.json: unknown algo `{}`", run.algo))?;
+    let mut policy = trained_policy(algo, trained, store, sys)?;
+    systems::evaluate_policy(
+        sys,
+        policy.as_mut(),
+        eval.episodes,
+        eval.map_points,
+        eval.seed,
+        out,
+        Some(run),
+    )
+}

@@ -1,0 +1,201 @@
+//! Training on the chain systems (`ssac train --env NAME|FILE.toml`): SSAC with the system's
+//! own LQR and gate, every other algorithm through the same `Env`, the run directory's
+//! contract (`system.toml`, `eval.json` over the reset distribution and the balance-map slice,
+//! `model.safetensors`), determinism, `ssac eval RUN_DIR`, and clear errors.
+
+mod common;
+
+use std::path::Path;
+
+use common::{SSAC_CHAIN_SMALL, eval_json, metrics_without_wall_time, ok, path, ssac};
+use serde_json::Value;
+
+fn train(dir: &Path, seed: &str, extra: &[&str]) -> String {
+    let mut args = vec!["train", "--seed", seed, "--out", path(dir)];
+    args.extend_from_slice(extra);
+    ok(&args)
+}
+
+fn fraction(v: &Value, key: &str) -> f64 {
+    let x = v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"));
+    assert!((0.0..=1.0).contains(&x), "{key} = {x}");
+    x
+}
+
+#[test]
+fn ssac_trains_on_the_cartpole_with_its_own_lqr_and_gate() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let out = train(&a, "3", SSAC_CHAIN_SMALL);
+    assert!(out.contains("gate: 100 labelled LQR rollouts"), "{out}");
+    assert!(out.contains("ssac seed 3 on cartpole"), "{out}");
+    for f in [
+        "run.json",
+        "config.toml",
+        "system.toml",
+        "checkpoint.safetensors",
+        "model.safetensors",
+        "metrics.csv",
+        "gate.json",
+        "gate_map_before_slice.png",
+        "gate_map_after_slice.json",
+        "balance_map.json",
+        "balance_map.png",
+        "learning_curve.png",
+        "eval.json",
+    ] {
+        assert!(a.join(f).exists(), "{f} missing");
+    }
+    let run: Value = common::read_json(&a.join("run.json"));
+    assert_eq!(run["env"], "cartpole");
+    let eval = eval_json(&a);
+    assert_eq!(eval["system"], "cartpole");
+    assert_eq!(eval["algo"], "ssac");
+    assert_eq!(eval["seed"], 3);
+    assert_eq!(eval["env_steps"], 40_000);
+    assert_eq!(eval["partial"], false);
+    assert_eq!(eval["episodes"], 100);
+    assert_eq!(eval["map_points"], 41);
+    assert_eq!(eval["returns"].as_array().map(Vec::len), Some(100));
+    assert_eq!(eval["map_axes"], serde_json::json!(["x", "phi1"]));
+    for key in [
+        "eval_balanced_fraction",
+        "wide_reset_balanced_fraction",
+        "map_balanced_fraction",
+    ] {
+        fraction(&eval, key);
+    }
+    // The gate saw the cart-pole's 4 observations and its LQR labelled them: the pre-trained
+    // gate hands over somewhere (the LQR balances about 57% of the sampled states).
+    let gate: Value = common::read_json(&a.join("gate.json"));
+    assert_eq!(gate["rollouts"], 100);
+    let positives = gate["positives"].as_u64().expect("positives");
+    assert!(
+        (20..=90).contains(&positives),
+        "{positives} of 100 balanced"
+    );
+    // The same seed gives the same run.
+    train(&b, "3", SSAC_CHAIN_SMALL);
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    assert_eq!(eval_json(&a), eval_json(&b));
+    // `ssac eval RUN_DIR --out` re-evaluates it exactly (from system.toml and the checkpoint).
+    let again = tmp.path().join("again");
+    ok(&["eval", path(&a), "--out", path(&again)]);
+    let e2 = eval_json(&again);
+    for key in [
+        "mean_return",
+        "eval_balanced_fraction",
+        "map_balanced_fraction",
+    ] {
+        assert_eq!(e2[key], eval[key], "{key}");
+    }
+    assert!(again.join("system.toml").exists());
+}
+
+#[test]
+fn every_algorithm_trains_on_a_chain_system() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    for (algo, steps, extra) in [
+        ("sac-paper", "3000", "sac_paper.learning_starts=500"),
+        ("sac", "3000", "sac.learning_starts=500"),
+        ("td3", "3000", "td3.learning_starts=500"),
+        ("ppo", "2048", "ppo.n_steps=256"),
+        ("a2c", "2000", "a2c.n_steps=5"),
+        ("trpo", "2048", "trpo.n_steps=512"),
+    ] {
+        let dir = tmp.path().join(algo);
+        let out = train(
+            &dir,
+            "1",
+            &[
+                "--env",
+                "double-cartpole",
+                "--algo",
+                algo,
+                "--steps",
+                steps,
+                "--set",
+                extra,
+            ],
+        );
+        assert!(out.contains("on double-cartpole"), "{algo}: {out}");
+        let eval = eval_json(&dir);
+        assert_eq!(eval["system"], "double-cartpole", "{algo}");
+        assert_eq!(eval["algo"], algo);
+        fraction(&eval, "eval_balanced_fraction");
+        assert!(dir.join("model.safetensors").exists(), "{algo}");
+    }
+}
+
+#[test]
+fn a_system_file_and_env_overrides_train_like_a_built_in() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/acrobot-3link.toml");
+    let dir = tmp.path().join("three");
+    let out = train(
+        &dir,
+        "0",
+        &[
+            "--env",
+            path(&file),
+            "--algo",
+            "sac-paper",
+            "--steps",
+            "1500",
+            "--set",
+            "sac_paper.learning_starts=500",
+            "--set",
+            "env.u_max=5",
+        ],
+    );
+    let eval = eval_json(&dir);
+    let name = eval["system"].as_str().expect("system").to_string();
+    assert!(out.contains(&format!("on {name}")), "{out}");
+    let system = std::fs::read_to_string(dir.join("system.toml")).expect("system.toml");
+    assert!(system.contains("u_max = 5.0"), "{system}");
+    // A resume reads the run's own system.toml (the file may have moved since).
+    let run: Value = common::read_json(&dir.join("run.json"));
+    assert_eq!(run["env"], name.as_str());
+}
+
+#[test]
+fn bad_chain_training_input_is_a_clear_error() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cases: [(Vec<&str>, &str); 4] = [
+        (vec!["--env", "nosuch"], "--env nosuch"),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.randomize_masses=0.1",
+            ],
+            "ssac.randomize_masses is the paper acrobot's",
+        ),
+        (
+            vec!["--env", "cartpole", "--set", "env.nosuch=1"],
+            "env.nosuch",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--algo",
+                "sac",
+                "--set",
+                "env.u_max=-1",
+            ],
+            "u_max",
+        ),
+    ];
+    for (i, (extra, needle)) in cases.iter().enumerate() {
+        let dir = tmp.path().join(format!("bad-{i}"));
+        let mut args = vec!["train", "--steps", "1000", "--out", path(&dir)];
+        args.extend_from_slice(extra);
+        let out = ssac(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
+    }
+}
