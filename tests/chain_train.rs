@@ -90,6 +90,33 @@ fn ssac_trains_on_the_cartpole_with_its_own_lqr_and_gate() {
         assert_eq!(e2[key], eval[key], "{key}");
     }
     assert!(again.join("system.toml").exists());
+    // The evaluation protocol is a setting of the evaluation.
+    let more = tmp.path().join("more");
+    ok(&[
+        "eval",
+        path(&a),
+        "--out",
+        path(&more),
+        "--set",
+        "eval.episodes=7",
+        "--set",
+        "eval.map_points=5",
+    ]);
+    let e3 = eval_json(&more);
+    assert_eq!(
+        (e3["episodes"].clone(), e3["map_points"].clone()),
+        (7.into(), 5.into())
+    );
+    let refused = ssac(&[
+        "eval",
+        path(&a),
+        "--out",
+        path(&tmp.path().join("x")),
+        "--set",
+        "env.m1=2",
+    ]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("eval.* keys"));
 }
 
 #[test]

@@ -397,11 +397,18 @@ pub fn eval_run(dir: &Path, global: &GlobalArgs, out: Option<&Path>) -> Result<(
         );
     }
     let (_, env) = parse_info(&info)?;
-    if env != EnvKind::Acrobot && !global.set.is_empty() {
+    // A chain-system run takes eval.* (its plant and T(s) are its system.toml's).
+    let chain_ok = env == EnvKind::Chain
+        && global
+            .set
+            .iter()
+            .all(|kv| kv.trim_start().starts_with("eval."));
+    if env != EnvKind::Acrobot && !global.set.is_empty() && !chain_ok {
         bail!(
-            "ssac eval {}: a {} run; evaluation overrides apply to acrobot runs only",
+            "ssac eval {}: a run on {}; its evaluation overrides are eval.* keys (env.* and \
+             criterion.* apply to acrobot runs only)",
             dir.display(),
-            env.name()
+            info.env
         );
     }
     let _lock = DirLock::acquire(out)?;
