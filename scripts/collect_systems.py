@@ -1,0 +1,61 @@
+#!/usr/bin/env python3
+"""Collects chain-system runs (`ssac train --env NAME --out RUNS/NAME/ALGO-seedK`, and
+`ssac eval --env NAME --controller lqr --out RUNS/NAME/lqr`) into results/systems/NAME/: the
+small files of every run (no checkpoints) and table.md (mean ± std and worst seed per
+algorithm). Usage: collect_systems.py RUNS_DIR RESULTS_DIR"""
+
+import json
+import shutil
+import statistics
+import sys
+from pathlib import Path
+
+KEEP = ["eval.json", "run.json", "config.toml", "system.toml", "gate.json",
+        "balance_map.png", "balance_map.json", "learning_curve.png",
+        "gate_map_after_slice.png", "balanced_episodes.png", "lqr_fraction.png"]
+METRICS = [("eval_balanced_fraction", "reset"), ("wide_reset_balanced_fraction", "wide reset"),
+           ("map_balanced_fraction", "balance map")]
+
+
+def pct(xs):
+    if len(xs) == 1:
+        return f"{100 * xs[0]:.1f}%"
+    return f"{100 * statistics.mean(xs):.1f} ± {100 * statistics.pstdev(xs):.1f}% (worst {100 * min(xs):.1f}%)"
+
+
+def main(runs: Path, results: Path) -> None:
+    for system in sorted(p for p in runs.iterdir() if p.is_dir()):
+        groups = {}
+        for run in sorted(p for p in system.iterdir() if (p / "eval.json").exists()):
+            out = results / system.name / run.name
+            out.mkdir(parents=True, exist_ok=True)
+            for f in KEEP:
+                if (run / f).exists():
+                    shutil.copy2(run / f, out / f)
+            e = json.loads((run / "eval.json").read_text())
+            groups.setdefault(e.get("algo", e.get("policy")), []).append(e)
+        if not groups:
+            continue
+        lines = [f"# {system.name}", "",
+                 "T(s): " + next(iter(groups.values()))[0]["criterion"]["description"] + ".", "",
+                 "| controller | seeds | " + " | ".join(n for _, n in METRICS) +
+                 " | return | env steps | wall time per seed |",
+                 "|---|---|" + "---|" * len(METRICS) + "---|---|---|"]
+        for algo, evals in groups.items():
+            seeds = ",".join(str(e["seed"]) for e in evals if "seed" in e) or "-"
+            cells = [pct([e[k] for e in evals]) for k, _ in METRICS]
+            ret = statistics.mean(e["mean_return"] for e in evals)
+            steps = evals[0].get("env_steps", "-")
+            wall = [e["wall_time_s"] for e in evals if "wall_time_s" in e]
+            wall_s = f"{statistics.median(wall):.0f} s (median)" if wall else "-"
+            lines.append(f"| {algo} | {seeds} | " + " | ".join(cells) +
+                         f" | {ret:.1f} | {steps} | {wall_s} |")
+        (results / system.name).mkdir(parents=True, exist_ok=True)
+        (results / system.name / "table.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
