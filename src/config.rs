@@ -48,7 +48,7 @@ pub struct Config {
     pub eval: EvalConfig,
     /// `--algo ssac` (the default): Switched Soft Actor-Critic (docs/algorithms.md#ssac).
     pub ssac: SsacConfig,
-    /// `--algo ssac` on a chain system (`--env cartpole`, ..., docs/systems.md#ssac): the paper's
+    /// `--algo ssac` on a chain system (`--env cartpole`, ..., docs/systems.md#ssac-on-a-system): the paper's
     /// settings, except that the gate learns only from labelled LQR rollouts (no online labels
     /// from SSAC's own episodes, which shrank the gate's basin on the cart-pole).
     pub ssac_chain: SsacConfig,

@@ -226,3 +226,54 @@ fn bad_chain_training_input_is_a_clear_error() {
         assert!(err.contains(needle), "{args:?}: `{needle}` not in {err}");
     }
 }
+
+#[test]
+fn reproduce_runs_ssac_sac_and_the_lqr_on_a_chain_system() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("rq");
+    let text = ok(&[
+        "reproduce",
+        "--env",
+        "cartpole",
+        "--quick",
+        "--seeds",
+        "1",
+        "--jobs",
+        "2",
+        "--out",
+        path(&out),
+    ]);
+    assert!(text.contains("cartpole: T(s)"), "{text}");
+    let table: Value = common::read_json(&out.join("table.json"));
+    let rows = table.as_array().expect("rows");
+    let algos: Vec<&str> = rows.iter().filter_map(|r| r["algo"].as_str()).collect();
+    for a in ["ssac", "sac-paper", "lqr"] {
+        assert!(algos.contains(&a), "{a} not in {algos:?}");
+    }
+    for r in rows {
+        assert_eq!(r["system"], "cartpole");
+        let (m, _, worst) = (
+            r["reset_balanced_fraction"][0].as_f64().expect("mean"),
+            (),
+            r["reset_balanced_fraction"][2].as_f64().expect("worst"),
+        );
+        assert!((0.0..=1.0).contains(&m) && worst <= m + 1e-12, "{r}");
+    }
+    // The LQR row is the controller's own evaluation: 18.3% of the slice (the x-phi1 map).
+    let lqr = rows.iter().find(|r| r["algo"] == "lqr").expect("lqr row");
+    let map = lqr["map_balanced_fraction"].as_f64().expect("map");
+    assert!((map - 308.0 / 1681.0).abs() < 1e-12, "{map}");
+    assert!(out.join("balance_maps/ssac.png").exists());
+    // The same command again finds everything done.
+    let again = ok(&[
+        "reproduce",
+        "--env",
+        "cartpole",
+        "--quick",
+        "--seeds",
+        "1",
+        "--out",
+        path(&out),
+    ]);
+    assert!(again.contains("| ssac | 1 |"), "{again}");
+}

@@ -253,6 +253,12 @@ pub fn run(cli: Cli) -> Result<()> {
             .filter(|kv| !kv.trim_start().starts_with("env."))
             .cloned()
             .collect(),
+        Command::Reproduce(args) if !is_builtin_env(&args.env) => g
+            .set
+            .iter()
+            .filter(|kv| !kv.trim_start().starts_with("env."))
+            .cloned()
+            .collect(),
         _ => match systems::chain_system(cli.command.env_name())? {
             Some(_) => g
                 .set

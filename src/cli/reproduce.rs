@@ -16,6 +16,7 @@ use crate::algo::run::{
     DirLock, RunInfo, Stopped, catch_stop_signals, checkpoint_path, refuse_run_dir, stop_requested,
 };
 use crate::algo::task::EnvKind;
+use crate::cli::chain_run;
 use crate::cli::registry::Algo;
 use crate::config::Config;
 use crate::io::{create_dir, stderr_line};
@@ -35,8 +36,10 @@ pub struct ReproduceArgs {
     /// Environment: `pendulum` runs the validation protocol
     /// (docs/algorithms.md#pendulum-validation: each algorithm's Pendulum-v1 preset; no controller
     /// rows).
-    #[arg(long, value_enum, default_value = "acrobot")]
-    pub env: EnvKind,
+    /// A chain system (a built-in name or FILE.toml) runs SSAC and SAC alone (`sac-paper`) by
+    /// default, plus the system's LQR row.
+    #[arg(long, default_value = "acrobot")]
+    pub env: String,
     /// Runs in parallel (default: the number of cores).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -91,6 +94,11 @@ const QUICK_SETS: &[&str] = &[
     "ssac.gate.update_every=5000",
     "ssac.sac.learning_starts=2000",
     "sac.learning_starts=1000",
+    "ssac_chain.gate.data_steps=20000",
+    "ssac_chain.gate.test_states=1000",
+    "ssac_chain.gate.update_every=5000",
+    "ssac_chain.sac.learning_starts=2000",
+    "sac_paper.learning_starts=1000",
 ];
 
 pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()> {
@@ -108,20 +116,38 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
     } else {
         (args.seeds, args.steps)
     };
-    // Validate the configuration and the algorithms once, before anything runs.
-    let config = Config::load_preset(preset, config_file, &sets)?;
-    let algos: Vec<String> = args.algos.clone().unwrap_or_else(|| {
-        TABLE1
+    // A chain system: env.* keys describe it (each run applies them), the rest the learners.
+    let system = chain_run::train_system(&args.env, &sets)?;
+    let env = match &system {
+        Some(_) => EnvKind::Chain,
+        None => EnvKind::from_name(&args.env).with_context(|| format!("--env {}", args.env))?,
+    };
+    let env_name = system
+        .as_ref()
+        .map_or(env.name().to_string(), |s| s.name().to_string());
+    let config_sets: Vec<String> = match system {
+        Some(_) => sets
             .iter()
-            .filter(|a| args.env == EnvKind::Acrobot || **a != "ssac")
+            .filter(|kv| !kv.trim_start().starts_with("env."))
+            .cloned()
+            .collect(),
+        None => sets.clone(),
+    };
+    // Validate the configuration and the algorithms once, before anything runs.
+    let config = Config::load_preset(preset, config_file, &config_sets)?;
+    let algos: Vec<String> = args.algos.clone().unwrap_or_else(|| match env {
+        EnvKind::Chain => vec!["ssac".into(), "sac-paper".into()],
+        _ => TABLE1
+            .iter()
+            .filter(|a| env == EnvKind::Acrobot || **a != "ssac")
             .map(|s| s.to_string())
-            .collect()
+            .collect(),
     });
     for a in &algos {
         let Some(algo) = Algo::from_name(a) else {
             bail!("--algos: unknown algorithm `{a}`");
         };
-        algo.default_steps(args.env, &config)?;
+        algo.default_steps(env, &config)?;
     }
     if seeds == 0 {
         bail!("--seeds 0: expected at least one seed");
@@ -152,7 +178,7 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
     for job in &jobs {
         if RunInfo::path(&job.dir).exists() {
             same_config_as_before(&job.dir.join("config.toml"), &config)?;
-            same_run_as_before(job, args.env, steps, &config)?;
+            same_run_as_before(job, (env, &env_name), steps, &config)?;
         }
     }
     config.write_to(&args.out)?;
@@ -221,17 +247,35 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
         }
         .into());
     }
-    // The model-free rows are trained; the controller rows are evaluated once.
-    if args.env == EnvKind::Acrobot && args.shard.as_deref().is_none_or(|s| s.starts_with("0/")) {
-        for controller in ["lqr", "energy"] {
+    // The model-free rows are trained; the controller rows are evaluated once (a chain
+    // system's LQR with its env.* and eval.* keys).
+    let controllers: &[&str] = match env {
+        EnvKind::Acrobot => &["lqr", "energy"],
+        EnvKind::Chain => &["lqr"],
+        EnvKind::Pendulum => &[],
+    };
+    if args.shard.as_deref().is_none_or(|s| s.starts_with("0/")) {
+        for &controller in controllers {
             let dir = args.out.join("runs").join(controller).join("seed0");
             if dir.join("eval.json").exists() {
                 continue;
             }
             let mut cmd = Process::new(&exe);
-            add_config_args(&mut cmd, preset, config_file, &sets);
+            if env == EnvKind::Chain {
+                let keep = |kv: &&String| {
+                    let kv = kv.trim_start();
+                    kv.starts_with("env.") || kv.starts_with("eval.")
+                };
+                for s in sets.iter().filter(keep) {
+                    cmd.arg("--set").arg(s);
+                }
+                cmd.args(["eval", "--env", &args.env]);
+            } else {
+                add_config_args(&mut cmd, preset, config_file, &sets);
+                cmd.arg("eval");
+            }
             let status = cmd
-                .args(["eval", "--controller", controller, "--out"])
+                .args(["--controller", controller, "--out"])
                 .arg(&dir)
                 .stdout(Stdio::null())
                 .status()
@@ -289,7 +333,7 @@ fn same_config_as_before(path: &Path, config: &Config) -> Result<()> {
 /// seed or step budget.
 fn same_run_as_before(
     job: &Job,
-    env: EnvKind,
+    (env, env_name): (EnvKind, &str),
     steps: Option<usize>,
     config: &Config,
 ) -> Result<()> {
@@ -303,8 +347,8 @@ fn same_run_as_before(
     if info.algo != algo.name() {
         differing.push(format!("algo = {} now, {} there", algo.name(), info.algo));
     }
-    if info.env != env.name() {
-        differing.push(format!("env = {} now, {} there", env.name(), info.env));
+    if info.env != env_name {
+        differing.push(format!("env = {env_name} now, {} there", info.env));
     }
     if info.seed != job.seed {
         differing.push(format!("seed = {} now, {} there", job.seed, info.seed));
@@ -400,7 +444,7 @@ fn run_job(
             "--seed",
             &job.seed.to_string(),
         ])
-        .args(["--env", args.env.name(), "--out"])
+        .args(["--env", &args.env, "--out"])
         .arg(&job.dir);
         if let Some(s) = steps {
             cmd.args(["--steps", &s.to_string()]);

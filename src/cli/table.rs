@@ -54,6 +54,14 @@ pub struct TableRow {
     /// Total wall time of the algorithm's runs.
     pub wall_time_s: f64,
     pub criterion: String,
+    /// A chain system's runs (`reproduce --env NAME`): the system, and T(s) from its reset
+    /// distribution (mean and worst seed) and from the wide reset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub system: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reset_balanced_fraction: Option<(f64, f64, f64)>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wide_reset_balanced_fraction: Option<f64>,
 }
 
 /// Reads every `runs/<algo>/seed<k>/eval.json` under the given outputs and writes
@@ -146,6 +154,29 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
                 .and_then(|(_, v)| v["criterion"]["description"].as_str())
                 .unwrap_or("")
                 .to_string(),
+            system: runs
+                .first()
+                .and_then(|(_, v)| v["system"].as_str())
+                .map(str::to_string),
+            reset_balanced_fraction: {
+                let f: Vec<f64> = runs
+                    .iter()
+                    .map(|(_, v)| num(v, "eval_balanced_fraction"))
+                    .collect();
+                let (m, sd) = mean_std(&f);
+                runs.first()
+                    .and_then(|(_, v)| v.get("system"))
+                    .map(|_| (m, sd, f.iter().copied().fold(f64::INFINITY, f64::min)))
+            },
+            wide_reset_balanced_fraction: runs.first().and_then(|(_, v)| v.get("system")).map(
+                |_| {
+                    let f: Vec<f64> = runs
+                        .iter()
+                        .map(|(_, v)| num(v, "wide_reset_balanced_fraction"))
+                        .collect();
+                    mean_std(&f).0
+                },
+            ),
         });
         // Learning curve: episode return against environment steps, every seed.
         let mut seeds = Vec::new();
@@ -212,9 +243,10 @@ fn read_curve(path: &Path) -> Option<(Vec<f64>, Vec<f64>)> {
 fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -> Result<()> {
     let dir = out.join("balance_maps");
     create_dir(&dir)?;
-    // (th1, th2, per-cell sum over seeds)
+    // (th1, th2, per-cell sum over seeds); a chain system's map has its own `axes` and `x`, `y`.
     type Grid = (Vec<f64>, Vec<f64>, Vec<Vec<f64>>);
     let mut sum: Option<Grid> = None;
+    let mut axes: Option<[String; 2]> = None;
     let mut n = 0usize;
     for (run, _) in runs {
         let path = run.join("balance_map.json");
@@ -254,8 +286,17 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
                     .collect()
             })
             .unwrap_or_default();
+        let names = |i: usize| map["axes"][i].as_str().map(str::to_string);
+        if let (Some(a), Some(b)) = (names(0), names(1)) {
+            axes = Some([a, b]);
+        }
+        let (kx, ky) = if axes.is_some() {
+            ("x", "y")
+        } else {
+            ("th1", "th2")
+        };
         match &mut sum {
-            None => sum = Some((vec("th1"), vec("th2"), grid)),
+            None => sum = Some((vec(kx), vec(ky), grid)),
             Some((_, _, acc)) => {
                 for (ra, rb) in acc.iter_mut().zip(&grid) {
                     for (a, b) in ra.iter_mut().zip(rb) {
@@ -274,18 +315,27 @@ fn combined_map(out: &Path, algo: &str, runs: &[(PathBuf, serde_json::Value)]) -
             *v /= n as f64;
         }
     }
-    write_json(
-        &dir.join(format!("{algo}.json")),
-        &serde_json::json!({"algo": algo, "seeds": n, "th1": th1, "th2": th2, "fraction_of_seeds": grid}),
-    )?;
+    let (json, xl, yl) = match &axes {
+        Some([a, b]) => (
+            serde_json::json!({"algo": algo, "seeds": n, "axes": [a, b], "x": th1, "y": th2, "fraction_of_seeds": grid}),
+            format!("initial {a}"),
+            format!("initial {b}"),
+        ),
+        None => (
+            serde_json::json!({"algo": algo, "seeds": n, "th1": th1, "th2": th2, "fraction_of_seeds": grid}),
+            "initial θ₁ [rad]".to_string(),
+            "initial θ₂ [rad]".to_string(),
+        ),
+    };
+    write_json(&dir.join(format!("{algo}.json")), &json)?;
     heatmap(
         dir.join(algo),
         &th1,
         &th2,
         &grid,
         &format!("{algo}: fraction of {n} seeds that balance from each initial state"),
-        "initial θ₁ [rad]",
-        "initial θ₂ [rad]",
+        &xl,
+        &yl,
         "fraction of seeds balanced",
         (0.0, 1.0),
     )
@@ -344,6 +394,31 @@ fn table_markdown(rows: &[TableRow]) -> String {
         return s;
     }
     let criterion = rows.first().map_or("", |r| r.criterion.as_str());
+    if let Some(system) = rows.iter().find_map(|r| r.system.as_deref()) {
+        s.push_str(&format!(
+            "{system}: T(s) {criterion}.\n\n| controller | seeds | reset (mean ± std, worst seed) | wide reset | balance map (worst seed) | return | wall time |\n|---|---|---|---|---|---|---|\n"
+        ));
+        for r in rows {
+            let (m, sd, worst) =
+                r.reset_balanced_fraction
+                    .unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+            s.push_str(&format!(
+                "| {} | {} | {:.1} ± {:.1}% ({:.1}%) | {:.1}% | {:.1}% ({:.1}%) | {:.2} ± {:.2} | {:.0} s |\n",
+                r.algo,
+                r.seeds,
+                100.0 * m,
+                100.0 * sd,
+                100.0 * worst,
+                100.0 * r.wide_reset_balanced_fraction.unwrap_or(f64::NAN),
+                100.0 * r.map_balanced_fraction,
+                100.0 * r.map_balanced_fraction_min,
+                r.mean_return,
+                r.std_return,
+                r.wall_time_s
+            ));
+        }
+        return s;
+    }
     s.push_str(&format!(
         "| algorithm | seeds | final return (100 fixed states, 50 steps) | balance map ({criterion}) | balance map (L1 < 0.2) | last training episode | paper (51 steps) | wall time |\n"
     ));
