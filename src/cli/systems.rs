@@ -444,6 +444,11 @@ pub struct ChainEval {
     pub eval_balanced_fraction: f64,
     /// Episodes from the reset that left the rail.
     pub eval_terminated: usize,
+    /// Over the balanced episodes from the reset: the simulated time (s) after which every
+    /// observation stays within T(s)'s threshold of the goal, mean and largest (null: none
+    /// balanced).
+    pub mean_swingup_time_s: Option<f64>,
+    pub max_swingup_time_s: Option<f64>,
     /// From the wide reset (every angle uniform on the circle).
     pub wide_reset_balanced_fraction: f64,
     pub map_balanced_fraction: f64,
@@ -498,7 +503,14 @@ pub fn evaluate_policy(
     let map = chain::balance_map(sys, policy, points);
     write_map(out, &map)?;
     let o = chain::outcome(&narrow);
+    let times: Vec<f64> = narrow
+        .iter()
+        .filter_map(|e| e.swingup_time(sys.criterion().threshold, sys.agent_dt()))
+        .collect();
     let report = ChainEval {
+        mean_swingup_time_s: (!times.is_empty())
+            .then(|| times.iter().sum::<f64>() / times.len() as f64),
+        max_swingup_time_s: times.iter().copied().reduce(f64::max),
         system: sys.name().into(),
         policy: policy.name(),
         run,

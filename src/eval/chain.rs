@@ -67,6 +67,21 @@ impl ChainEpisode {
     pub fn episode_return(&self) -> f64 {
         self.rewards.iter().sum()
     }
+
+    /// For a balanced episode, the simulated time (s) after which every observation stays
+    /// within `threshold` of the goal: the swing-up time. `None` otherwise.
+    pub fn swingup_time(&self, threshold: f64, agent_dt: f64) -> Option<f64> {
+        if !self.balanced {
+            return None;
+        }
+        let inside = |o: &Vec<f64>| o.iter().map(|x| x * x).sum::<f64>().sqrt() < threshold;
+        let first = self
+            .observations
+            .iter()
+            .rposition(|o| !inside(o))
+            .map_or(0, |k| k + 1);
+        Some(first as f64 * agent_dt)
+    }
 }
 
 /// One episode of the system's length from each initial state, all in one batch.
@@ -225,4 +240,35 @@ pub fn map_starts(sys: &System, points: usize) -> (Vec<f64>, Vec<f64>, Vec<Vec<f
         })
         .collect();
     (x, y, inits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(norms: &[f64], balanced: bool) -> ChainEpisode {
+        ChainEpisode {
+            observations: norms.iter().map(|&n| vec![0.6 * n, 0.8 * n]).collect(),
+            rewards: vec![0.0; norms.len()],
+            terminated: false,
+            balanced,
+        }
+    }
+
+    #[test]
+    fn the_swingup_time_is_when_the_state_stays_near_the_goal() {
+        // Inside at steps 1 and 3.., outside at 0 and 2: it stays inside from the fourth
+        // post-step observation on, i.e. after 3 agent steps.
+        let e = episode(&[1.0, 0.05, 0.2, 0.05, 0.01, 0.0], true);
+        assert_eq!(e.swingup_time(0.1, 0.5), Some(1.5));
+        assert_eq!(episode(&[0.0, 0.0], true).swingup_time(0.1, 0.5), Some(0.0));
+        assert_eq!(
+            e.swingup_time(0.01, 0.5),
+            Some(2.5),
+            "the threshold is strict"
+        );
+        let mut failed = e.clone();
+        failed.balanced = false;
+        assert_eq!(failed.swingup_time(0.1, 0.5), None);
+    }
 }
