@@ -39,8 +39,8 @@ def main(runs: Path, results: Path) -> None:
         lines = [f"# {system.name}", "",
                  "T(s): " + next(iter(groups.values()))[0]["criterion"]["description"] + ".", "",
                  "| controller | seeds | " + " | ".join(n for _, n in METRICS) +
-                 " | return | env steps | wall time per seed |",
-                 "|---|---|" + "---|" * len(METRICS) + "---|---|---|"]
+                 " | swing-up time (mean / max) | return | env steps | wall time per seed |",
+                 "|---|---|" + "---|" * len(METRICS) + "---|---|---|---|"]
         for algo, evals in groups.items():
             seeds = ",".join(str(e["seed"]) for e in evals if "seed" in e) or "-"
             cells = [pct([e[k] for e in evals]) for k, _ in METRICS]
@@ -48,8 +48,13 @@ def main(runs: Path, results: Path) -> None:
             steps = evals[0].get("env_steps", "-")
             wall = [e["wall_time_s"] for e in evals if "wall_time_s" in e]
             wall_s = f"{statistics.median(wall):.0f} s (median)" if wall else "-"
+            means = [e["mean_swingup_time_s"] for e in evals
+                     if e.get("mean_swingup_time_s") is not None]
+            maxes = [e["max_swingup_time_s"] for e in evals
+                     if e.get("max_swingup_time_s") is not None]
+            swing = f"{statistics.mean(means):.2f} / {max(maxes):.2f} s" if means else "-"
             lines.append(f"| {algo} | {seeds} | " + " | ".join(cells) +
-                         f" | {ret:.1f} | {steps} | {wall_s} |")
+                         f" | {swing} | {ret:.1f} | {steps} | {wall_s} |")
         (results / system.name).mkdir(parents=True, exist_ok=True)
         (results / system.name / "table.md").write_text("\n".join(lines) + "\n")
         print("\n".join(lines) + "\n")
