@@ -90,6 +90,36 @@ fn ssac_trains_on_the_cartpole_with_its_own_lqr_and_gate() {
         assert_eq!(e2[key], eval[key], "{key}");
     }
     assert!(again.join("system.toml").exists());
+    // One rollout of the trained switched policy (`simulate --run`), on its own system only.
+    let sim: Value = serde_json::from_str(&ok(&[
+        "simulate",
+        "--env",
+        "cartpole",
+        "--run",
+        path(&a),
+        "--init=0,3.14159,0,0",
+        "--json",
+    ]))
+    .expect("json");
+    assert_eq!(sim["policy"], "ssac");
+    // 200 steps, or fewer where the (barely trained) policy drove the cart off its rail.
+    let n = sim["observations"].as_array().map_or(0, Vec::len);
+    let left_rail = sim["terminated"].as_bool().expect("terminated");
+    assert!(
+        n == 200 || (left_rail && (1..200).contains(&n)),
+        "{n} steps"
+    );
+    assert_eq!(sim["balance_controller"].as_array().map(Vec::len), Some(n));
+    let wrong = ssac(&[
+        "simulate",
+        "--env",
+        "double-cartpole",
+        "--run",
+        path(&a),
+        "--init=0,3.14,0,0,0,0",
+    ]);
+    assert!(!wrong.status.success());
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("trained on cartpole"));
     // The evaluation protocol is a setting of the evaluation.
     let more = tmp.path().join("more");
     ok(&[

@@ -92,6 +92,34 @@ pub fn trained_policy(
     })
 }
 
+/// The trained policy of the run directory `dir`, which must have trained on `sys` (by name).
+pub fn policy_of_run(dir: &Path, sys: &Arc<System>) -> Result<Box<dyn ChainPolicy>> {
+    let info = RunInfo::read(dir)?;
+    let Some(own) = run_system(dir, &info)? else {
+        bail!(
+            "{} was trained on {}, not on {}",
+            dir.display(),
+            info.env,
+            sys.name()
+        );
+    };
+    if own.name() != sys.name() {
+        bail!(
+            "{} was trained on {}, not on {}",
+            dir.display(),
+            own.name(),
+            sys.name()
+        );
+    }
+    let algo = Algo::from_name(&info.algo)
+        .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
+    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+    let path = crate::algo::run::checkpoint_path(dir);
+    let store = TensorStore::load(&path)
+        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+    trained_policy(algo, &config, &store, &own)
+}
+
 /// `model.safetensors` of a chain-system run: the swing-up policy (and for SSAC the gate),
 /// named as the acrobot's.
 pub fn export_model(

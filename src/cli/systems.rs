@@ -208,6 +208,8 @@ pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
 pub enum ChainSource {
     Inputs(Vec<f64>),
     Controller(ControllerKind),
+    /// A trained run's policy (`ssac simulate --env NAME --run DIR`).
+    Trained(Box<dyn ChainPolicy>),
 }
 
 /// One rollout of a chain system from `init`, as `ssac simulate --env NAME --json` reports it
@@ -231,7 +233,13 @@ pub fn rollout_report(
     if let Some(x) = init.iter().find(|x| !(x.is_finite() && x.abs() <= max)) {
         bail!("init has {x}, expected finite numbers within ±{max}");
     }
+    let mut trained: Option<Box<dyn ChainPolicy>> = None;
     let (policy, torques, default_steps): (String, Option<Vec<f64>>, usize) = match source {
+        ChainSource::Trained(p) => {
+            let name = p.name();
+            trained = Some(p);
+            (name, None, sys.episode_steps())
+        }
         ChainSource::Inputs(t) => {
             if let Some(i) = t.iter().position(|x| !x.is_finite()) {
                 bail!("input {i} is not finite");
@@ -284,18 +292,27 @@ pub fn rollout_report(
         balanced: false,
         criterion: CriterionReport::of(&sys),
     };
+    if let Some(p) = trained.as_mut() {
+        p.reset(1);
+    }
+    let mut inputs = [Input::Hold(0.0)];
     for k in 0..steps {
-        let input = match (&torques, gain) {
-            (Some(t), _) => Input::Hold(t[k]),
-            (None, Some(g)) => Input::Feedback(g),
-            (None, None) => Input::Hold(0.0),
+        let input = match (&torques, gain, trained.as_mut()) {
+            (Some(t), _, _) => Input::Hold(t[k]),
+            (None, _, Some(p)) => {
+                p.act(&[env.obs()], &mut inputs);
+                inputs[0]
+            }
+            (None, Some(g), None) => Input::Feedback(g),
+            (None, None, None) => Input::Hold(0.0),
         };
         let step = env.step(input);
         r.observations.push(step.obs[..dim].to_vec());
         r.states.push(env.state().to_vec());
         r.rewards.push(step.reward);
         r.torques.push(step.input);
-        r.balance_controller.push(gain.is_some());
+        r.balance_controller
+            .push(gain.is_some() || matches!(input, Input::Feedback(_)));
         if step.terminated {
             r.terminated = true;
             break;
@@ -308,24 +325,21 @@ pub fn rollout_report(
 
 pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
     let init = parse_init(&sys, &args.init)?;
-    if args.run.is_some() {
-        bail!(
-            "simulate --run with --env {}: trained agents on the chain systems are not wired \
-             into simulate yet",
-            sys.name()
-        );
-    }
-    let source = match (&args.torques, args.controller) {
-        (Some(path), _) => {
-            let t: Vec<f64> = read_json(path)
-                .with_context(|| format!("{}: expected a JSON array of numbers", path.display()))?;
-            if let Some(i) = t.iter().position(|x| !x.is_finite()) {
-                bail!("{}: torque {i} is not finite", path.display());
+    let source = match (&args.run, &args.torques, args.controller) {
+        (Some(dir), _, _) => ChainSource::Trained(super::chain_run::policy_of_run(dir, &sys)?),
+        (None, torques, controller) => match (torques, controller) {
+            (Some(path), _) => {
+                let t: Vec<f64> = read_json(path).with_context(|| {
+                    format!("{}: expected a JSON array of numbers", path.display())
+                })?;
+                if let Some(i) = t.iter().position(|x| !x.is_finite()) {
+                    bail!("{}: torque {i} is not finite", path.display());
+                }
+                ChainSource::Inputs(t)
             }
-            ChainSource::Inputs(t)
-        }
-        (None, Some(kind)) => ChainSource::Controller(kind),
-        (None, None) => bail!("give --torques FILE.json or --controller"),
+            (None, Some(kind)) => ChainSource::Controller(kind),
+            (None, None) => bail!("give --torques FILE.json, --controller or --run DIR"),
+        },
     };
     let r = rollout_report(sys.clone(), init, source, args.steps)?;
     if args.json {
