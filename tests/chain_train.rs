@@ -307,3 +307,75 @@ fn reproduce_runs_ssac_sac_and_the_lqr_on_a_chain_system() {
     ]);
     assert!(again.contains("| ssac | 1 |"), "{again}");
 }
+
+#[test]
+fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let run = tmp.path().join("dfki");
+    train(
+        &run,
+        "0",
+        &[
+            "--env",
+            "acrobot-realaigym",
+            "--algo",
+            "ssac",
+            "--steps",
+            "25000",
+            "--set",
+            "ssac_chain.gate.data_steps=20000",
+            "--set",
+            "ssac_chain.gate.pretrain_epochs=5",
+            "--set",
+            "ssac_chain.gate.test_states=200",
+            "--set",
+            "ssac_chain.sac.learning_starts=1000",
+        ],
+    );
+    let out = tmp.path().join("perf");
+    let text = ok(&[
+        "realaigym",
+        "performance",
+        "--run",
+        path(&run),
+        "--system",
+        "acrobot",
+        "--out",
+        path(&out),
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&text).expect("json");
+    for key in ["success", "swingup_time", "energy", "torque_cost", "score"] {
+        assert!(v.get(key).is_some(), "{key} in {v}");
+    }
+    // 10 s at 2 ms, in the leaderboard's CSV format.
+    let csv = std::fs::read_to_string(out.join("sim_swingup.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 5001, "header + 5000 rows");
+    let rob = tmp.path().join("rob");
+    ok(&[
+        "realaigym",
+        "robustness",
+        "--run",
+        path(&run),
+        "--system",
+        "acrobot",
+        "--out",
+        path(&rob),
+    ]);
+    let r: Value = common::read_json(&rob.join("robustness.json"));
+    assert!(r.to_string().contains("velocity_noise"), "{r}");
+    // The run is the acrobot's: the pendubot protocol refuses it, naming why.
+    let wrong = ssac(&[
+        "realaigym",
+        "performance",
+        "--run",
+        path(&run),
+        "--system",
+        "pendubot",
+        "--out",
+        path(&tmp.path().join("no")),
+    ]);
+    assert!(!wrong.status.success());
+    let err = String::from_utf8_lossy(&wrong.stderr);
+    assert!(err.contains("not on pendubot-realaigym"), "{err}");
+}

@@ -29,7 +29,7 @@ use crate::nn::TensorStore;
 
 /// Anything that maps a batch of observations to actions in `[-1, 1]` (a trained actor in
 /// evaluation mode: deterministic, no exploration noise).
-pub trait Actor {
+pub trait Actor: Send {
     /// `obs` is `n x obs_dim`, `out` is `n x act_dim`.
     fn actions(&mut self, obs: &[f32], out: &mut [f32]);
     /// Writes the networks (and any observation normalisation) a user needs to run the actor

@@ -13,6 +13,8 @@ use crate::algo::run::RunInfo;
 use crate::algo::task::EnvKind;
 use crate::algo::{ChainActorPolicy, ssac};
 use crate::config::Config;
+use crate::env::Input;
+use crate::env::chain::MAX_STATE;
 use crate::env::system::{self, System};
 use crate::eval::EvalConfig;
 use crate::eval::chain::ChainPolicy;
@@ -77,7 +79,7 @@ pub fn trained_policy(
     config: &Config,
     store: &TensorStore,
     sys: &Arc<System>,
-) -> Result<Box<dyn ChainPolicy>> {
+) -> Result<Box<dyn ChainPolicy + Send>> {
     let dim = sys.state_dim();
     Ok(match algo {
         Algo::Ssac => Box::new(ssac::chain_policy_from_store(
@@ -93,7 +95,7 @@ pub fn trained_policy(
 }
 
 /// The trained policy of the run directory `dir`, which must have trained on `sys` (by name).
-pub fn policy_of_run(dir: &Path, sys: &Arc<System>) -> Result<Box<dyn ChainPolicy>> {
+pub fn policy_of_run(dir: &Path, sys: &Arc<System>) -> Result<Box<dyn ChainPolicy + Send>> {
     let info = RunInfo::read(dir)?;
     let Some(own) = run_system(dir, &info)? else {
         bail!(
@@ -171,4 +173,109 @@ pub fn evaluate(
         out,
         Some(run),
     )
+}
+
+/// What `ssac realaigym ... --run DIR` needs of a chain-system run: its algorithm, its own
+/// configuration, its checkpoint and its system (every policy is rebuilt from them, one per
+/// protocol run, so runs in parallel share nothing mutable).
+pub struct TrainedRun {
+    pub algo: Algo,
+    pub config: Config,
+    pub store: TensorStore,
+    pub system: Arc<System>,
+}
+
+impl TrainedRun {
+    /// The run in `dir`, which must have trained on the system named `want`.
+    pub fn open(dir: &Path, want: &str) -> Result<TrainedRun> {
+        let info = RunInfo::read(dir)?;
+        let system = match run_system(dir, &info)? {
+            Some(s) if s.name() == want => s,
+            _ => bail!(
+                "{} was trained on {}, not on {want} (train one with `ssac train --env {want}`)",
+                dir.display(),
+                info.env
+            ),
+        };
+        let algo = Algo::from_name(&info.algo)
+            .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
+        let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+        let path = crate::algo::run::checkpoint_path(dir);
+        let store = TensorStore::load(&path)
+            .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
+        Ok(TrainedRun {
+            algo,
+            config,
+            store,
+            system,
+        })
+    }
+
+    pub fn policy(&self) -> Result<Box<dyn ChainPolicy + Send>> {
+        trained_policy(self.algo, &self.config, &self.store, &self.system)
+    }
+}
+
+/// A chain-system policy trained on our model of a DFKI robot, as a controller of the
+/// leaderboard's loop (`realaigym::sim`, called every 2 ms with the measured state in DFKI's
+/// convention): the state is mapped to ours (q1 − π, docs/systems.md), the policy is asked
+/// every `substeps` calls (its agent step: the gate, the hysteresis and the swing-up's held
+/// torque), and a feedback law in charge (the LQR) is evaluated at every call, as in training.
+pub struct ChainAdapter {
+    policy: Box<dyn ChainPolicy + Send>,
+    system: Arc<System>,
+    dfki: crate::realaigym::System,
+    limit: f64,
+    hold: usize,
+    step: usize,
+    input: Input,
+}
+
+impl ChainAdapter {
+    pub fn new(
+        policy: Box<dyn ChainPolicy + Send>,
+        system: &Arc<System>,
+        dfki: crate::realaigym::System,
+        limit: f64,
+    ) -> Self {
+        Self {
+            policy,
+            system: system.clone(),
+            dfki,
+            limit,
+            hold: system.substeps().max(1),
+            step: 0,
+            input: Input::Hold(0.0),
+        }
+    }
+}
+
+impl crate::realaigym::Controller for ChainAdapter {
+    fn name(&self) -> String {
+        self.policy.name()
+    }
+    fn reset(&mut self) {
+        self.policy.reset(1);
+        self.step = 0;
+        self.input = Input::Hold(0.0);
+    }
+    fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
+        let ours = [x[0] - std::f64::consts::PI, x[1], x[2], x[3]];
+        let mut obs = [0.0; MAX_STATE];
+        self.system.observe(&ours, &mut obs);
+        if self.step.is_multiple_of(self.hold) {
+            let mut input = [Input::Hold(0.0)];
+            self.policy.act(&[obs], &mut input);
+            self.input = input[0];
+        }
+        self.step += 1;
+        let u = match self.input {
+            Input::Hold(u) => u,
+            Input::Feedback(g) => g.input(&obs[..self.system.state_dim()]),
+        }
+        .clamp(-self.limit, self.limit);
+        let mut tau = [0.0; 2];
+        tau[self.dfki.actuated()] = u;
+        tau
+    }
 }

@@ -10,6 +10,9 @@ use serde::Serialize;
 
 use crate::control::{EnergyConfig, EnergySwingUp, Lqr, LqrConfig};
 use crate::io::{create_dir, stdout_line, write_atomic, write_json};
+use std::sync::Arc;
+
+use super::chain_run::{self, ChainAdapter};
 use crate::realaigym::control::{
     DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, RoaSwitch, SpongAdapter, Zero, spong_model,
 };
@@ -205,11 +208,28 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
             };
             Ok((name, factory(kind, a.system, &energy)?))
         }
-        (None, Some(dir)) => bail!(
-            "--run {}: no agent trained for the DFKI plant can be loaded yet (the paper's \
-             acrobot agents act on a 1 m, 25 N m robot; see docs/realaigym.md)",
-            dir.display()
-        ),
+        (None, Some(dir)) => {
+            // An agent trained on our own model of the same robot (`ssac train --env
+            // acrobot-realaigym`): the paper acrobot's agents act on a 1 m, 25 N m robot.
+            let want = format!("{}-realaigym", a.system.name());
+            let run = Arc::new(chain_run::TrainedRun::open(dir, &want)?);
+            let limit = DfkiParams::leaderboard(a.system).torque_limit[a.system.actuated()];
+            let system = a.system;
+            run.policy()?; // a run whose networks cannot be read fails here, once
+            let leaf = dir.file_name().map_or(dir.display().to_string(), |f| {
+                f.to_string_lossy().into_owned()
+            });
+            let name = format!("trained {} ({leaf})", run.algo.name());
+            Ok((
+                name,
+                Box::new(move || {
+                    Ok(
+                        Box::new(ChainAdapter::new(run.policy()?, &run.system, system, limit))
+                            as Box<dyn Controller>,
+                    )
+                }),
+            ))
+        }
         (None, None) => bail!("give --controller NAME or --run RUN_DIR"),
     }
 }
