@@ -8,7 +8,7 @@ use std::sync::Arc;
 use anyhow::{Context, Result, anyhow, bail};
 
 use super::registry::{self, Algo};
-use super::systems::{self, ChainEval, RunSummary};
+use super::systems::{self, ChainEval};
 use crate::algo::run::RunInfo;
 use crate::algo::task::EnvKind;
 use crate::algo::{ChainActorPolicy, ssac};
@@ -18,6 +18,7 @@ use crate::env::chain::MAX_STATE;
 use crate::env::system::{self, System};
 use crate::eval::EvalConfig;
 use crate::eval::chain::ChainPolicy;
+use crate::eval::protocol::RunFacts;
 use crate::nn::TensorStore;
 
 /// The chain system `ssac train --env` names (`None`: the paper's acrobot or the pendulum),
@@ -96,30 +97,7 @@ pub fn trained_policy(
 
 /// The trained policy of the run directory `dir`, which must have trained on `sys` (by name).
 pub fn policy_of_run(dir: &Path, sys: &Arc<System>) -> Result<Box<dyn ChainPolicy + Send>> {
-    let info = RunInfo::read(dir)?;
-    let Some(own) = run_system(dir, &info)? else {
-        bail!(
-            "{} was trained on {}, not on {}",
-            dir.display(),
-            info.env,
-            sys.name()
-        );
-    };
-    if own.name() != sys.name() {
-        bail!(
-            "{} was trained on {}, not on {}",
-            dir.display(),
-            own.name(),
-            sys.name()
-        );
-    }
-    let algo = Algo::from_name(&info.algo)
-        .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
-    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
-    let path = crate::algo::run::checkpoint_path(dir);
-    let store = TensorStore::load(&path)
-        .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
-    trained_policy(algo, &config, &store, &own)
+    TrainedRun::open(dir, sys.name())?.policy()
 }
 
 /// `model.safetensors` of a chain-system run: the swing-up policy (and for SSAC the gate),
@@ -157,7 +135,7 @@ pub fn evaluate(
     out: &Path,
     trained: &Config,
     eval: &EvalConfig,
-    run: RunSummary,
+    run: RunFacts,
     store: &TensorStore,
     sys: &Arc<System>,
 ) -> Result<ChainEval> {

@@ -13,6 +13,7 @@ use crate::control::SystemLqr;
 use crate::env::system::{self, System};
 use crate::env::{ChainEnv, Input};
 use crate::eval::chain::{self, ChainMap, ChainPolicy, LqrOnly, ZeroInput};
+use crate::eval::protocol::RunFacts;
 use crate::io::{create_dir, read_json, stdout_line, write_atomic, write_json};
 use crate::report::plots;
 
@@ -449,7 +450,7 @@ pub struct ChainEval {
     pub system: String,
     pub policy: String,
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
-    pub run: Option<RunSummary>,
+    pub run: Option<RunFacts>,
     /// From the system's reset distribution (narrow by default).
     pub mean_return: f64,
     pub std_return: f64,
@@ -470,17 +471,6 @@ pub struct ChainEval {
     pub map_points: usize,
     pub criterion: CriterionReport,
     pub returns: Vec<f64>,
-}
-
-/// The trained run behind a [`ChainEval`].
-#[derive(Serialize)]
-pub struct RunSummary {
-    pub algo: String,
-    pub seed: u64,
-    pub env_steps: usize,
-    pub partial: bool,
-    pub last_episode_return: f64,
-    pub wall_time_s: f64,
 }
 
 /// `ssac eval --env NAME --controller lqr|zero --out DIR`: success and return from the reset
@@ -506,7 +496,7 @@ pub fn evaluate_policy(
     points: usize,
     seed: u64,
     out: &Path,
-    run: Option<RunSummary>,
+    run: Option<RunFacts>,
 ) -> Result<ChainEval> {
     let narrow = chain::run_episodes(
         sys,

@@ -15,7 +15,7 @@ use crate::algo::run::{
 use crate::algo::task::EnvKind;
 use crate::cli::registry;
 use crate::cli::registry::Algo;
-use crate::cli::systems::{self, RunSummary};
+use crate::cli::systems;
 use crate::config::Config;
 use crate::env::System;
 use crate::eval::protocol::{self, AcrobotEval, RunFacts};
@@ -297,15 +297,7 @@ fn evaluate_into(
                     info.env
                 )
             })?;
-            let run = RunSummary {
-                algo: facts.algo,
-                seed: facts.seed,
-                env_steps: facts.env_steps,
-                partial: facts.partial,
-                last_episode_return: facts.last_episode_return,
-                wall_time_s: facts.wall_time_s,
-            };
-            chain_run::evaluate(out, trained, &config.eval, run, store, sys)?;
+            chain_run::evaluate(out, trained, &config.eval, facts, store, sys)?;
             Ok(None)
         }
         EnvKind::Pendulum => {

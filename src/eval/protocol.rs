@@ -15,7 +15,7 @@ use crate::io::write_json;
 use crate::rng;
 
 /// What is known about a trained run when it is evaluated (absent for a controller).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunFacts {
     pub algo: String,
     pub seed: u64,
