@@ -202,8 +202,14 @@ fn load_run(dir: &Path) -> anyhow::Result<Controller> {
     let info = RunInfo::read(dir)?;
     let algo = Algo::from_name(&info.algo)
         .with_context(|| format!("{}/run.json: unknown algo `{}`", dir.display(), info.algo))?;
-    let env = EnvKind::from_name(&info.env)
-        .with_context(|| format!("{}/run.json: unknown env `{}`", dir.display(), info.env))?;
+    let Some(env) = EnvKind::from_name(&info.env) else {
+        anyhow::bail!(
+            "{}: a run on `{}`; ssac.load takes runs on the paper acrobot and the pendulum \
+             (chain-system runs are evaluated with `ssac eval RUN_DIR`)",
+            dir.display(),
+            info.env
+        );
+    };
     let config = Config::load(Some(&dir.join("config.toml")), &[])?;
     let path = checkpoint_path(dir);
     let store = TensorStore::load(&path)
@@ -211,6 +217,7 @@ fn load_run(dir: &Path) -> anyhow::Result<Controller> {
     let max_torque = match env {
         EnvKind::Acrobot => config.env.max_torque,
         EnvKind::Pendulum => ssac::env::PendulumConfig::default().max_torque,
+        EnvKind::Chain => anyhow::bail!("{}: a chain-system run", dir.display()),
     };
     let source = match algo {
         Algo::Ssac => Source::Switched(Box::new(policy_from_store(

@@ -195,3 +195,14 @@ def test_rollout_of_a_chain_system_is_ssac_simulate(cli, tmp_path, name):
         ssac.rollout("energy", near, env=name)
     with pytest.raises(ssac.SsacError, match="init has"):
         ssac.rollout("lqr", [0.0], env=name)
+
+
+def test_train_drives_a_chain_system_run(tmp_path):
+    run = ssac.train(algo="sac-paper", out=tmp_path / "cp", env="cartpole", seed=0, steps=1500,
+                     set={"sac_paper.learning_starts": 500})
+    ev = json.loads((run / "eval.json").read_text())
+    assert ev["system"] == "cartpole" and ev["algo"] == "sac-paper" and ev["env_steps"] == 1500
+    assert (run / "system.toml").exists()
+    # A chain-system run is not loadable as an acrobot controller: the message says what to use.
+    with pytest.raises(ssac.SsacError, match="ssac eval RUN_DIR"):
+        ssac.load(run)

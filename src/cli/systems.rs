@@ -210,7 +210,7 @@ pub enum ChainSource {
     Inputs(Vec<f64>),
     Controller(ControllerKind),
     /// A trained run's policy (`ssac simulate --env NAME --run DIR`).
-    Trained(Box<dyn ChainPolicy>),
+    Trained(Box<dyn ChainPolicy + Send>),
 }
 
 /// One rollout of a chain system from `init`, as `ssac simulate --env NAME --json` reports it
@@ -234,7 +234,7 @@ pub fn rollout_report(
     if let Some(x) = init.iter().find(|x| !(x.is_finite() && x.abs() <= max)) {
         bail!("init has {x}, expected finite numbers within ±{max}");
     }
-    let mut trained: Option<Box<dyn ChainPolicy>> = None;
+    let mut trained: Option<Box<dyn ChainPolicy + Send>> = None;
     let (policy, torques, default_steps): (String, Option<Vec<f64>>, usize) = match source {
         ChainSource::Trained(p) => {
             let name = p.name();
