@@ -33,7 +33,11 @@ def main(runs: Path, results: Path) -> None:
                 if (run / f).exists():
                     shutil.copy2(run / f, out / f)
             e = json.loads((run / "eval.json").read_text())
-            groups.setdefault(e.get("algo", e.get("policy")), []).append(e)
+            # Runs of one algorithm with different budgets are separate rows.
+            key = e.get("algo", e.get("policy"))
+            if "env_steps" in e:
+                key = f"{key} ({e['env_steps']:,} steps)"
+            groups.setdefault(key, []).append(e)
         if not groups:
             continue
         lines = [f"# {system.name}", "",
