@@ -17,6 +17,7 @@ use crate::eval::perturb::{
 use crate::eval::{BalanceMap, mean_std, write};
 use crate::io::{read_json, stdout_line, write_atomic, write_json};
 use crate::report::plots;
+use crate::rng::Rng;
 
 #[derive(Args, Debug, Clone)]
 pub struct RobustnessArgs {
@@ -88,6 +89,67 @@ struct MapResult {
     file: String,
 }
 
+/// One family's success-vs-level curve: every level, once per seed for the stochastic
+/// families (else once, with `eval_seed`), each run by `run(level, rng)` from the level's own
+/// stream; prints the curve under `label` and draws it as `plot` = (stem, title, y label).
+fn sweep(
+    fam: &Family,
+    seeds: &[u64],
+    eval_seed: u64,
+    label: &str,
+    (stem, title, ylabel): (&Path, &str, &str),
+    mut run: impl FnMut(f64, &mut Rng) -> Result<(Vec<bool>, Vec<f64>), String>,
+) -> Result<FamilyResult> {
+    let fam_seeds: Vec<u64> = if fam.stochastic {
+        seeds.to_vec()
+    } else {
+        vec![eval_seed]
+    };
+    let mut per_seed = vec![Vec::new(); fam_seeds.len()];
+    let mut returns = Vec::new();
+    for (li, &level) in fam.levels.iter().enumerate() {
+        let mut r = 0.0;
+        for (si, &seed) in fam_seeds.iter().enumerate() {
+            let mut rng = level_rng(seed, &fam.name, li);
+            let (balanced, rets) =
+                run(level, &mut rng).map_err(|e| anyhow!("{} at {level}: {e}", fam.name))?;
+            let o = outcome(&balanced, &rets);
+            per_seed[si].push(o.success);
+            r += o.mean_return / fam_seeds.len() as f64;
+        }
+        returns.push(r);
+    }
+    let (success, success_std): (Vec<f64>, Vec<f64>) = (0..fam.levels.len())
+        .map(|li| mean_std(&per_seed.iter().map(|s| s[li]).collect::<Vec<_>>()))
+        .unzip();
+    plots::line_plot(
+        stem,
+        &[(label.to_string(), fam.levels.clone(), success.clone())],
+        title,
+        &fam.unit,
+        ylabel,
+        false,
+    )?;
+    let line = fam
+        .levels
+        .iter()
+        .zip(&success)
+        .map(|(l, s)| format!("{l}: {:.0}%", 100.0 * s))
+        .collect::<Vec<_>>()
+        .join(", ");
+    stdout_line(&format!("{label} {}: {line}", fam.name))?;
+    Ok(FamilyResult {
+        name: fam.name.clone(),
+        unit: fam.unit.clone(),
+        levels: fam.levels.clone(),
+        success,
+        success_std,
+        success_per_seed: per_seed,
+        mean_return: returns,
+        seeds: fam_seeds,
+    })
+}
+
 fn selected(args: &RobustnessArgs, all: Vec<Family>) -> Result<Vec<Family>> {
     let Some(names) = &args.families else {
         return Ok(all);
@@ -136,68 +198,32 @@ pub fn robustness(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs)
     let mut maps = Vec::new();
     let dt = config.env.dt;
     for fam in &families {
-        let fam_seeds: Vec<u64> = if fam.stochastic {
-            seeds.clone()
-        } else {
-            vec![config.eval.seed]
-        };
-        let mut per_seed = vec![Vec::new(); fam_seeds.len()];
-        let mut returns = Vec::new();
-        for (li, &level) in fam.levels.iter().enumerate() {
-            let p = Perturbation::of(&fam.name, level, dt).map_err(|e| anyhow!(e))?;
-            let mut r = 0.0;
-            for (si, &seed) in fam_seeds.iter().enumerate() {
-                let mut rng = level_rng(seed, &fam.name, li);
-                let (balanced, rets) = run_perturbed(
+        let stem = args
+            .out
+            .join(format!("robustness_{}", fam.name.replace(':', "_")));
+        let title = format!("{name}: success under {}", fam.name);
+        let result = sweep(
+            fam,
+            &seeds,
+            config.eval.seed,
+            &name,
+            (&stem, &title, "fraction balanced (T(s))"),
+            |level, rng| {
+                let p = Perturbation::of(&fam.name, level, dt)?;
+                run_perturbed(
                     policy.as_mut(),
                     &config.env,
                     &config.criterion,
                     &inits,
                     &p,
-                    &mut rng,
+                    rng,
                 )
-                .map_err(|e| anyhow!("{} at {level}: {e}", fam.name))?;
-                let o = outcome(&balanced, &rets);
-                per_seed[si].push(o.success);
-                r += o.mean_return / fam_seeds.len() as f64;
-            }
-            returns.push(r);
-        }
-        let (success, success_std): (Vec<f64>, Vec<f64>) = (0..fam.levels.len())
-            .map(|li| mean_std(&per_seed.iter().map(|s| s[li]).collect::<Vec<_>>()))
-            .unzip();
-        let stem = args
-            .out
-            .join(format!("robustness_{}", fam.name.replace(':', "_")));
-        plots::line_plot(
-            &stem,
-            &[(name.clone(), fam.levels.clone(), success.clone())],
-            &format!("{name}: success under {}", fam.name),
-            &fam.unit,
-            "fraction balanced (T(s))",
-            false,
+            },
         )?;
-        let line = fam
-            .levels
-            .iter()
-            .zip(&success)
-            .map(|(l, s)| format!("{l}: {:.0}%", 100.0 * s))
-            .collect::<Vec<_>>()
-            .join(", ");
-        stdout_line(&format!("{name} {}: {line}", fam.name))?;
         if !args.no_maps {
             maps.push(family_map(config, policy.as_mut(), fam, &name, &args.out)?);
         }
-        results.push(FamilyResult {
-            name: fam.name.clone(),
-            unit: fam.unit.clone(),
-            levels: fam.levels.clone(),
-            success,
-            success_std,
-            success_per_seed: per_seed,
-            mean_return: returns,
-            seeds: fam_seeds,
-        });
+        results.push(result);
     }
     let report = Report {
         policy: name.clone(),
@@ -242,64 +268,27 @@ fn chain(config: &Config, sys: &crate::env::System, args: &RobustnessArgs) -> Re
     };
     let families = selected(args, chain_families(sys))?;
     let _lock = prepare_out(config, &args.out, "robustness")?;
-    crate::io::write_atomic(
-        &args.out.join("system.toml"),
-        toml::to_string(sys.spec())?.as_bytes(),
-    )?;
+    super::systems::write_system(sys, &args.out)?;
     let (_, _, inits) = map_starts(sys, config.eval.map_points);
     let seeds: Vec<u64> = (0..args.seeds).map(|k| config.eval.seed + k).collect();
     let mut results = Vec::new();
+    let label = format!("{name} on {}", sys.name());
     for fam in &families {
-        let fam_seeds = if fam.stochastic {
-            seeds.clone()
-        } else {
-            vec![config.eval.seed]
-        };
-        let mut per_seed = vec![Vec::new(); fam_seeds.len()];
-        let mut returns = Vec::new();
-        for (li, &level) in fam.levels.iter().enumerate() {
-            let p = Perturbation::of_chain(&fam.name, level, sys.dt()).map_err(|e| anyhow!(e))?;
-            let mut r = 0.0;
-            for (si, &seed) in fam_seeds.iter().enumerate() {
-                let mut rng = level_rng(seed, &fam.name, li);
-                let (flags, rets) = run_perturbed_chain(sys, gain, &inits, &p, &mut rng)
-                    .map_err(|e| anyhow!("{} at {level}: {e}", fam.name))?;
-                let o = outcome(&flags, &rets);
-                per_seed[si].push(o.success);
-                r += o.mean_return / fam_seeds.len() as f64;
-            }
-            returns.push(r);
-        }
-        let (success, success_std): (Vec<f64>, Vec<f64>) = (0..fam.levels.len())
-            .map(|li| mean_std(&per_seed.iter().map(|s| s[li]).collect::<Vec<_>>()))
-            .unzip();
-        plots::line_plot(
-            args.out
-                .join(format!("robustness_{}", fam.name.replace(':', "_"))),
-            &[(name.to_string(), fam.levels.clone(), success.clone())],
-            &format!("{name} on {}: success under {}", sys.name(), fam.name),
-            &fam.unit,
-            "fraction of the balance map balanced",
-            false,
-        )?;
-        let line = fam
-            .levels
-            .iter()
-            .zip(&success)
-            .map(|(l, s)| format!("{l}: {:.0}%", 100.0 * s))
-            .collect::<Vec<_>>()
-            .join(", ");
-        stdout_line(&format!("{name} on {} {}: {line}", sys.name(), fam.name))?;
-        results.push(FamilyResult {
-            name: fam.name.clone(),
-            unit: fam.unit.clone(),
-            levels: fam.levels.clone(),
-            success,
-            success_std,
-            success_per_seed: per_seed,
-            mean_return: returns,
-            seeds: fam_seeds,
-        });
+        let stem = args
+            .out
+            .join(format!("robustness_{}", fam.name.replace(':', "_")));
+        let title = format!("{label}: success under {}", fam.name);
+        results.push(sweep(
+            fam,
+            &seeds,
+            config.eval.seed,
+            &label,
+            (&stem, &title, "fraction of the balance map balanced"),
+            |level, rng| {
+                let p = Perturbation::of_chain(&fam.name, level, sys.dt())?;
+                run_perturbed_chain(sys, gain, &inits, &p, rng)
+            },
+        )?);
     }
     let c = sys.criterion();
     let report = Report {

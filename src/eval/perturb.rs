@@ -41,19 +41,26 @@ pub struct Family {
 /// The model parameters a mismatch can change.
 pub const MODEL_PARAMETERS: [&str; 8] = ["m1", "m2", "l1", "l2", "lc1", "lc2", "i1", "i2"];
 
+/// One model-mismatch family per parameter: the plant's value over the nominal, 0.8 to 1.2.
+fn model_families<S: AsRef<str>>(params: &[S]) -> Vec<Family> {
+    params
+        .iter()
+        .map(|p| {
+            let p = p.as_ref();
+            Family {
+                name: format!("model:{p}"),
+                unit: format!("plant {p} / nominal {p}"),
+                levels: vec![0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2],
+                map_level: 1.1,
+                stochastic: false,
+            }
+        })
+        .collect()
+}
+
 /// The default families and their levels (docs/evaluation.md#robustness).
 pub fn default_families() -> Vec<Family> {
-    let model = [0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2];
-    let mut out: Vec<Family> = MODEL_PARAMETERS
-        .iter()
-        .map(|p| Family {
-            name: format!("model:{p}"),
-            unit: format!("plant {p} / nominal {p}"),
-            levels: model.to_vec(),
-            map_level: 1.1,
-            stochastic: false,
-        })
-        .collect();
+    let mut out = model_families(&MODEL_PARAMETERS);
     let f = |name: &str, unit: &str, levels: &[f64], map_level: f64, stochastic: bool| Family {
         name: name.into(),
         unit: unit.into(),
@@ -347,7 +354,6 @@ pub fn level_rng(seed: u64, family: &str, level: usize) -> Rng {
 /// torque noise and pulses as fractions of the system's input limit `u_max`. Run from the
 /// balance map's grid (the LQR cannot swing up, so its success from hanging down is 0).
 pub fn chain_families(sys: &crate::env::System) -> Vec<Family> {
-    let model = [0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2];
     let links = sys.chain().links;
     let mut params: Vec<String> = Vec::new();
     for i in 1..=links {
@@ -356,16 +362,7 @@ pub fn chain_families(sys: &crate::env::System) -> Vec<Family> {
     if sys.family() == crate::env::chain::Family::Cart {
         params.push("m_cart".into());
     }
-    let mut out: Vec<Family> = params
-        .iter()
-        .map(|p| Family {
-            name: format!("model:{p}"),
-            unit: format!("plant {p} / nominal {p}"),
-            levels: model.to_vec(),
-            map_level: 1.1,
-            stochastic: false,
-        })
-        .collect();
+    let mut out = model_families(&params);
     for f in default_families() {
         if f.name.starts_with("model:") {
             continue;
