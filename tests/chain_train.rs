@@ -227,7 +227,7 @@ fn bad_chain_training_input_is_a_clear_error() {
                 "--set",
                 "ssac_chain.randomize_masses=0.1",
             ],
-            "ssac.randomize_masses is the paper acrobot's",
+            "ssac_chain.randomize_masses is the paper acrobot's",
         ),
         (
             vec!["--env", "cartpole", "--set", "env.nosuch=1"],

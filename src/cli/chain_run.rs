@@ -35,18 +35,17 @@ pub fn train_system(env: &str, sets: &[String]) -> Result<Option<Arc<System>>> {
             sys.name()
         );
     }
-    let env_sets: Vec<String> = only_env_keys(sets);
+    let (env_sets, _) = split_env_keys(sets);
     let sys = sys.with_overrides(&env_sets).map_err(|e| anyhow!(e))?;
     Ok(Some(Arc::new(sys)))
 }
 
-/// The `env.*` keys of `--set`: on a chain system they describe the system, every other key
-/// the learner and the evaluation.
-pub fn only_env_keys(sets: &[String]) -> Vec<String> {
+/// `--set` on a chain system, split: the `env.*` keys describe the system, every other key
+/// the learner and the evaluation (the configuration).
+pub fn split_env_keys(sets: &[String]) -> (Vec<String>, Vec<String>) {
     sets.iter()
-        .filter(|kv| kv.trim_start().starts_with("env."))
         .cloned()
-        .collect()
+        .partition(|kv| kv.trim_start().starts_with("env."))
 }
 
 /// The system a run directory trained on: `None` for the acrobot and the pendulum, else the

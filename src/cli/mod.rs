@@ -247,18 +247,12 @@ pub fn run(cli: Cli) -> Result<()> {
     // `systems::chain_system_with`); the paper acrobot's configuration gets only `eval.*`.
     let sets: Vec<String> = match &cli.command {
         // Training on a chain system: env.* keys describe the system, the rest the learner.
-        Command::Train(args) if args.resume.is_none() && !is_builtin_env(&args.env) => g
-            .set
-            .iter()
-            .filter(|kv| !kv.trim_start().starts_with("env."))
-            .cloned()
-            .collect(),
-        Command::Reproduce(args) if !is_builtin_env(&args.env) => g
-            .set
-            .iter()
-            .filter(|kv| !kv.trim_start().starts_with("env."))
-            .cloned()
-            .collect(),
+        Command::Train(args) if args.resume.is_none() && !is_builtin_env(&args.env) => {
+            chain_run::split_env_keys(&g.set).1
+        }
+        Command::Reproduce(args) if !is_builtin_env(&args.env) => {
+            chain_run::split_env_keys(&g.set).1
+        }
         _ => match systems::chain_system(cli.command.env_name())? {
             Some(_) => g
                 .set

@@ -126,11 +126,7 @@ pub fn reproduce(global: &super::GlobalArgs, args: &ReproduceArgs) -> Result<()>
         .as_ref()
         .map_or(env.name().to_string(), |s| s.name().to_string());
     let config_sets: Vec<String> = match system {
-        Some(_) => sets
-            .iter()
-            .filter(|kv| !kv.trim_start().starts_with("env."))
-            .cloned()
-            .collect(),
+        Some(_) => chain_run::split_env_keys(&sets).1,
         None => sets.clone(),
     };
     // Validate the configuration and the algorithms once, before anything runs.

@@ -127,6 +127,12 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
             .collect();
         let (mean_return, std_return) = mean_std(&returns);
         let (last_mean, last_std) = mean_std(&last);
+        // A chain system's runs (their eval.json names the system).
+        let system = runs
+            .first()
+            .and_then(|(_, v)| v["system"].as_str())
+            .map(str::to_string);
+        let column = |k: &str| -> Vec<f64> { runs.iter().map(|(_, v)| num(v, k)).collect() };
         let paper = paper_row(algo);
         rows.push(TableRow {
             algo: algo.clone(),
@@ -154,29 +160,15 @@ pub fn collect(dirs: &[PathBuf], out: &Path) -> Result<()> {
                 .and_then(|(_, v)| v["criterion"]["description"].as_str())
                 .unwrap_or("")
                 .to_string(),
-            system: runs
-                .first()
-                .and_then(|(_, v)| v["system"].as_str())
-                .map(str::to_string),
-            reset_balanced_fraction: {
-                let f: Vec<f64> = runs
-                    .iter()
-                    .map(|(_, v)| num(v, "eval_balanced_fraction"))
-                    .collect();
+            system: system.clone(),
+            reset_balanced_fraction: system.as_ref().map(|_| {
+                let f = column("eval_balanced_fraction");
                 let (m, sd) = mean_std(&f);
-                runs.first()
-                    .and_then(|(_, v)| v.get("system"))
-                    .map(|_| (m, sd, f.iter().copied().fold(f64::INFINITY, f64::min)))
-            },
-            wide_reset_balanced_fraction: runs.first().and_then(|(_, v)| v.get("system")).map(
-                |_| {
-                    let f: Vec<f64> = runs
-                        .iter()
-                        .map(|(_, v)| num(v, "wide_reset_balanced_fraction"))
-                        .collect();
-                    mean_std(&f).0
-                },
-            ),
+                (m, sd, f.iter().copied().fold(f64::INFINITY, f64::min))
+            }),
+            wide_reset_balanced_fraction: system
+                .as_ref()
+                .map(|_| mean_std(&column("wide_reset_balanced_fraction")).0),
         });
         // Learning curve: episode return against environment steps, every seed.
         let mut seeds = Vec::new();

@@ -192,12 +192,12 @@ fn evaluate(dir: &Path, config: &Config, info: &RunInfo, metrics: &Metrics) -> R
     let (algo, env) = parse_info(info)?;
     let store = load_checkpoint(dir)?;
     let mut model = TensorStore::new();
-    match &chain_run::run_system(dir, info)? {
+    let system = chain_run::run_system(dir, info)?;
+    match &system {
         Some(sys) => chain_run::export_model(&mut model, algo, config, &store, sys)?,
         None => registry::export_model(&mut model, algo, env, config, &store)?,
     }
     model.save(dir.join("model.safetensors"))?;
-    let system = chain_run::run_system(dir, info)?;
     evaluate_into(dir, config, config, info, metrics, &store, system.as_ref()).map(|_| ())
 }
 

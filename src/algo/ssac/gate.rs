@@ -223,18 +223,21 @@ impl GateData {
     }
 }
 
+/// A draw from U(−w, w), or 0 without a draw when w is 0 (a box without extent).
+pub fn symmetric(rng: &mut Rng, w: f64) -> f64 {
+    if w > 0.0 {
+        rng.random_range(-w..w)
+    } else {
+        0.0
+    }
+}
+
 /// Initial states for labelling: the first half near the top, the rest everywhere
 /// (docs/algorithms.md#gate-data).
 pub fn sample_states(cfg: &GateConfig, n: usize, rng: &mut Rng) -> Vec<[f64; 4]> {
     let [a, b, c, d] = cfg.near_top;
     let [vc, vd] = cfg.everywhere_velocity;
-    let sym = |rng: &mut Rng, w: f64| {
-        if w > 0.0 {
-            rng.random_range(-w..w)
-        } else {
-            0.0
-        }
-    };
+    let sym = symmetric;
     (0..n)
         .map(|i| {
             if i < n / 2 {

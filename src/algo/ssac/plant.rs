@@ -253,13 +253,7 @@ impl ChainPlant {
         let nc = dim / 2;
         let b = &self.boxes;
         let x_max = self.sys.x_max().unwrap_or(0.0);
-        let sym = |rng: &mut Rng, w: f64| {
-            if w > 0.0 {
-                rng.random_range(-w..w)
-            } else {
-                0.0
-            }
-        };
+        let sym = gate::symmetric;
         (0..n)
             .map(|k| {
                 (0..dim)
@@ -399,13 +393,14 @@ impl Plant for ChainPlant {
 /// Settings that exist only for the paper acrobot, refused on a chain system (whose gate
 /// samples [`ChainGateBoxes`] rather than `ssac.gate.near_top`).
 pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String> {
+    // Named as the `[ssac_chain]` keys that set them.
     let acrobot_only = [
-        ("ssac.randomize_masses", cfg.randomize_masses != 0.0),
+        ("ssac_chain.randomize_masses", cfg.randomize_masses != 0.0),
         (
-            "ssac.randomize_velocity",
+            "ssac_chain.randomize_velocity",
             cfg.randomize_velocity.iter().any(|&w| w != 0.0),
         ),
-        ("ssac.gate.roa_floor", cfg.gate.roa_floor),
+        ("ssac_chain.gate.roa_floor", cfg.gate.roa_floor),
     ];
     for (key, set) in acrobot_only {
         if set {
