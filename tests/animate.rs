@@ -97,7 +97,7 @@ fn chain_systems_animate_at_their_own_timing_and_refuse_what_does_not_apply() {
     let gif = read_gif(&out);
     assert_eq!((gif.width, gif.height, gif.frames), (96, 96, 21), "{text}");
     assert!(gif.delays.iter().all(|&d| d == 5), "{:?}", gif.delays);
-    assert!(text.contains("LQR (balance) on double-cartpole"), "{text}");
+    assert!(text.contains("lqr on double-cartpole"), "{text}");
 
     let out = tmp.path().join("pendubot.gif");
     ok(&[

@@ -2,20 +2,17 @@
 //! CLI layer (the top): may import every other module.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
+use super::chain_views::{self, Subject};
 use super::{ControllerKind, GlobalArgs, PolicyArgs, parse_init, systems};
 use crate::algo::run::RunInfo;
 use crate::algo::task::EnvKind;
 use crate::cli::registry;
 use crate::config::Config;
-use crate::control::SystemLqr;
-use crate::env::chain::Family;
-use crate::env::system::System;
-use crate::env::{ChainEnv, Env, Input, Pendulum, PendulumConfig};
+use crate::env::{Env, Pendulum, PendulumConfig};
 use crate::eval::{self, TrajectoryRecord, animation};
 use crate::report::animate::{self, Frame, InCharge, Overlay, Role};
 
@@ -60,10 +57,11 @@ pub fn animate(config: &Config, g: &GlobalArgs, args: &AnimateArgs) -> Result<()
     if let Some(dir) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         crate::io::create_dir(dir)?;
     }
+    let env = (args.env != "acrobot").then_some(args.env.as_str());
     let (frames, times, summary) = match args.env.as_str() {
         "pendulum" => pendulum(args)?,
-        name => match systems::chain_system_with(Some(name), g)? {
-            Some(sys) => chain(sys, args)?,
+        _ => match Subject::of(&args.source, env, g)? {
+            Some(subject) => chain(&subject, args)?,
             None => acrobot(config, args)?,
         },
     };
@@ -170,81 +168,18 @@ fn pendulum(args: &AnimateArgs) -> Result<Animation> {
     ))
 }
 
-/// A chain system under its LQR (every substep) or no input, a frame every
-/// [`animation::FRAME_PERIOD`] seconds; the episode ends early if the cart leaves the rail.
-fn chain(sys: Arc<System>, args: &AnimateArgs) -> Result<Animation> {
-    if args.source.run.is_some() {
-        bail!(
-            "animate --run with --env {}: trained agents on the chain systems are not wired \
-             into animate yet; use --controller lqr|zero",
-            sys.name()
-        );
-    }
-    let (gain, name, role) = match args.source.controller {
-        Some(ControllerKind::Lqr) => (
-            Some(SystemLqr::design(&sys)?.gain()),
-            "LQR (balance)",
-            Role::Balance,
-        ),
-        Some(ControllerKind::Zero) => (None, "zero input", Role::SwingUp),
-        Some(ControllerKind::Energy) => bail!(
-            "--controller energy: the energy swing-up is the paper acrobot's; for {} use lqr \
-             or zero",
-            sys.name()
-        ),
-        None => bail!("give --controller lqr|zero"),
-    };
+/// A chain system under a trained run's policy (`--run DIR` of a run on a chain system), its
+/// LQR (every substep) or no input, a frame every [`animation::FRAME_PERIOD`] seconds; the
+/// episode ends early if the cart leaves the rail.
+fn chain(subject: &Subject, args: &AnimateArgs) -> Result<Animation> {
+    let sys = subject.plant();
     let init = match &args.init {
-        Some(text) => systems::parse_init(&sys, text)?,
-        None => sys.hanging(),
+        Some(text) => Some(systems::parse_init(sys, text)?),
+        None => None,
     };
-    let steps = args.steps.unwrap_or(sys.episode_steps());
-    let dt = sys.dt();
-    let stride = ((animation::FRAME_PERIOD / dt).round() as usize).max(1);
-    let force = sys.family() == Family::Cart;
-    let frame = |s: &[f64], t: f64, input: Option<f64>| Frame {
-        pose: sys.pose(s),
-        overlay: Overlay {
-            time: Some(t),
-            torque: input,
-            controller: Some(InCharge {
-                name: name.into(),
-                role,
-            }),
-            force,
-        },
-    };
-    let mut frames = vec![frame(&init, 0.0, None)];
-    let mut times = vec![0.0];
-    let mut env = ChainEnv::new(sys.clone());
-    env.reset_to(&init);
-    let dim = sys.state_dim();
-    let (mut substep, mut ret, mut terminated) = (0usize, 0.0, false);
-    let mut observations = Vec::with_capacity(steps);
-    for _ in 0..steps {
-        let input = gain.map_or(Input::Hold(0.0), Input::Feedback);
-        let step = env.step_recorded(input, |s, u| {
-            substep += 1;
-            if substep.is_multiple_of(stride) {
-                let t = substep as f64 * dt;
-                frames.push(frame(s, t, Some(u)));
-                times.push(t);
-            }
-        });
-        ret += step.reward;
-        observations.push(step.obs[..dim].to_vec());
-        if step.terminated {
-            terminated = true;
-            break;
-        }
-    }
-    let balanced = !terminated && sys.is_balanced(&observations);
-    let summary = format!(
-        "{name} on {}: return {ret:.3}, balanced: {balanced}{}",
-        sys.name(),
-        if terminated { " (left the rail)" } else { "" }
-    );
-    Ok((frames, times, summary))
+    let r = subject.episode(init, args.steps)?;
+    let (frames, times) = chain_views::frames(sys, &r);
+    Ok((frames, times, chain_views::summary(&r)))
 }
 
 fn parse_pendulum_init(text: &str) -> Result<(f64, f64)> {

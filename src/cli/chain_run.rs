@@ -48,6 +48,12 @@ pub fn split_env_keys(sets: &[String]) -> (Vec<String>, Vec<String>) {
         .partition(|kv| kv.trim_start().starts_with("env."))
 }
 
+/// Whether `dir` holds a run trained on a chain system (by its `run.json`; a missing or
+/// unreadable one is left to the command, which reports it).
+pub fn is_chain_run(dir: &Path) -> bool {
+    RunInfo::read(dir).is_ok_and(|info| EnvKind::from_name(&info.env).is_none())
+}
+
 /// The system a run directory trained on: `None` for the acrobot and the pendulum, else the
 /// run's `system.toml` (which must name the system of `run.json`).
 pub fn run_system(dir: &Path, info: &RunInfo) -> Result<Option<Arc<System>>> {

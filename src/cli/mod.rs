@@ -4,6 +4,7 @@
 
 mod animate;
 mod chain_run;
+mod chain_views;
 mod controllers;
 mod realaigym;
 pub mod registry;
@@ -92,6 +93,12 @@ pub enum Command {
     Trajectory {
         #[command(flatten)]
         source: PolicyArgs,
+        /// The system (see `lqr`) for --controller; a run trained on a chain system brings its
+        /// own. A chain system's trajectory also writes trajectory.json (the `simulate --json`
+        /// report with every substep) and trajectory_input.png/svg, and system.toml instead of
+        /// config.toml.
+        #[arg(long, value_name = "NAME|FILE.toml")]
+        env: Option<String>,
         /// Output directory (trajectory.csv, trajectory.png/svg, trajectory.gif, config.toml).
         #[arg(long)]
         out: PathBuf,
@@ -226,10 +233,23 @@ impl Command {
         match self {
             Command::Lqr { env, .. }
             | Command::BalanceMap { env, .. }
+            | Command::Trajectory { env, .. }
             | Command::Eval { env, .. } => env.as_deref(),
             Command::Simulate(args) => args.env.as_deref(),
             Command::Robustness(args) => Some(&args.env),
             Command::Animate(args) if args.env != "pendulum" => Some(&args.env),
+            _ => None,
+        }
+    }
+
+    /// The run directory a command's `--run` names.
+    fn run_dir(&self) -> Option<&Path> {
+        match self {
+            Command::BalanceMap { source, .. } | Command::Trajectory { source, .. } => {
+                source.run.as_deref()
+            }
+            Command::Animate(args) => args.source.run.as_deref(),
+            Command::Robustness(args) => args.run.as_deref(),
             _ => None,
         }
     }
@@ -253,6 +273,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Reproduce(args) if !is_builtin_env(&args.env) => {
             chain_run::split_env_keys(&g.set).1
         }
+        // A run trained on a chain system brings its own system: env.* keys change its plant.
+        _ if cli.command.run_dir().is_some_and(chain_run::is_chain_run) => g
+            .set
+            .iter()
+            .filter(|kv| kv.trim_start().starts_with("eval."))
+            .cloned()
+            .collect(),
         _ => match systems::chain_system(cli.command.env_name())? {
             Some(_) => g
                 .set
@@ -275,22 +302,17 @@ pub fn run(cli: Cli) -> Result<()> {
             None => simulate(&config, &args),
         },
         Command::BalanceMap { source, out, env } => {
-            match (
-                systems::chain_system_with(env.as_deref(), g)?,
-                source.controller,
-            ) {
-                (None, _) => balance_map(&config, &source, &out),
-                (Some(sys), Some(kind)) if source.run.is_none() => {
-                    systems::balance_map(sys, kind, config.eval.map_points, &out)
-                }
-                (Some(sys), _) => bail!(
-                    "balance-map --run with --env {}: trained agents on the chain systems are not \
-                     evaluated yet; use --controller lqr|zero",
-                    sys.name()
-                ),
+            match chain_views::Subject::of(&source, env.as_deref(), g)? {
+                Some(subject) => subject.balance_map(config.eval.map_points, &out),
+                None => balance_map(&config, &source, &out),
             }
         }
-        Command::Trajectory { source, out } => trajectory(&config, &source, &out),
+        Command::Trajectory { source, out, env } => {
+            match chain_views::Subject::of(&source, env.as_deref(), g)? {
+                Some(subject) => chain_views::trajectory(&subject, &out),
+                None => trajectory(&config, &source, &out),
+            }
+        }
         Command::TuneEnergy {
             seed,
             samples,

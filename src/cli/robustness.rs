@@ -37,8 +37,10 @@ pub struct RobustnessArgs {
     /// by side (one figure per family, one line per controller, and a combined table.md).
     #[arg(long, value_name = "DIR", num_args = 1..)]
     pub compare: Option<Vec<PathBuf>>,
-    /// The system: the paper's acrobot (default), or a chain system as for `ssac lqr` (then
-    /// --controller lqr|zero, every family judged on the system's balance-map grid).
+    /// The system: the paper's acrobot (default), or a chain system as for `ssac lqr` with
+    /// --controller lqr|zero (every family judged on the system's balance-map grid). A run
+    /// trained on a chain system brings its own system (judged from its reset distribution,
+    /// with a balance map per family).
     #[arg(long, value_name = "NAME", default_value = "acrobot")]
     pub env: String,
     /// Only these families (comma-separated; default all): model:m1 ... model:i2 (or `model`
@@ -181,8 +183,13 @@ pub fn robustness(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs)
     if !(1..=100).contains(&args.seeds) {
         bail!("--seeds {}: expected 1 to 100", args.seeds);
     }
-    if let Some(sys) = super::systems::chain_system_with(Some(&args.env), g)? {
-        return chain(config, &sys, args);
+    let chain_run = args
+        .run
+        .as_deref()
+        .is_some_and(super::chain_run::is_chain_run);
+    let sys = super::systems::chain_system_with(Some(&args.env), g)?;
+    if chain_run || sys.is_some() {
+        return chain(config, g, sys.filter(|_| !chain_run), args);
     }
     let families = selected(args, default_families())?;
     let _lock = prepare_out(config, &args.out, "robustness")?;
@@ -244,69 +251,108 @@ pub fn robustness(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs)
     Ok(())
 }
 
-/// A chain system under its LQR (or no input): every family's success is the fraction of
-/// the balance map's grid (`eval.map_points` per axis) that satisfies the system's T(s).
-fn chain(config: &Config, sys: &crate::env::System, args: &RobustnessArgs) -> Result<()> {
-    use crate::eval::chain::map_starts;
+/// A chain system under a trained run's policy (`--run DIR`: every family's success is the
+/// fraction of `eval.episodes` starts of the system's reset distribution drawn with
+/// `eval.seed`, plus a balance map per family at its map level) or under its LQR or no input
+/// (`--controller`: the fraction of the balance map's grid, `eval.map_points` per axis, since
+/// neither balances from the reset).
+fn chain(
+    config: &Config,
+    g: &super::GlobalArgs,
+    sys: Option<std::sync::Arc<crate::env::System>>,
+    args: &RobustnessArgs,
+) -> Result<()> {
+    use crate::eval::chain::{map_starts, reset_starts};
     use crate::eval::perturb::{chain_families, run_perturbed_chain};
-    let (gain, name) = match (&args.run, args.controller) {
-        (Some(_), _) => bail!(
-            "robustness --run with --env {}: trained agents on the chain systems do not exist \
-             yet; use --controller lqr|zero",
-            sys.name()
-        ),
-        (None, Some(ControllerKind::Lqr)) => {
-            (Some(crate::control::SystemLqr::design(sys)?.gain()), "lqr")
-        }
-        (None, Some(ControllerKind::Zero)) => (None, "zero"),
-        (None, Some(ControllerKind::Energy)) => bail!(
-            "--controller energy: the energy swing-up is the paper acrobot's; for {} use lqr \
-             or zero",
-            sys.name()
-        ),
-        (None, None) => bail!("give --controller lqr|zero"),
+    let env = (args.env != "acrobot").then_some(args.env.as_str());
+    let source = PolicyArgs {
+        controller: args.controller,
+        run: args.run.clone(),
     };
-    let families = selected(args, chain_families(sys))?;
+    let subject = match super::chain_views::Subject::of(&source, env, g)? {
+        Some(s) => s,
+        None => bail!("--env {}: not a chain system", args.env),
+    };
+    // The plant the families perturb: the run's own system (or --env's) with --set env.*.
+    let sys = sys.unwrap_or_else(|| subject.plant().clone());
+    let (mut policy, trained) = match &subject {
+        super::chain_views::Subject::Run(run, _) => (run.policy()?, true),
+        super::chain_views::Subject::Controller(kind, _) => {
+            (super::systems::controller(&sys, *kind)?, false)
+        }
+    };
+    let name = policy.name();
+    let families = selected(args, chain_families(&sys))?;
     let _lock = prepare_out(config, &args.out, "robustness")?;
-    super::systems::write_system(sys, &args.out)?;
-    let (_, _, inits) = map_starts(sys, config.eval.map_points);
-    let seeds: Vec<u64> = (0..args.seeds).map(|k| config.eval.seed + k).collect();
+    super::systems::write_system(&sys, &args.out)?;
+    let e = &config.eval;
+    let inits = if trained {
+        reset_starts(&sys, e.episodes, e.seed, false)
+    } else {
+        map_starts(&sys, e.map_points).2
+    };
+    let seeds: Vec<u64> = (0..args.seeds).map(|k| e.seed + k).collect();
     let mut results = Vec::new();
+    let mut maps = Vec::new();
     let label = format!("{name} on {}", sys.name());
     for fam in &families {
         let stem = args
             .out
             .join(format!("robustness_{}", fam.name.replace(':', "_")));
         let title = format!("{label}: success under {}", fam.name);
+        let y_label = if trained {
+            "fraction balanced from the reset (T(s))"
+        } else {
+            "fraction of the balance map balanced"
+        };
         results.push(sweep(
             fam,
             &seeds,
-            config.eval.seed,
+            e.seed,
             &label,
-            (&stem, &title, "fraction of the balance map balanced"),
+            (&stem, &title, y_label),
             |level, rng| {
                 let p = Perturbation::of_chain(&fam.name, level, sys.dt())?;
-                run_perturbed_chain(sys, gain, &inits, &p, rng)
+                run_perturbed_chain(&sys, policy.as_mut(), &inits, &p, rng)
             },
         )?);
+        if trained && !args.no_maps {
+            maps.push(chain_family_map(
+                &sys,
+                policy.as_mut(),
+                fam,
+                e,
+                &label,
+                &args.out,
+            )?);
+        }
     }
     let c = sys.criterion();
+    let starts = if trained {
+        format!(
+            "from {} starts of the reset drawn with seed {}",
+            inits.len(),
+            e.seed
+        )
+    } else {
+        format!("from the {}x{} balance map", e.map_points, e.map_points)
+    };
     let report = Report {
-        policy: name.into(),
+        policy: name,
         system: sys.name().into(),
         episodes: inits.len(),
-        eval_seed: config.eval.seed,
+        eval_seed: e.seed,
         criterion: CriterionReport {
             norm: crate::eval::criterion::Norm::L2,
             threshold: c.threshold,
             lookback: c.lookback,
             description: format!(
-                "L2 < {} over the last {} steps, staying on the rail (from the {}x{} balance map)",
-                c.threshold, c.lookback, config.eval.map_points, config.eval.map_points
+                "L2 < {} over the last {} steps, staying on the rail ({starts})",
+                c.threshold, c.lookback
             ),
         },
         families: results,
-        maps: Vec::new(),
+        maps,
     };
     write_json(&args.out.join("robustness.json"), &report)?;
     write_atomic(&args.out.join("table.md"), table(&report).as_bytes())?;
@@ -316,6 +362,44 @@ fn chain(config: &Config, sys: &crate::env::System, args: &RobustnessArgs) -> Re
         args.out.join("table.md").display()
     ))?;
     Ok(())
+}
+
+/// A chain system's balance map under one family at its map level (its own random stream,
+/// after the curve's levels), into `maps/<family>.json/png/svg`.
+fn chain_family_map(
+    sys: &crate::env::System,
+    policy: &mut dyn crate::eval::chain::ChainPolicy,
+    fam: &Family,
+    e: &crate::eval::EvalConfig,
+    label: &str,
+    out: &Path,
+) -> Result<MapResult> {
+    use crate::eval::chain::{ChainMap, map_starts};
+    let (x, y, inits) = map_starts(sys, e.map_points);
+    let p = Perturbation::of_chain(&fam.name, fam.map_level, sys.dt()).map_err(|e| anyhow!(e))?;
+    let mut rng = level_rng(e.seed, &fam.name, fam.levels.len());
+    let (flags, _) = crate::eval::perturb::run_perturbed_chain(sys, policy, &inits, &p, &mut rng)
+        .map_err(|err| anyhow!("{} map: {err}", fam.name))?;
+    let fraction = flags.iter().filter(|&&b| b).count() as f64 / flags.len().max(1) as f64;
+    let map = ChainMap {
+        system: sys.name().into(),
+        policy: format!("{label}, {} = {}", fam.name, fam.map_level),
+        axes: sys.map_slice().names,
+        balanced: flags.chunks(y.len().max(1)).map(<[bool]>::to_vec).collect(),
+        x,
+        y,
+        fraction,
+    };
+    let dir = out.join("maps");
+    crate::io::create_dir(&dir)?;
+    let stem = fam.name.replace(':', "_");
+    super::systems::write_map_as(&dir, &stem, &map)?;
+    Ok(MapResult {
+        family: fam.name.clone(),
+        level: fam.map_level,
+        fraction,
+        file: format!("maps/{stem}.json"),
+    })
 }
 
 /// The balance map of one family at its map level (first seed).

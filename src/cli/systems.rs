@@ -155,25 +155,37 @@ impl CriterionReport {
 /// and `terminated`.
 #[derive(Serialize)]
 pub struct SimulateReport {
-    system: String,
-    policy: String,
+    pub system: String,
+    pub policy: String,
     /// Names of the state components, in order.
-    state: Vec<String>,
-    init: Vec<f64>,
+    pub state: Vec<String>,
+    pub init: Vec<f64>,
     /// Observation after each agent step (wrapped angles).
-    observations: Vec<Vec<f64>>,
+    pub observations: Vec<Vec<f64>>,
     /// Internal state after each agent step (unwrapped).
-    states: Vec<Vec<f64>>,
-    rewards: Vec<f64>,
+    pub states: Vec<Vec<f64>>,
+    pub rewards: Vec<f64>,
     /// Input of each agent step (the mean over substeps when the balance controller acts).
-    torques: Vec<f64>,
-    balance_controller: Vec<bool>,
+    pub torques: Vec<f64>,
+    pub balance_controller: Vec<bool>,
     #[serde(rename = "return")]
-    episode_return: f64,
+    pub episode_return: f64,
     /// The cart left the rail: the episode ended at the last reported step.
-    terminated: bool,
-    balanced: bool,
-    criterion: CriterionReport,
+    pub terminated: bool,
+    pub balanced: bool,
+    pub criterion: CriterionReport,
+    /// Every integrator substep (`ssac trajectory`, and `ssac.rollout(..., substeps=True)`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub substeps: Option<SubstepTrace>,
+}
+
+/// A rollout at every integrator substep: the time at its end (s), the state after it
+/// (unwrapped) and the input applied over it.
+#[derive(Serialize, Default)]
+pub struct SubstepTrace {
+    pub time: Vec<f64>,
+    pub states: Vec<Vec<f64>>,
+    pub inputs: Vec<f64>,
 }
 
 pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
@@ -220,6 +232,17 @@ pub fn rollout_report(
     init: Vec<f64>,
     source: ChainSource,
     steps: Option<usize>,
+) -> Result<SimulateReport> {
+    rollout_with(sys, init, source, steps, false)
+}
+
+/// [`rollout_report`], with every substep recorded into `substeps` when `record` is set.
+pub fn rollout_with(
+    sys: Arc<System>,
+    init: Vec<f64>,
+    source: ChainSource,
+    steps: Option<usize>,
+    record: bool,
 ) -> Result<SimulateReport> {
     let dim = sys.state_dim();
     if init.len() != dim {
@@ -292,7 +315,9 @@ pub fn rollout_report(
         terminated: false,
         balanced: false,
         criterion: CriterionReport::of(&sys),
+        substeps: record.then(SubstepTrace::default),
     };
+    let mut substep = 0usize;
     if let Some(p) = trained.as_mut() {
         p.reset(1);
     }
@@ -307,7 +332,14 @@ pub fn rollout_report(
             (None, Some(g), None) => Input::Feedback(g),
             (None, None, None) => Input::Hold(0.0),
         };
-        let step = env.step(input);
+        let step = env.step_recorded(input, |s, u| {
+            substep += 1;
+            if let Some(t) = r.substeps.as_mut() {
+                t.time.push(substep as f64 * sys.dt());
+                t.states.push(s.to_vec());
+                t.inputs.push(u);
+            }
+        });
         r.observations.push(step.obs[..dim].to_vec());
         r.states.push(env.state().to_vec());
         r.rewards.push(step.reward);
@@ -375,7 +407,7 @@ pub fn simulate(sys: Arc<System>, args: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
-fn controller(sys: &System, kind: ControllerKind) -> Result<Box<dyn ChainPolicy>> {
+pub fn controller(sys: &System, kind: ControllerKind) -> Result<Box<dyn ChainPolicy + Send>> {
     Ok(match kind {
         ControllerKind::Lqr => Box::new(LqrOnly::design(sys)?),
         ControllerKind::Zero => Box::new(ZeroInput),
@@ -400,9 +432,14 @@ pub fn write_system(sys: &System, dir: &Path) -> Result<()> {
 }
 
 fn write_map(out: &Path, map: &ChainMap) -> Result<()> {
-    write_json(&out.join("balance_map.json"), map)?;
+    write_map_as(out, "balance_map", map)
+}
+
+/// A chain system's balance map as `dir/STEM.json` and `dir/STEM.png/svg`.
+pub fn write_map_as(dir: &Path, stem: &str, map: &ChainMap) -> Result<()> {
+    write_json(&dir.join(format!("{stem}.json")), map)?;
     plots::balance_map(
-        out.join("balance_map"),
+        dir.join(stem),
         &map.x,
         &map.y,
         &map.balanced,
@@ -417,16 +454,16 @@ fn write_map(out: &Path, map: &ChainMap) -> Result<()> {
     )
 }
 
-/// `ssac balance-map --env NAME --controller lqr|zero --out DIR`.
+/// `ssac balance-map --env NAME --controller lqr|zero --out DIR`, and `--run DIR` of a chain
+/// run (`policy`: its trained policy; `sys`: the plant).
 pub fn balance_map(
     sys: Arc<System>,
-    kind: ControllerKind,
+    policy: &mut dyn ChainPolicy,
     points: usize,
     out: &Path,
 ) -> Result<()> {
     prepare_out(&sys, out)?;
-    let mut policy = controller(&sys, kind)?;
-    let map = chain::balance_map(&sys, policy.as_mut(), points);
+    let map = chain::balance_map(&sys, policy, points);
     write_map(out, &map)?;
     stdout_line(&format!(
         "{} on {}: {:.1}% of the {}x{} balance map over {} x {} balanced ({}); wrote {}",

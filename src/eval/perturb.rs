@@ -21,6 +21,7 @@ use super::linspace;
 use crate::control::Policy;
 use crate::env::Command;
 use crate::env::acrobot::{AcrobotConfig, observe, substep};
+use crate::eval::chain::ChainPolicy;
 use crate::rng::{self, Rng};
 
 /// One perturbation family: what it changes, in which unit, over which levels.
@@ -429,15 +430,19 @@ fn chain_plant(
     crate::env::System::new(spec)
 }
 
-/// [`run_perturbed`] for a chain system: `gain` is the nominal LQR (every substep), `None` no
-/// input. A cart that leaves its rail ends its episode as a failure.
+/// [`run_perturbed`] for a chain system under `policy` (designed on the nominal model; the
+/// LQR alone is [`crate::eval::chain::LqrOnly`]). The policy decides once per agent step from
+/// the measured observation (delayed, noisy); a feedback law in charge is re-evaluated on a
+/// fresh measurement at every substep, as in training. A cart that leaves its rail ends its
+/// episode as a failure.
 pub fn run_perturbed_chain(
     sys: &crate::env::System,
-    gain: Option<crate::env::Gain>,
+    policy: &mut dyn ChainPolicy,
     inits: &[Vec<f64>],
     p: &Perturbation,
     rng: &mut Rng,
 ) -> Result<(Vec<bool>, Vec<f64>), String> {
+    use crate::env::Input;
     use crate::env::chain::MAX_STATE;
     let plant = chain_plant(sys, &p.model)?;
     let (dim, dt, substeps, steps) = (
@@ -461,8 +466,26 @@ pub fn run_perturbed_chain(
         1.0
     };
     let coords = dim / 2;
+    // The measured observation: the delayed state plus noise on positions and velocities.
+    let measure = |state: &[f64; MAX_STATE], rng: &mut Rng| -> [f64; MAX_STATE] {
+        let mut m = *state;
+        for (i, x) in m.iter_mut().enumerate().take(dim) {
+            let (sd, level) = if i < coords {
+                (&pos_noise, p.position_noise)
+            } else {
+                (&vel_noise, p.velocity_noise)
+            };
+            if level > 0.0 {
+                *x += sd.sample(rng);
+            }
+        }
+        let mut obs = [0.0; MAX_STATE];
+        plant.observe(&m, &mut obs);
+        obs
+    };
     let mut flags = Vec::with_capacity(inits.len());
     let mut returns = Vec::with_capacity(inits.len());
+    let mut input = [Input::Hold(0.0)];
     for init in inits {
         let mut s = [0.0; MAX_STATE];
         s[..dim].copy_from_slice(&init[..dim]);
@@ -473,27 +496,19 @@ pub fn run_perturbed_chain(
         let (mut applied, mut ret, mut failed) = (0.0f64, 0.0, false);
         let mut observations: Vec<Vec<f64>> = Vec::with_capacity(steps);
         let mut obs = [0.0; MAX_STATE];
+        policy.reset(1);
         'episode: for step in 0..steps {
             for k in 0..substeps {
                 let t = step * substeps + k;
-                let commanded = match gain {
-                    Some(g) => {
-                        let mut m = history[0];
-                        for (i, x) in m.iter_mut().enumerate().take(dim) {
-                            let sd = if i < coords { &pos_noise } else { &vel_noise };
-                            let level = if i < coords {
-                                p.position_noise
-                            } else {
-                                p.velocity_noise
-                            };
-                            if level > 0.0 {
-                                *x += sd.sample(rng);
-                            }
-                        }
-                        plant.observe(&m, &mut obs);
-                        g.input(&obs[..dim])
-                    }
-                    None => 0.0,
+                let measured = (k == 0 || matches!(input[0], Input::Feedback(_)))
+                    .then(|| measure(&history[0], rng));
+                if k == 0 {
+                    policy.act(&[measured.unwrap_or_default()], &mut input);
+                }
+                let commanded = match (input[0], measured) {
+                    (Input::Feedback(g), Some(m)) => g.input(&m[..dim]),
+                    (Input::Hold(u), _) => u,
+                    (Input::Feedback(_), None) => unreachable!("measured above"),
                 }
                 .clamp(-limit, limit);
                 applied += motor * (commanded - applied);
@@ -636,8 +651,7 @@ mod tests {
             let (_, _, inits) = map_starts(&sys, 9);
             let p = Perturbation::of_chain("delay", 0.0, sys.dt()).expect("family");
             let (flags, _) =
-                run_perturbed_chain(&sys, Some(lqr.0), &inits, &p, &mut rng::seeded(0))
-                    .expect("runs");
+                run_perturbed_chain(&sys, &mut lqr, &inits, &p, &mut rng::seeded(0)).expect("runs");
             let expected: Vec<bool> = map.balanced.concat();
             assert_eq!(flags, expected, "{name}");
             assert!(
@@ -646,10 +660,81 @@ mod tests {
             );
             // A mismatch the plant does not have is refused; one it has changes the plant.
             let bad = Perturbation::of_chain("model:m9", 1.1, sys.dt()).expect("parses");
-            assert!(run_perturbed_chain(&sys, None, &inits, &bad, &mut rng::seeded(0)).is_err());
+            let mut zero = crate::eval::chain::ZeroInput;
+            assert!(
+                run_perturbed_chain(&sys, &mut zero, &inits, &bad, &mut rng::seeded(0)).is_err()
+            );
             let heavy = Perturbation::of_chain("model:m1", 1.2, sys.dt()).expect("parses");
             let plant = chain_plant(&sys, &heavy.model).expect("plant");
             assert!((plant.spec().m[0] / sys.spec().m[0] - 1.2).abs() < 1e-12);
+        }
+    }
+
+    /// A policy that holds an input first and hands over to a feedback law later (as SSAC's
+    /// switch does) runs here as in the evaluation's batched rollout: the same flags, the
+    /// same returns to rounding, on the cart-pole and the DFKI acrobot.
+    #[test]
+    fn a_switching_chain_policy_runs_as_in_the_evaluation() {
+        use crate::env::Input;
+        use crate::env::chain::MAX_STATE;
+        use crate::env::system::builtin;
+        use crate::eval::chain::{ChainPolicy, LqrOnly, run_episodes};
+        struct Switching {
+            gain: crate::env::Gain,
+            push: f64,
+            step: Vec<usize>,
+        }
+        impl ChainPolicy for Switching {
+            fn name(&self) -> String {
+                "switching".into()
+            }
+            fn reset(&mut self, n: usize) {
+                self.step = vec![0; n];
+            }
+            fn act(&mut self, obs: &[[f64; MAX_STATE]], inputs: &mut [Input]) {
+                for ((o, input), k) in obs.iter().zip(inputs).zip(&mut self.step) {
+                    *k += 1;
+                    // A pushing input that depends on the observation, then the LQR.
+                    *input = if *k <= 3 {
+                        Input::Hold(self.push * (o[0].signum() + 0.2))
+                    } else {
+                        Input::Feedback(self.gain)
+                    };
+                }
+            }
+        }
+        for name in ["cartpole", "acrobot-realaigym"] {
+            let sys = std::sync::Arc::new(builtin(name).expect("built-in"));
+            let gain = LqrOnly::design(&sys).expect("LQR").0;
+            // A small push: the LQR recovers, and the rollouts stay far from chaos (where
+            // the batch's SIMD rounding and this scalar loop's would part).
+            let push = 0.02 * sys.u_max();
+            let mut policy = Switching {
+                gain,
+                push,
+                step: vec![],
+            };
+            let mut rng = rng::seeded(3);
+            let inits = crate::eval::chain::box_starts(&sys, 40, 0.05, &mut rng);
+            let reference = run_episodes(&sys, &mut policy, &inits);
+            let p = Perturbation::of_chain("delay", 0.0, sys.dt()).expect("family");
+            let (flags, returns) =
+                run_perturbed_chain(&sys, &mut policy, &inits, &p, &mut rng::seeded(0))
+                    .expect("runs");
+            let expected: Vec<bool> = reference.iter().map(|e| e.balanced).collect();
+            assert_eq!(flags, expected, "{name}");
+            let balanced = flags.iter().filter(|&&b| b).count();
+            assert!(balanced >= 20, "{name}: {balanced} of 40 balance");
+            // Where the LQR fails the motion is chaotic and rounding parts the two: compare
+            // returns where it balances.
+            for (r, e) in returns.iter().zip(&reference).filter(|(_, e)| e.balanced) {
+                let want = e.episode_return();
+                assert!(
+                    (r - want).abs() < 1e-9,
+                    "{name}: return {r} vs {want} (balanced {})",
+                    e.balanced
+                );
+            }
         }
     }
 
