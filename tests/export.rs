@@ -196,11 +196,19 @@ int main(int argc, char **argv)
     policy_switch_reset(&sw);
 #endif
     if (argc > 1 && strcmp(argv[1], "observe") == 0) {
-#if POLICY_OBS_DIM == 4
-        double o[4];
-        while (scanf("%lf %lf %lf %lf", &v[0], &v[1], &v[2], &v[3]) == 4) {
+#ifdef POLICY_HAS_OBSERVE
+        double o[POLICY_OBS_DIM];
+        for (;;) {
+            for (i = 0; i < POLICY_OBS_DIM; i++) {
+                if (scanf("%lf", &v[i]) != 1) {
+                    return 0;
+                }
+            }
             policy_observe(v, o);
-            printf("%.17g %.17g %.17g %.17g\n", o[0], o[1], o[2], o[3]);
+            for (i = 0; i < POLICY_OBS_DIM; i++) {
+                printf(i ? " %.17g" : "%.17g", o[i]);
+            }
+            printf("\n");
         }
 #endif
         return 0;
@@ -484,6 +492,141 @@ fn exported_c_matches_the_rust_forward_pass_for_every_algorithm() {
         switched.0 > 0 && switched.1 > 0,
         "the hysteresis must be exercised both ways: {switched:?}"
     );
+}
+
+/// SSAC on chain systems (4 and 6 observations): the exported C's swing-up torque, gate,
+/// hysteresis and LQR against the switched policy the evaluation runs (from the checkpoint),
+/// and its observation wrap against the system's.
+#[test]
+fn exported_c_matches_the_switched_policy_on_chain_systems() {
+    use ssac::algo::ssac::chain_policy_from_store;
+    use ssac::env::Input;
+    use ssac::env::chain::MAX_STATE;
+    use ssac::env::system::System;
+    use ssac::eval::chain::ChainPolicy;
+    let tmp = tempfile::tempdir().expect("tempdir");
+    for env in ["cartpole", "double-cartpole"] {
+        let dir = train(
+            tmp.path(),
+            env,
+            &[
+                "--algo",
+                "ssac",
+                "--env",
+                env,
+                "--steps",
+                "4000",
+                "--set",
+                "ssac_chain.gate.data_steps=20000",
+                "--set",
+                "ssac_chain.gate.pretrain_epochs=20",
+                "--set",
+                "ssac_chain.gate.test_states=100",
+                "--set",
+                "ssac_chain.sac.learning_starts=500",
+            ],
+        );
+        let sys = std::sync::Arc::new(
+            System::from_toml_file(&dir.join("system.toml")).expect("system.toml"),
+        );
+        let dim = sys.state_dim();
+        // States: near the top and anywhere (angles unwrapped, several turns).
+        let mut rng = ssac::rng::seeded(21);
+        let states: Vec<Vec<f64>> = (0..N_OBS)
+            .map(|k| {
+                let wide = k % 2 == 0;
+                (0..dim)
+                    .map(|i| match (wide, i < dim / 2) {
+                        (true, true) if sys.is_angle(i) => rng.random_range(-12.0..12.0),
+                        (true, _) => rng.random_range(-2.0..2.0),
+                        (false, true) => rng.random_range(-0.3..0.3),
+                        (false, false) => rng.random_range(-1.0..1.0),
+                    })
+                    .collect()
+            })
+            .collect();
+        let obs: Vec<Vec<f64>> = states
+            .iter()
+            .map(|s| {
+                let mut o = vec![0.0; dim];
+                sys.observe(s, &mut o);
+                o
+            })
+            .collect();
+        let model = Model::from_run(&dir).expect("model");
+        assert_eq!(model.obs_dim(), dim);
+        set_thresholds_at_quantiles(&dir, &model, &obs);
+        let obs32: Vec<Vec<f64>> = obs
+            .iter()
+            .map(|o| o.iter().map(|&x| x as f32 as f64).collect())
+            .collect();
+        // The Rust side, as `ssac eval RUN_DIR` builds it.
+        let config = Config::load(Some(&dir.join("config.toml")), &[]).expect("config");
+        let store = TensorStore::load(checkpoint_path(&dir)).expect("checkpoint");
+        let mut p = chain_policy_from_store(&store, &sys, &config.ssac_chain).expect("policy");
+        let flat: Vec<f32> = obs32.iter().flatten().map(|&x| x as f32).collect();
+        let mut a = vec![0.0f32; N_OBS];
+        p.swingup.actions(&flat, &mut a);
+        let torque: Vec<f64> = a.iter().map(|&x| p.limit * x as f64).collect();
+        let mut g = vec![0.0f32; N_OBS];
+        p.gate.probabilities(&flat, &mut g);
+        p.reset(1);
+        let mut input = [Input::Hold(0.0)];
+        let (mut on, mut lqr) = (Vec::new(), Vec::new());
+        for o in &obs32 {
+            let mut row = [0.0; MAX_STATE];
+            row[..dim].copy_from_slice(o);
+            p.act(&[row], &mut input);
+            on.push(matches!(input[0], Input::Feedback(_)));
+            lqr.push(p.gain.input(o).clamp(-p.limit, p.limit));
+        }
+
+        let c32 = dir.join("c32");
+        ok(&["export", "--run", path(&dir), "--out", path(&c32)]);
+        let exe = compile(&c32);
+        let rows = run_harness(&exe, &[], &input_text(&obs32));
+        assert_eq!(rows.len(), N_OBS);
+        let c_torque: Vec<f64> = rows.iter().map(|r| r[1]).collect();
+        let d = max_abs_diff(&c_torque, &torque);
+        eprintln!("{env}: f32 C vs Rust, max |input diff| = {d:e}");
+        assert!(d <= 1e-5, "{env}: input differs by {d}");
+        let c_gate: Vec<f64> = rows.iter().map(|r| r[2]).collect();
+        let g64: Vec<f64> = g.iter().map(|&x| x as f64).collect();
+        assert!(max_abs_diff(&c_gate, &g64) <= 1e-5, "{env}: gate");
+        let c_on: Vec<bool> = rows.iter().map(|r| r[3] == 1.0).collect();
+        assert_eq!(c_on, on, "{env}: the hysteresis decides differently");
+        assert!(
+            on.windows(2).any(|w| !w[0] && w[1]) && on.windows(2).any(|w| w[0] && !w[1]),
+            "{env}: the hysteresis switches both ways"
+        );
+        let c_lqr: Vec<f64> = rows.iter().map(|r| r[4]).collect();
+        assert_eq!(c_lqr, lqr, "{env}: the LQR is not exact");
+        // The observation wrap, exactly the system's.
+        let rows = run_harness(&exe, &["observe"], &input_text(&states));
+        assert_eq!(rows, obs, "{env}: policy_observe");
+        // ONNX: the same graph over `dim` inputs.
+        let onnx = dir.join("onnx");
+        ok(&[
+            "export",
+            "--run",
+            path(&dir),
+            "--format",
+            "onnx",
+            "--out",
+            path(&onnx),
+        ]);
+        let bytes = std::fs::read(onnx.join("policy.onnx")).expect("policy.onnx");
+        let m = ModelProto::decode(bytes.as_slice()).expect("ONNX");
+        let graph = m.graph.expect("graph");
+        let outputs: Vec<&str> = graph.output.iter().map(|o| o.name.as_str()).collect();
+        assert_eq!(outputs, ["action", "torque", "gate"]);
+        let env_meta = m
+            .metadata_props
+            .iter()
+            .find(|p| p.key == "env")
+            .map(|p| p.value.clone());
+        assert_eq!(env_meta.as_deref(), Some(env));
+    }
 }
 
 #[test]

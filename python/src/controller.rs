@@ -12,15 +12,20 @@ use pyo3::prelude::*;
 use serde_json::json;
 
 use ssac::algo::run::{RunInfo, checkpoint_path};
-use ssac::algo::ssac::{SwitchedPolicy, policy_from_store};
+use ssac::algo::ssac::{
+    ChainSwitchedPolicy, SwitchedPolicy, chain_policy_from_store, policy_from_store,
+};
 use ssac::algo::task::EnvKind;
-use ssac::algo::{Actor, ActorPolicy};
+use ssac::algo::{Actor, ActorPolicy, ChainActorPolicy};
+use ssac::cli::chain_run::TrainedRun;
 use ssac::cli::registry::{self, Algo};
 use ssac::cli::{ControllerKind, PolicyArgs};
 use ssac::config::Config;
 use ssac::control::{Policy, TorqueSequence};
-use ssac::env::Command;
+use ssac::env::chain::MAX_STATE;
+use ssac::env::{Command, Input};
 use ssac::eval;
+use ssac::eval::chain::ChainPolicy;
 use ssac::nn::TensorStore;
 
 use crate::{SsacError, load_config, py_err};
@@ -33,6 +38,10 @@ enum Source {
     Actor(ActorPolicy<Box<dyn Actor>>),
     /// A built-in controller (`lqr`, `zero`, `energy`).
     Builtin(Box<dyn Policy>),
+    /// A run trained on a chain system with SSAC: gate, swing-up policy and the system's LQR.
+    ChainSwitched(Box<ChainSwitchedPolicy>),
+    /// A run of any other algorithm on a chain system: its deterministic actor.
+    ChainActor(Box<ChainActorPolicy<Box<dyn Actor>>>),
 }
 
 /// A trained run (`ssac.load`) or a built-in controller (`ssac.controller`).
@@ -40,7 +49,8 @@ enum Source {
 pub struct Controller {
     source: Source,
     name: String,
-    env: &'static str,
+    /// `acrobot`, `pendulum` or the chain system's name.
+    env: String,
     run_dir: Option<PathBuf>,
     obs_dim: usize,
     /// The torque limit the controller's torques are clipped to (N m).
@@ -49,17 +59,30 @@ pub struct Controller {
 
 impl Controller {
     fn policy(&mut self) -> PyResult<&mut dyn Policy> {
-        if self.env != "acrobot" {
-            return Err(SsacError::new_err(format!(
+        let wrong = || {
+            SsacError::new_err(format!(
                 "{} was trained on {}: only acrobot controllers run as ssac simulate does",
                 self.name, self.env
-            )));
+            ))
+        };
+        if self.env != "acrobot" {
+            return Err(wrong());
         }
         Ok(match &mut self.source {
             Source::Switched(p) => p.as_mut(),
             Source::Actor(p) => p,
             Source::Builtin(p) => p.as_mut(),
+            Source::ChainSwitched(_) | Source::ChainActor(_) => return Err(wrong()),
         })
+    }
+
+    /// The policy of a run on a chain system (`None` for the acrobot's and the pendulum's).
+    fn chain_policy(&mut self) -> Option<&mut dyn ChainPolicy> {
+        match &mut self.source {
+            Source::ChainSwitched(p) => Some(p.as_mut()),
+            Source::ChainActor(p) => Some(p.as_mut()),
+            _ => None,
+        }
     }
 }
 
@@ -72,6 +95,19 @@ fn rows(obs: &[f64], dim: usize) -> PyResult<Vec<f32>> {
         )));
     }
     Ok(obs.iter().map(|&x| x as f32).collect())
+}
+
+/// Observations as rows of a chain system's state size (zero-padded to `MAX_STATE`).
+fn chain_rows(obs: &[f64], dim: usize) -> PyResult<Vec<[f64; MAX_STATE]>> {
+    rows(obs, dim)?;
+    Ok(obs
+        .chunks_exact(dim)
+        .map(|r| {
+            let mut o = [0.0; MAX_STATE];
+            o[..dim].copy_from_slice(r);
+            o
+        })
+        .collect())
 }
 
 fn obs4(obs: &[f64]) -> PyResult<Vec<[f64; 4]>> {
@@ -91,8 +127,8 @@ impl Controller {
     }
     /// The system the controller was trained on.
     #[getter]
-    fn env(&self) -> &'static str {
-        self.env
+    fn env(&self) -> &str {
+        &self.env
     }
     #[getter]
     fn run_dir(&self) -> Option<PathBuf> {
@@ -100,7 +136,7 @@ impl Controller {
     }
     #[getter]
     fn switched(&self) -> bool {
-        matches!(self.source, Source::Switched(_))
+        matches!(self.source, Source::Switched(_) | Source::ChainSwitched(_))
     }
     #[getter]
     fn learned(&self) -> bool {
@@ -127,6 +163,14 @@ impl Controller {
                 p.actor.actions(&x, &mut a);
                 p.limit
             }
+            Source::ChainSwitched(p) => {
+                p.swingup.actions(&x, &mut a);
+                p.limit
+            }
+            Source::ChainActor(p) => {
+                p.actor.actions(&x, &mut a);
+                p.limit
+            }
             Source::Builtin(_) => {
                 return Err(SsacError::new_err(format!(
                     "{} is a built-in controller, not a learned policy: use act()",
@@ -139,15 +183,20 @@ impl Controller {
 
     /// SSAC's gate G(s) = sigmoid(logit) for each row of `obs` (wrapped observations).
     fn gate(&mut self, obs: Vec<f64>) -> PyResult<Vec<f64>> {
-        let Source::Switched(p) = &mut self.source else {
-            return Err(SsacError::new_err(format!(
-                "{} has no gate (only SSAC runs do)",
-                self.name
-            )));
+        let dim = self.obs_dim;
+        let gate = match &mut self.source {
+            Source::Switched(p) => &mut p.gate,
+            Source::ChainSwitched(p) => &mut p.gate,
+            _ => {
+                return Err(SsacError::new_err(format!(
+                    "{} has no gate (only SSAC runs do)",
+                    self.name
+                )));
+            }
         };
-        let x = rows(&obs, 4)?;
-        let mut g = vec![0.0f32; x.len() / 4];
-        p.gate.probabilities(&x, &mut g);
+        let x = rows(&obs, dim)?;
+        let mut g = vec![0.0f32; x.len() / dim];
+        gate.probabilities(&x, &mut g);
         Ok(g.iter().map(|&v| v as f64).collect())
     }
 
@@ -157,15 +206,23 @@ impl Controller {
     fn hysteresis(&self) -> Option<(f64, f64)> {
         match &self.source {
             Source::Switched(p) => Some((p.switch.on, p.switch.off)),
+            Source::ChainSwitched(p) => Some((p.on, p.off)),
             _ => None,
         }
     }
 
-    /// The balance controller's law `u = -K (obs - goal)` as `(K, goal)` (SSAC runs).
+    /// The balance controller's law `u = -K (obs - goal)` as `(K, goal)` (SSAC runs; one
+    /// entry per observation component).
     #[getter]
-    fn lqr(&self) -> Option<([f64; 4], [f64; 4])> {
+    fn lqr(&self) -> Option<(Vec<f64>, Vec<f64>)> {
         match &self.source {
-            Source::Switched(p) => Some((p.switch.balance.gain, p.switch.balance.goal)),
+            Source::Switched(p) => Some((
+                p.switch.balance.gain.to_vec(),
+                p.switch.balance.goal.to_vec(),
+            )),
+            Source::ChainSwitched(p) => {
+                Some((p.gain.k[..self.obs_dim].to_vec(), vec![0.0; self.obs_dim]))
+            }
             _ => None,
         }
     }
@@ -173,6 +230,10 @@ impl Controller {
     /// Starts `n` episodes (clears the hysteresis: the swing-up is in charge first).
     #[pyo3(signature = (n=1))]
     fn reset(&mut self, n: usize) -> PyResult<()> {
+        if let Some(p) = self.chain_policy() {
+            p.reset(n);
+            return Ok(());
+        }
         self.policy()?.reset(n);
         Ok(())
     }
@@ -183,6 +244,20 @@ impl Controller {
     /// every substep, which `ssac.rollout` does).
     fn act(&mut self, obs: Vec<f64>) -> PyResult<(Vec<bool>, Vec<f64>)> {
         let max_torque = self.max_torque;
+        let dim = self.obs_dim;
+        if let Some(p) = self.chain_policy() {
+            let obs = chain_rows(&obs, dim)?;
+            let mut inputs = vec![Input::Hold(0.0); obs.len()];
+            p.act(&obs, &mut inputs);
+            return Ok(obs
+                .iter()
+                .zip(&inputs)
+                .map(|(o, i)| match i {
+                    Input::Hold(u) => (false, u.clamp(-max_torque, max_torque)),
+                    Input::Feedback(g) => (true, g.input(&o[..dim]).clamp(-max_torque, max_torque)),
+                })
+                .unzip());
+        }
         let obs = obs4(&obs)?;
         let mut commands = vec![Command::Hold(0.0); obs.len()];
         self.policy()?.act(&obs, &mut commands);
@@ -203,12 +278,7 @@ fn load_run(dir: &Path) -> anyhow::Result<Controller> {
     let algo = Algo::from_name(&info.algo)
         .with_context(|| format!("{}/run.json: unknown algo `{}`", dir.display(), info.algo))?;
     let Some(env) = EnvKind::from_name(&info.env) else {
-        anyhow::bail!(
-            "{}: a run on `{}`; ssac.load takes runs on the paper acrobot and the pendulum \
-             (chain-system runs are evaluated with `ssac eval RUN_DIR`)",
-            dir.display(),
-            info.env
-        );
+        return load_chain_run(dir, &info.env);
     };
     let config = Config::load(Some(&dir.join("config.toml")), &[])?;
     let path = checkpoint_path(dir);
@@ -233,10 +303,42 @@ fn load_run(dir: &Path) -> anyhow::Result<Controller> {
     Ok(Controller {
         source,
         name: algo.name().into(),
-        env: env.name(),
+        env: env.name().into(),
         run_dir: Some(dir.to_path_buf()),
         obs_dim: env.obs_dim(),
         max_torque,
+    })
+}
+
+/// A run trained on a chain system (`system.toml` beside its checkpoint), as `ssac eval
+/// RUN_DIR` builds its policy.
+fn load_chain_run(dir: &Path, env: &str) -> anyhow::Result<Controller> {
+    let run = TrainedRun::open(dir, env)?;
+    let (sys, dim) = (run.system.clone(), run.system.state_dim());
+    let source = match run.algo {
+        Algo::Ssac => Source::ChainSwitched(Box::new(chain_policy_from_store(
+            &run.store,
+            &sys,
+            &run.config.ssac_chain,
+        )?)),
+        algo => {
+            let actor =
+                registry::actor_with_inputs(algo, EnvKind::Chain, dim, &run.config, &run.store)?;
+            Source::ChainActor(Box::new(ChainActorPolicy::new(
+                actor,
+                sys.u_max(),
+                dim,
+                algo.name(),
+            )))
+        }
+    };
+    Ok(Controller {
+        source,
+        name: run.algo.name().into(),
+        env: sys.name().into(),
+        run_dir: Some(dir.to_path_buf()),
+        obs_dim: dim,
+        max_torque: sys.u_max(),
     })
 }
 
@@ -265,7 +367,7 @@ fn controller(
     Ok(Controller {
         name: policy.name(),
         source: Source::Builtin(policy),
-        env: "acrobot",
+        env: "acrobot".into(),
         run_dir: None,
         obs_dim: 4,
         max_torque: cfg.env.max_torque,
@@ -412,22 +514,56 @@ fn rollout_torques(
 /// "zero") or `torques`, one input per agent step; `set` holds `env.FIELD=VALUE` overrides of
 /// the system's description.
 #[pyfunction]
-#[pyo3(signature = (system, init, controller=None, torques=None, steps=None, set=Vec::new()))]
+#[pyo3(signature = (system, init, controller=None, torques=None, steps=None, set=Vec::new(), run=None, substeps=false))]
+#[allow(clippy::too_many_arguments)]
 fn rollout_system(
     py: Python<'_>,
-    system: &str,
+    system: Option<&str>,
     init: Vec<f64>,
     controller: Option<String>,
     torques: Option<Vec<f64>>,
     steps: Option<usize>,
     set: Vec<String>,
+    run: Option<PathBuf>,
+    substeps: bool,
 ) -> PyResult<String> {
-    use ssac::cli::systems::{ChainSource, rollout_report};
-    let sys = ssac::env::system::resolve(system).map_err(SsacError::new_err)?;
-    let sys = std::sync::Arc::new(sys.with_overrides(&set).map_err(SsacError::new_err)?);
-    let source = match (controller.as_deref(), torques) {
-        (None, Some(t)) => ChainSource::Inputs(t),
-        (Some(name), None) => ChainSource::Controller(match name {
+    use ssac::cli::systems::{ChainSource, rollout_with};
+    // A run brings its own system (`system.toml`); `set` changes its plant.
+    let (base, trained) = match &run {
+        Some(dir) => {
+            let info = RunInfo::read(dir).map_err(py_err)?;
+            let r = TrainedRun::open(dir, &info.env).map_err(py_err)?;
+            if let Some(name) = system
+                && name != r.system.name()
+            {
+                return Err(SsacError::new_err(format!(
+                    "{} was trained on {}, not {name}",
+                    dir.display(),
+                    r.system.name()
+                )));
+            }
+            let policy = r.policy().map_err(py_err)?;
+            ((*r.system).clone(), Some(policy))
+        }
+        None => {
+            let name = system.ok_or_else(|| SsacError::new_err("give a system or a run"))?;
+            (
+                ssac::env::system::resolve(name).map_err(SsacError::new_err)?,
+                None,
+            )
+        }
+    };
+    let system = base.name().to_string();
+    let sys = std::sync::Arc::new(base.with_overrides(&set).map_err(SsacError::new_err)?);
+    let source = match (trained, controller.as_deref(), torques) {
+        (Some(p), None, None) => ChainSource::Trained(p),
+        (Some(_), _, _) => {
+            return Err(SsacError::new_err(
+                "a run's rollout takes no controller and no inputs",
+            ));
+        }
+        (None, None, Some(t)) => ChainSource::Inputs(t),
+        (None, Some(name), None) => ChainSource::Controller(match name {
             "lqr" => ControllerKind::Lqr,
             "zero" => ControllerKind::Zero,
             other => {
@@ -444,7 +580,7 @@ fn rollout_system(
         }
     };
     let report = py
-        .detach(|| rollout_report(sys, init, source, steps))
+        .detach(|| rollout_with(sys, init, source, steps, substeps))
         .map_err(py_err)?;
     serde_json::to_string(&report).map_err(|e| py_err(e.into()))
 }

@@ -51,7 +51,7 @@ class Gate:
         self.on, self.off = controller._rs.hysteresis
 
     def probability(self, obs):
-        x, single = _batch(obs, 4)
+        x, single = _batch(obs, self._c._rs.obs_dim)
         g = np.array(self._c._rs.gate(x.ravel().tolist()))
         return float(g[0]) if single else g
 
@@ -69,6 +69,10 @@ class Controller:
 
     ``policy`` is the learned policy (runs only), ``gate`` SSAC's gate (SSAC runs only);
     ``K``/``goal`` the LQR's law ``u = -K (obs - goal)`` (SSAC runs).
+
+    A run trained on a chain system (``env`` is its name, e.g. ``"cartpole"``) takes that
+    system's observations (``obs_dim`` numbers, angles wrapped to [-pi, pi)) and gives its
+    input (N on a cart); ``ssac.rollout(controller, init)`` rolls it out on its own system.
     """
 
     def __init__(self, rs):
@@ -98,8 +102,12 @@ class Controller:
     def reset(self, n: int = 1) -> None:
         self._rs.reset(n)
 
+    @property
+    def obs_dim(self) -> int:
+        return self._rs.obs_dim
+
     def act(self, obs):
-        x, single = _batch(obs, 4)
+        x, single = _batch(obs, self._rs.obs_dim)
         balance, torque = self._rs.act(x.ravel().tolist())
         if single:
             return balance[0], torque[0]
@@ -111,7 +119,8 @@ class Controller:
 
 
 def load(run_dir: Union[str, os.PathLike]) -> Controller:
-    """The trained controller of a run directory written by ``ssac train``."""
+    """The trained controller of a run directory written by ``ssac train`` (on the acrobot,
+    the pendulum or a chain system)."""
     return Controller(_ssac.load(os.fspath(run_dir)))
 
 
@@ -129,6 +138,30 @@ def controller(
 
 
 _ARRAYS = ("observations", "states", "rewards", "torques", "balance_controller")
+_OWN_CONFIG = ("acrobot", "pendulum")
+
+
+def _chain_run(source) -> Optional[str]:
+    """The run directory of ``source`` if it is a run trained on a chain system."""
+    if isinstance(source, Controller):
+        return os.fspath(source.run_dir) if source.env not in _OWN_CONFIG and source.run_dir else None
+    if isinstance(source, (str, os.PathLike)):
+        info = Path(os.fspath(source)) / "run.json"
+        if info.is_file():
+            try:
+                env = json.loads(info.read_text()).get("env")
+            except (OSError, ValueError):
+                return None  # the library reports it
+            return os.fspath(source) if env not in _OWN_CONFIG else None
+    return None
+
+
+def _arrays(report: dict[str, Any]) -> dict[str, Any]:
+    for key in _ARRAYS:
+        report[key] = np.array(report[key])
+    if "substeps" in report:
+        report["substeps"] = {k: np.array(v) for k, v in report["substeps"].items()}
+    return report
 
 
 def rollout(
@@ -151,7 +184,9 @@ def rollout(
     system as ``ssac simulate --env NAME --json`` does (its keys add ``system``, ``state`` and
     ``terminated``): ``source`` is then ``"lqr"`` (the system's LQR, every substep),
     ``"zero"``, or a sequence of inputs, and ``set`` holds ``env.FIELD`` overrides of the
-    system's own description.
+    system's own description. A run trained on a chain system (its ``Controller`` or its
+    directory) rolls out on its own system (``env`` may name it), the plant changed by
+    ``set``'s ``env.FIELD`` keys, its LQR designed from the run's own model.
 
     ``source`` is a ``Controller``, a run directory (``ssac simulate --run``) or a sequence
     of torques, one per agent step (``ssac simulate --torques``). ``steps`` defaults to the
@@ -160,25 +195,29 @@ def rollout(
     networks from the run's own configuration. ``substeps=True`` adds ``substeps``:
     ``time``, ``states`` and ``torques`` of every integration substep.
     """
-    if env != "acrobot":
-        if config is not None or preset is not None or substeps:
+    run = _chain_run(source)
+    if run is not None or env != "acrobot":
+        if config is not None or preset is not None:
             raise ValueError(
-                f"ssac.rollout(env={env!r}): config=, preset= and substeps= are the acrobot's"
+                f"ssac.rollout on a chain system: config= and preset= are the acrobot's "
+                f"(change the system with set={{'env.FIELD': value}})"
             )
         init = [float(x) for x in init]
-        if isinstance(source, str):
-            text = _ssac.rollout_system(env, init, controller=source, steps=steps,
-                                        set=overrides(set))
+        system = None if run is not None and env == "acrobot" else env
+        kw = dict(steps=steps, set=overrides(set), substeps=substeps)
+        if run is not None:
+            text = _ssac.rollout_system(system, init, run=run, **kw)
+        elif isinstance(source, str):
+            text = _ssac.rollout_system(system, init, controller=source, **kw)
         elif isinstance(source, (Controller, os.PathLike)):
-            raise ValueError(f"ssac.rollout(env={env!r}): give \"lqr\", \"zero\" or inputs")
+            raise ValueError(
+                f"ssac.rollout(env={env!r}): give \"lqr\", \"zero\", inputs or a run trained "
+                f"on {env}"
+            )
         else:
             inputs = [float(t) for t in np.asarray(source, dtype=np.float64).ravel()]
-            text = _ssac.rollout_system(env, init, torques=inputs, steps=steps,
-                                        set=overrides(set))
-        report = json.loads(text)
-        for key in _ARRAYS:
-            report[key] = np.array(report[key])
-        return report
+            text = _ssac.rollout_system(system, init, torques=inputs, **kw)
+        return _arrays(json.loads(text))
     kw = dict(
         steps=steps,
         config=os.fspath(config) if config is not None else None,
@@ -194,12 +233,7 @@ def rollout(
     else:
         torques = [float(t) for t in np.asarray(source, dtype=np.float64).ravel()]
         text = _ssac.rollout_torques(torques, init, **kw)
-    report = json.loads(text)
-    for key in _ARRAYS:
-        report[key] = np.array(report[key])
-    if "substeps" in report:
-        report["substeps"] = {k: np.array(v) for k, v in report["substeps"].items()}
-    return report
+    return _arrays(json.loads(text))
 
 
 def train(

@@ -203,6 +203,53 @@ def test_train_drives_a_chain_system_run(tmp_path):
     ev = json.loads((run / "eval.json").read_text())
     assert ev["system"] == "cartpole" and ev["algo"] == "sac-paper" and ev["env_steps"] == 1500
     assert (run / "system.toml").exists()
-    # A chain-system run is not loadable as an acrobot controller: the message says what to use.
-    with pytest.raises(ssac.SsacError, match="ssac eval RUN_DIR"):
-        ssac.load(run)
+    # A chain-system run loads as its actor on its own system, and rolls out as the CLI does.
+    ctrl = ssac.load(run)
+    assert (ctrl.env, ctrl.obs_dim, ctrl.switched, ctrl.gate) == ("cartpole", 4, False, None)
+    hanging = [0.0, np.pi, 0.0, 0.0]
+    r = ssac.rollout(ctrl, hanging)
+    u = ctrl.policy.act(r["observations"][:-1])
+    # Batched here, one at a time there: float32 network sums in another order.
+    assert np.allclose(u[:, 0], r["torques"][1:], rtol=0, atol=1e-5)
+
+
+def test_a_chain_ssac_run_loads_and_rolls_out_as_the_cli(tmp_path, cli):
+    run = ssac.train(algo="ssac", out=tmp_path / "cp", env="cartpole", seed=1, steps=40000,
+                     set={"ssac_chain.gate.data_steps": 1000000,
+                          "ssac_chain.gate.pretrain_epochs": 200,
+                          "ssac_chain.sac.learning_starts": 5000})
+    ctrl = ssac.load(run)
+    assert (ctrl.env, ctrl.obs_dim, ctrl.switched) == ("cartpole", 4, True)
+    lqr = cli("lqr", "--env", "cartpole", "--json")
+    assert np.array_equal(ctrl.K, np.array(lqr["K"])) and np.array_equal(ctrl.goal, np.zeros(4))
+    # Near the top: the gate hands over to the LQR (a short run does not swing up yet).
+    near = [0.3, 0.2, 0.0, 0.0]
+    ref = cli("simulate", "--env", "cartpole", "--run", str(run),
+              "--init=" + ",".join(map(repr, near)), "--json")
+    for source in (ctrl, run, str(run)):
+        r = ssac.rollout(source, near)
+        for key in ("observations", "states", "torques", "balance_controller"):
+            assert np.array_equal(r[key], np.array(ref[key])), key
+        assert r["balanced"] == ref["balanced"] and r["system"] == "cartpole"
+    # Step by step, as the evaluation runs it: who is in charge, and the held input.
+    obs = np.vstack([np.array(near)[None], r["observations"][:-1]])
+    ctrl.reset()
+    for k, o in enumerate(obs):
+        balance, u = ctrl.act(o)
+        assert balance == r["balance_controller"][k], k
+        if not balance:
+            assert u == r["torques"][k], k
+    assert r["balance_controller"].any(), "the gate hands the top to the LQR"
+    g = ctrl.gate(obs)
+    assert g.shape == (len(obs),) and ((g >= 0) & (g <= 1)).all() and g.max() > 0.9
+    # Every substep on request, and the plant changed by `set` (the LQR stays the run's).
+    hanging = [0.0, np.pi, 0.0, 0.0]
+    sub = ssac.rollout(ctrl, hanging, substeps=True)
+    assert sub["substeps"]["states"].shape == (5 * len(sub["states"]), 4)
+    assert np.array_equal(sub["substeps"]["states"][4::5], sub["states"])
+    heavy = ssac.rollout(ctrl, hanging, set={"env.m_cart": 1.5})
+    ref = cli("simulate", "--env", "cartpole", "--run", str(run), "--set", "env.m_cart=1.5",
+              "--init=" + ",".join(map(repr, hanging)), "--json")
+    assert np.array_equal(heavy["states"], np.array(ref["states"]))
+    with pytest.raises(ssac.SsacError, match="trained on cartpole"):
+        ssac.rollout(ctrl, [0.0] * 6, env="double-cartpole")

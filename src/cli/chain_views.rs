@@ -161,7 +161,7 @@ pub fn frames(sys: &System, r: &SimulateReport) -> (Vec<Frame>, Vec<f64>) {
             .time
             .iter()
             .zip(&trace.states)
-            .zip(&trace.inputs)
+            .zip(&trace.torques)
             .enumerate()
         {
             if (i + 1).is_multiple_of(stride) {
@@ -216,7 +216,7 @@ pub fn trajectory(subject: &Subject, out: &Path) -> Result<()> {
         .time
         .iter()
         .zip(&trace.states)
-        .zip(&trace.inputs)
+        .zip(&trace.torques)
         .enumerate()
     {
         let step = i / substeps;
@@ -276,7 +276,7 @@ pub fn trajectory(subject: &Subject, out: &Path) -> Result<()> {
     )?;
     plots::line_plot(
         out.join("trajectory_input"),
-        &[("input".into(), trace.time.clone(), trace.inputs.clone())],
+        &[("input".into(), trace.time.clone(), trace.torques.clone())],
         &format!("{}: input at every substep", r.policy),
         "time (s)",
         if sys.family() == Family::Cart {

@@ -3,7 +3,7 @@
 //! CLI layer (the top): may import every other module.
 
 mod animate;
-mod chain_run;
+pub mod chain_run;
 mod chain_views;
 mod controllers;
 mod realaigym;
@@ -250,6 +250,7 @@ impl Command {
             }
             Command::Animate(args) => args.source.run.as_deref(),
             Command::Robustness(args) => args.run.as_deref(),
+            Command::Simulate(args) => args.run.as_deref(),
             _ => None,
         }
     }
@@ -297,10 +298,18 @@ pub fn run(cli: Cli) -> Result<()> {
             Some(sys) => systems::lqr(&sys, json),
             None => lqr(&config, json),
         },
-        Command::Simulate(args) => match systems::chain_system_with(args.env.as_deref(), g)? {
-            Some(sys) => systems::simulate(sys, &args),
-            None => simulate(&config, &args),
-        },
+        Command::Simulate(args) => {
+            // A run trained on a chain system brings its own system (`--env` may name it).
+            let run = match &args.run {
+                Some(dir) if args.env.is_none() => chain_views::Subject::of_run(dir, None, g)?,
+                _ => None,
+            };
+            match (run, systems::chain_system_with(args.env.as_deref(), g)?) {
+                (Some(subject), _) => systems::simulate(subject.plant().clone(), &args),
+                (None, Some(sys)) => systems::simulate(sys, &args),
+                (None, None) => simulate(&config, &args),
+            }
+        }
         Command::BalanceMap { source, out, env } => {
             match chain_views::Subject::of(&source, env.as_deref(), g)? {
                 Some(subject) => subject.balance_map(config.eval.map_points, &out),

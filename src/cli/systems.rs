@@ -185,7 +185,8 @@ pub struct SimulateReport {
 pub struct SubstepTrace {
     pub time: Vec<f64>,
     pub states: Vec<Vec<f64>>,
-    pub inputs: Vec<f64>,
+    /// The input over each substep (named as the acrobot's rollouts name it).
+    pub torques: Vec<f64>,
 }
 
 pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
@@ -337,7 +338,7 @@ pub fn rollout_with(
             if let Some(t) = r.substeps.as_mut() {
                 t.time.push(substep as f64 * sys.dt());
                 t.states.push(s.to_vec());
-                t.inputs.push(u);
+                t.torques.push(u);
             }
         });
         r.observations.push(step.obs[..dim].to_vec());

@@ -81,12 +81,20 @@ fn head_text(model: &Model) -> &'static str {
 fn header(model: &Model, p: Precision, source: &str) -> String {
     let mut h = String::new();
     let o = model.obs_dim();
-    let obs_text = match model.env.name() {
-        "acrobot" => {
-            "[th1, th2, th1dot, th2dot] with th1 wrapped to [0, 2 pi) (hanging down is 3 pi / 2) \
-             and th2 to [-pi, pi) (see policy_observe)"
-        }
-        _ => "[cos th, sin th, thdot] (Pendulum-v1)",
+    let obs_text = match (&model.chain, model.env.name()) {
+        (Some(c), _) => format!(
+            "[{}] of {}, every angle wrapped to [-pi, pi) (see policy_observe)",
+            c.state.join(", "),
+            c.system
+        ),
+        (None, "acrobot") => "[th1, th2, th1dot, th2dot] with th1 wrapped to [0, 2 pi) (hanging \
+                              down is 3 pi / 2) and th2 to [-pi, pi) (see policy_observe)"
+            .into(),
+        (None, _) => "[cos th, sin th, thdot] (Pendulum-v1)".into(),
+    };
+    let unit = match &model.chain {
+        Some(c) if c.cart => "force on the cart (N)",
+        _ => "torque (N m)",
     };
     let norm = match &model.obs_norm {
         Some(_) => format!(
@@ -102,7 +110,8 @@ fn header(model: &Model, p: Precision, source: &str) -> String {
  * Dependency-free C99; link with -lm. Networks in {ty}.
  *
  * Observation: {obs_text}.{norm}
- * Policy: {head}; torque = POLICY_MAX_TORQUE * action (N m), held for one agent step.
+ * Policy: {head}; the {unit} = POLICY_MAX_TORQUE * action, held for one agent step
+ * (called torque below).
  *
  * For bit-exact results compile without floating-point contraction (-std=c99, or
  * -ffp-contract=off): fused multiply-adds change the last bits.
@@ -126,17 +135,38 @@ policy_real policy_action(const policy_real obs[POLICY_OBS_DIM]);
 policy_real policy_torque(const policy_real obs[POLICY_OBS_DIM]);
 ",
         algo = model.algo.name(),
-        env = model.env.name(),
+        env = model.env_name(),
         version = env!("CARGO_PKG_VERSION"),
         ty = p.c_type(),
         head = head_text(model),
         max_torque = double(model.max_torque),
     );
-    if model.env.name() == "acrobot" {
+    if let Some(c) = &model.chain {
+        let wrapped: Vec<&str> = c
+            .state
+            .iter()
+            .zip(&c.angles)
+            .filter(|(_, a)| **a)
+            .map(|(n, _)| n.as_str())
+            .collect();
+        let _ = write!(
+            h,
+            "
+/* The observation of a {} state [{}] (angles unwrapped, as the integrator
+ * keeps them): {} wrapped to [-pi, pi) with a floored modulo; the rest unchanged. */
+#define POLICY_HAS_OBSERVE 1
+void policy_observe(const double state[POLICY_OBS_DIM], double obs[POLICY_OBS_DIM]);
+",
+            c.system,
+            c.state.join(", "),
+            wrapped.join(", ")
+        );
+    } else if model.env.name() == "acrobot" {
         h.push_str(
             "
 /* The observation of an acrobot state [th1, th2, th1dot, th2dot] (angles unwrapped):
  * th1 wrapped to [0, 2 pi), th2 to [-pi, pi) with a floored modulo; velocities unchanged. */
+#define POLICY_HAS_OBSERVE 1
 void policy_observe(const double state[4], double obs[4]);
 ",
         );
@@ -170,32 +200,36 @@ void policy_observe(const double state[4], double obs[4]);
 #define POLICY_SUBSTEPS {substeps}
 #define POLICY_DT {dt}
 
-/* K and the goal [pi/2, 0, 0, 0] of u = -K (obs - goal). */
-extern const double POLICY_LQR_K[4];
-extern const double POLICY_LQR_GOAL[4];
+/* K and the goal {goal} of u = -K (obs - goal). */
+extern const double POLICY_LQR_K[POLICY_OBS_DIM];
+extern const double POLICY_LQR_GOAL[POLICY_OBS_DIM];
 
 typedef struct {{
     int lqr_active; /* 1 while the LQR is in charge */
 }} policy_switch;
 
 /* G(s) in (0, 1). */
-policy_real policy_gate(const policy_real obs[4]);
+policy_real policy_gate(const policy_real obs[POLICY_OBS_DIM]);
 
 /* Starts an episode: the swing-up policy in charge. */
 void policy_switch_reset(policy_switch *sw);
 
 /* Once per agent step: updates the hysteresis from G(obs); returns 1 when the LQR is in
  * charge for this agent step, 0 when the swing-up policy is. */
-int policy_switch_step(policy_switch *sw, const policy_real obs[4]);
+int policy_switch_step(policy_switch *sw, const policy_real obs[POLICY_OBS_DIM]);
 
-/* The LQR torque for a wrapped observation (N m, clipped). Call at every substep. */
-double policy_lqr_torque(const double obs[4]);
+/* The LQR torque for a wrapped observation (clipped). Call at every substep. */
+double policy_lqr_torque(const double obs[POLICY_OBS_DIM]);
 ",
             agent_dt = s.dt * s.substeps as f64,
             on = double(s.on),
             off = double(s.off),
             substeps = s.substeps,
             dt = double(s.dt),
+            goal = match model.chain {
+                Some(_) => "(the upright state, all zeros)",
+                None => "[pi/2, 0, 0, 0]",
+            },
         );
     }
     h.push_str(
@@ -372,21 +406,50 @@ policy_real policy_torque(const policy_real obs[POLICY_OBS_DIM])
 }}
 "
     );
-    if model.env.name() == "acrobot" {
+    if model.chain.is_some() || model.env.name() == "acrobot" {
+        c.push_str(
+            "
+/* (x - lo) mod (hi - lo) + lo with a floored modulo. */
+static double wrap(double x, double lo, double hi)
+{
+    double r = fmod(x - lo, hi - lo);
+    if (r < 0) {
+        r += hi - lo;
+    }
+    return r + lo;
+}
+",
+        );
+    }
+    if let Some(ch) = &model.chain {
+        let pi = double(std::f64::consts::PI);
+        let lines: Vec<String> = ch
+            .angles
+            .iter()
+            .enumerate()
+            .map(|(i, &angle)| {
+                if angle {
+                    format!("    obs[{i}] = wrap(state[{i}], -{pi}, {pi});")
+                } else {
+                    format!("    obs[{i}] = state[{i}];")
+                }
+            })
+            .collect();
+        let _ = write!(
+            c,
+            "
+void policy_observe(const double state[POLICY_OBS_DIM], double obs[POLICY_OBS_DIM])
+{{
+{}
+}}
+",
+            lines.join("\n")
+        );
+    } else if model.env.name() == "acrobot" {
         let two_pi = 2.0 * std::f64::consts::PI;
         let _ = write!(
             c,
             "
-/* (x - lo) mod (hi - lo) + lo with a floored modulo. */
-static double wrap(double x, double lo, double hi)
-{{
-    double r = fmod(x - lo, hi - lo);
-    if (r < 0) {{
-        r += hi - lo;
-    }}
-    return r + lo;
-}}
-
 void policy_observe(const double state[4], double obs[4])
 {{
     obs[0] = wrap(state[0], 0.0, {two_pi});
@@ -406,10 +469,10 @@ void policy_observe(const double state[4], double obs[4])
         let g: Vec<String> = s.goal.iter().map(|&x| double(x)).collect();
         let _ = write!(
             c,
-            "const double POLICY_LQR_K[4] = {{{k}}};
-const double POLICY_LQR_GOAL[4] = {{{g}}};
+            "const double POLICY_LQR_K[POLICY_OBS_DIM] = {{{k}}};
+const double POLICY_LQR_GOAL[POLICY_OBS_DIM] = {{{g}}};
 
-policy_real policy_gate(const policy_real obs[4])
+policy_real policy_gate(const policy_real obs[POLICY_OBS_DIM])
 {{
     policy_real logit;
     GATE_forward(obs, &logit);
@@ -421,18 +484,18 @@ void policy_switch_reset(policy_switch *sw)
     sw->lqr_active = 0;
 }}
 
-int policy_switch_step(policy_switch *sw, const policy_real obs[4])
+int policy_switch_step(policy_switch *sw, const policy_real obs[POLICY_OBS_DIM])
 {{
     double g = (double)policy_gate(obs);
     sw->lqr_active = sw->lqr_active ? (g >= POLICY_GATE_OFF) : (g > POLICY_GATE_ON);
     return sw->lqr_active;
 }}
 
-double policy_lqr_torque(const double obs[4])
+double policy_lqr_torque(const double obs[POLICY_OBS_DIM])
 {{
     double u = 0.0;
     int i;
-    for (i = 0; i < 4; i++) {{
+    for (i = 0; i < POLICY_OBS_DIM; i++) {{
         u += POLICY_LQR_K[i] * (obs[i] - POLICY_LQR_GOAL[i]);
     }}
     u = -u;

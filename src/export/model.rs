@@ -5,13 +5,15 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 
 use crate::algo::run::RunInfo;
 use crate::algo::task::{Algo, EnvKind};
 use crate::config::Config;
-use crate::control::Lqr;
+use crate::control::{Lqr, SystemLqr};
 use crate::env::PendulumConfig;
+use crate::env::chain::Family;
+use crate::env::system::System;
 use crate::nn::{Activation, Mlp, Real, TensorStore};
 
 /// `clip((obs - mean) / sqrt(var + EPS), -CLIP, CLIP)`: the on-policy observation normalisation
@@ -91,12 +93,26 @@ pub struct Switch {
     /// The LQR takes over when G > `on` and hands back when G < `off`.
     pub on: f64,
     pub off: f64,
-    /// `u = -K (obs - goal)`, on the wrapped observation, at every substep; clipped.
-    pub gain: [f64; 4],
-    pub goal: [f64; 4],
+    /// `u = -K (obs - goal)`, on the wrapped observation, at every substep; clipped. One
+    /// entry per observation component.
+    pub gain: Vec<f64>,
+    pub goal: Vec<f64>,
     /// Substep length (s) and substeps per agent step.
     pub dt: f64,
     pub substeps: usize,
+}
+
+/// A chain system's observation, as the exported `policy_observe` computes it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChainObservation {
+    /// The system's name (`cartpole`, a TOML file's `name`, ...).
+    pub system: String,
+    /// Names of the state components, in order.
+    pub state: Vec<String>,
+    /// Per component: an angle, wrapped to [-pi, pi) with a floored modulo (the rest as is).
+    pub angles: Vec<bool>,
+    /// The input is a force on a cart (N), not a joint torque (N m).
+    pub cart: bool,
 }
 
 /// Everything the exported controller computes.
@@ -104,6 +120,8 @@ pub struct Switch {
 pub struct Model {
     pub algo: Algo,
     pub env: EnvKind,
+    /// For a run on a chain system: its observation (`env` is then [`EnvKind::Chain`]).
+    pub chain: Option<ChainObservation>,
     pub policy: Dense,
     pub head: Head,
     /// `(mean, var)` of the observation normalisation (on-policy runs that normalised).
@@ -119,14 +137,30 @@ impl Model {
         let info = RunInfo::read(dir)?;
         let algo = Algo::from_name(&info.algo)
             .with_context(|| format!("{}: unknown algo `{}`", dir.display(), info.algo))?;
-        let Some(env) = EnvKind::from_name(&info.env) else {
-            bail!(
-                "{}: a run on `{}`; export and ssac.load take runs on the paper acrobot and the \
-                 pendulum (chain-system runs are evaluated with `ssac eval RUN_DIR`)",
-                dir.display(),
-                info.env
-            );
+        let system = match EnvKind::from_name(&info.env) {
+            Some(_) => None,
+            None => {
+                let path = dir.join("system.toml");
+                let sys = System::from_toml_file(&path).map_err(|e| {
+                    anyhow!(
+                        "run.json's env `{}` is a chain system, whose description {} should \
+                         hold: {e}",
+                        info.env,
+                        path.display()
+                    )
+                })?;
+                if sys.name() != info.env {
+                    bail!(
+                        "{} describes `{}` but run.json's env is `{}`",
+                        path.display(),
+                        sys.name(),
+                        info.env
+                    );
+                }
+                Some(sys)
+            }
         };
+        let env = EnvKind::from_name(&info.env).unwrap_or(EnvKind::Chain);
         let config = Config::load(Some(&dir.join("config.toml")), &[])?;
         let path = dir.join("model.safetensors");
         let store = TensorStore::load(&path).with_context(|| {
@@ -135,17 +169,22 @@ impl Model {
                 dir.display()
             )
         })?;
-        Self::from_store(&store, algo, env, &config)
+        Self::from_store(&store, algo, env, &config, system.as_ref())
             .with_context(|| format!("reading {}", path.display()))
     }
 
-    /// The model from the contents of a `model.safetensors` and the run's configuration.
+    /// The model from the contents of a `model.safetensors` and the run's configuration
+    /// (`system`: the run's chain system, for `env` = [`EnvKind::Chain`]).
     pub fn from_store(
         store: &TensorStore,
         algo: Algo,
         env: EnvKind,
         config: &Config,
+        system: Option<&System>,
     ) -> Result<Self> {
+        if (env == EnvKind::Chain) != system.is_some() {
+            bail!("a chain-system run needs its system, and only it has one");
+        }
         if let Some(stored) = store.metadata("algo")
             && stored != algo.name()
         {
@@ -155,12 +194,14 @@ impl Model {
             );
         }
         let policy = Dense::from_mlp(&Mlp::from_store(store, "policy")?);
-        let obs_dim = env.obs_dim();
+        let (obs_dim, env_name) = match system {
+            Some(sys) => (sys.state_dim(), sys.name()),
+            None => (env.obs_dim(), env.name()),
+        };
         if policy.input_dim() != obs_dim {
             bail!(
-                "policy takes {} inputs, the {} observation has {obs_dim}",
+                "policy takes {} inputs, the {env_name} observation has {obs_dim}",
                 policy.input_dim(),
-                env.name()
             );
         }
         let head = match algo {
@@ -183,36 +224,59 @@ impl Model {
         } else {
             None
         };
-        let max_torque = match env {
-            EnvKind::Acrobot => config.env.max_torque,
-            EnvKind::Pendulum => PendulumConfig::default().max_torque,
-            EnvKind::Chain => bail!("export of runs on a chain system is not available yet"),
+        let max_torque = match (env, system) {
+            (_, Some(sys)) => sys.u_max(),
+            (EnvKind::Pendulum, None) => PendulumConfig::default().max_torque,
+            (_, None) => config.env.max_torque,
         };
         let switch = match algo {
             Algo::Ssac => {
                 let gate = Dense::from_mlp(&Mlp::from_store(store, "gate")?);
-                if gate.input_dim() != 4 || gate.sizes.last() != Some(&1) {
+                if gate.input_dim() != obs_dim || gate.sizes.last() != Some(&1) {
                     bail!(
-                        "gate has sizes {:?}: expected 4 inputs, 1 output",
+                        "gate has sizes {:?}: expected {obs_dim} inputs, 1 output",
                         gate.sizes
                     );
                 }
-                let lqr = Lqr::design(&config.env, &config.lqr)?;
-                Some(Switch {
-                    gate,
-                    on: config.ssac.hysteresis_on,
-                    off: config.ssac.hysteresis_off,
-                    gain: lqr.k,
-                    goal: lqr.goal,
-                    dt: config.env.dt,
-                    substeps: config.env.substeps,
+                Some(match system {
+                    Some(sys) => {
+                        let lqr = SystemLqr::design(sys)?;
+                        Switch {
+                            gate,
+                            on: config.ssac_chain.hysteresis_on,
+                            off: config.ssac_chain.hysteresis_off,
+                            gain: lqr.gain().k[..obs_dim].to_vec(),
+                            goal: vec![0.0; obs_dim],
+                            dt: sys.dt(),
+                            substeps: sys.substeps(),
+                        }
+                    }
+                    None => {
+                        let lqr = Lqr::design(&config.env, &config.lqr)?;
+                        Switch {
+                            gate,
+                            on: config.ssac.hysteresis_on,
+                            off: config.ssac.hysteresis_off,
+                            gain: lqr.k.to_vec(),
+                            goal: lqr.goal.to_vec(),
+                            dt: config.env.dt,
+                            substeps: config.env.substeps,
+                        }
+                    }
                 })
             }
             _ => None,
         };
+        let chain = system.map(|sys| ChainObservation {
+            system: sys.name().into(),
+            state: sys.state_names(),
+            angles: (0..obs_dim).map(|i| sys.is_angle(i)).collect(),
+            cart: sys.family() == Family::Cart,
+        });
         Ok(Self {
             algo,
             env,
+            chain,
             policy,
             head,
             obs_norm,
@@ -223,6 +287,14 @@ impl Model {
 
     pub fn obs_dim(&self) -> usize {
         self.policy.input_dim()
+    }
+
+    /// `acrobot`, `pendulum`, or the chain system's name.
+    pub fn env_name(&self) -> &str {
+        match &self.chain {
+            Some(c) => &c.system,
+            None => self.env.name(),
+        }
     }
 
     /// The network's input for an observation: normalised in f64 (as training did), then

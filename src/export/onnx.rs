@@ -298,7 +298,7 @@ pub fn build(model: &Model, source: &str) -> ModelProto {
     ];
     let mut meta = vec![
         ("algo", model.algo.name().to_string()),
-        ("env", model.env.name().to_string()),
+        ("env", model.env_name().to_string()),
         ("max_torque", format!("{:?}", model.max_torque)),
         ("source", source.to_string()),
     ];
@@ -332,7 +332,7 @@ pub fn build(model: &Model, source: &str) -> ModelProto {
         "Deterministic {} policy ({}) exported by ssac {}: obs [batch, {o}] -> action in [-1, 1], \
          torque = max_torque * action (N m){}",
         model.algo.name(),
-        model.env.name(),
+        model.env_name(),
         env!("CARGO_PKG_VERSION"),
         if model.switch.is_some() {
             "; gate = G(s)"

@@ -125,8 +125,9 @@ pub struct ChainSwitchedPolicy {
     pub swingup: DeterministicPolicy,
     pub gain: Gain,
     pub limit: f64,
-    on: f64,
-    off: f64,
+    /// The hysteresis: the LQR takes over when G > `on` and hands back when G < `off`.
+    pub on: f64,
+    pub off: f64,
     dim: usize,
     active: Vec<bool>,
     obs: Vec<f32>,
