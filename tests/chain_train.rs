@@ -364,6 +364,47 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
     ]);
     let r: Value = common::read_json(&rob.join("robustness.json"));
     assert!(r.to_string().contains("velocity_noise"), "{r}");
+    // DFKI's region-of-attraction switch instead of the learned gate: named in config.json.
+    let roa = tmp.path().join("roa");
+    let text = ok(&[
+        "realaigym",
+        "performance",
+        "--run",
+        path(&run),
+        "--system",
+        "acrobot",
+        "--switch",
+        "roa",
+        "--out",
+        path(&roa),
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&text).expect("json");
+    assert!(v["score"].as_f64().is_some(), "{v}");
+    let config: Value = common::read_json(&roa.join("config.json"));
+    assert_eq!(
+        (config["switch"].as_str(), config["roa_factor"].as_f64()),
+        (Some("roa"), Some(1.5))
+    );
+    assert!(
+        config["controller"]
+            .as_str()
+            .is_some_and(|c| c.contains("x'Px <")),
+        "{config}"
+    );
+    common::fails_with(
+        &[
+            "realaigym",
+            "performance",
+            "--controller",
+            "lqr",
+            "--switch",
+            "roa",
+            "--out",
+            path(&tmp.path().join("no-roa")),
+        ],
+        "give --run",
+    );
     // The run is the acrobot's: the pendubot protocol refuses it, naming why.
     let wrong = ssac(&[
         "realaigym",

@@ -197,6 +197,44 @@ impl TrainedRun {
     pub fn policy(&self) -> Result<Box<dyn ChainPolicy + Send>> {
         trained_policy(self.algo, &self.config, &self.store, &self.system)
     }
+
+    /// The learned swing-up policy alone: an SSAC run's without its gate (its hysteresis never
+    /// hands over), any other run's actor.
+    pub fn swingup_policy(&self) -> Result<Box<dyn ChainPolicy + Send>> {
+        Ok(match self.algo {
+            Algo::Ssac => {
+                let mut p = ssac::chain_policy_from_store(
+                    &self.store,
+                    &self.system,
+                    &self.config.ssac_chain,
+                )?;
+                p.on = f64::INFINITY;
+                Box::new(p)
+            }
+            _ => self.policy()?,
+        })
+    }
+}
+
+/// DFKI's SAC-LQR switch (docs/realaigym.md): at every 2 ms call the LQR takes over once the
+/// measured state enters `x' P x < factor * rho` (our LQR's P and region-of-attraction
+/// estimate), and it never hands back.
+pub struct RoaSwitch {
+    pub roa: ssac::ChainRoa,
+    pub factor: f64,
+    pub gain: crate::env::Gain,
+    latched: bool,
+}
+
+impl RoaSwitch {
+    pub fn new(roa: ssac::ChainRoa, factor: f64, gain: crate::env::Gain) -> Self {
+        Self {
+            roa,
+            factor,
+            gain,
+            latched: false,
+        }
+    }
 }
 
 /// A chain-system policy trained on our model of a DFKI robot, as a controller of the
@@ -212,6 +250,8 @@ pub struct ChainAdapter {
     hold: usize,
     step: usize,
     input: Input,
+    /// Instead of the policy's own switch: DFKI's region-of-attraction test every call.
+    roa: Option<RoaSwitch>,
 }
 
 impl ChainAdapter {
@@ -229,7 +269,14 @@ impl ChainAdapter {
             hold: system.substeps().max(1),
             step: 0,
             input: Input::Hold(0.0),
+            roa: None,
         }
+    }
+
+    /// With DFKI's region-of-attraction switch (`policy` then the swing-up alone).
+    pub fn with_roa_switch(mut self, roa: RoaSwitch) -> Self {
+        self.roa = Some(roa);
+        self
     }
 }
 
@@ -241,12 +288,23 @@ impl crate::realaigym::Controller for ChainAdapter {
         self.policy.reset(1);
         self.step = 0;
         self.input = Input::Hold(0.0);
+        if let Some(r) = &mut self.roa {
+            r.latched = false;
+        }
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
         let ours = [x[0] - std::f64::consts::PI, x[1], x[2], x[3]];
         let mut obs = [0.0; MAX_STATE];
         self.system.observe(&ours, &mut obs);
-        if self.step.is_multiple_of(self.hold) {
+        let dim = self.system.state_dim();
+        if let Some(r) = &mut self.roa {
+            r.latched = r.latched || r.roa.level(&obs[..dim]) < r.factor * r.roa.rho;
+            if r.latched {
+                self.input = Input::Feedback(r.gain);
+            }
+        }
+        let latched = self.roa.as_ref().is_some_and(|r| r.latched);
+        if !latched && self.step.is_multiple_of(self.hold) {
             let mut input = [Input::Hold(0.0)];
             self.policy.act(&[obs], &mut input);
             self.input = input[0];
@@ -254,11 +312,51 @@ impl crate::realaigym::Controller for ChainAdapter {
         self.step += 1;
         let u = match self.input {
             Input::Hold(u) => u,
-            Input::Feedback(g) => g.input(&obs[..self.system.state_dim()]),
+            Input::Feedback(g) => g.input(&obs[..dim]),
         }
         .clamp(-self.limit, self.limit);
         let mut tau = [0.0; 2];
         tau[self.dfki.actuated()] = u;
         tau
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::chain::ZeroInput;
+    use crate::realaigym::Controller as _;
+
+    /// `--switch roa`: the LQR takes over where x'Px < factor * rho and keeps the robot from
+    /// then on, whatever the state; a new episode starts with the swing-up again.
+    #[test]
+    fn the_roa_switch_latches_the_lqr_until_reset() {
+        use std::f64::consts::PI;
+        let sys = Arc::new(crate::env::system::builtin("acrobot-realaigym").expect("built-in"));
+        let plant = ssac::ChainPlant::new(sys.clone()).expect("LQR");
+        let roa = plant.roa_estimate(2000).expect("estimate");
+        let gain = crate::control::SystemLqr::design(&sys).expect("LQR").gain();
+        let dfki = crate::realaigym::System::Acrobot;
+        let mut c = ChainAdapter::new(Box::new(ZeroInput), &sys, dfki, 6.0)
+            .with_roa_switch(RoaSwitch::new(roa, 1.5, gain));
+        // DFKI's convention: upright is q1 = pi.
+        let (near, far) = ([PI + 0.01, -0.01, 0.0, 0.0], [0.0, 0.3, 1.0, 0.0]);
+        let lqr = |x: &[f64; 4]| {
+            let mut o = [0.0; MAX_STATE];
+            sys.observe(&[x[0] - PI, x[1], x[2], x[3]], &mut o);
+            gain.input(&o[..4]).clamp(-6.0, 6.0)
+        };
+        c.reset();
+        assert_eq!(
+            c.control(&far, 0.0),
+            [0.0, 0.0],
+            "swing-up (zero) in charge"
+        );
+        let u = c.control(&near, 0.002);
+        assert_eq!(u, [0.0, lqr(&near)], "inside: the LQR on the elbow");
+        assert!(u[1] != 0.0);
+        assert_eq!(c.control(&far, 0.004), [0.0, lqr(&far)], "never hands back");
+        c.reset();
+        assert_eq!(c.control(&far, 0.0), [0.0, 0.0], "a new episode");
     }
 }

@@ -97,6 +97,23 @@ pub struct ProtocolArgs {
     /// output) instead of the built-in DFKI gains.
     #[arg(long, value_name = "FILE.toml")]
     pub energy_config: Option<PathBuf>,
+    /// With --run: who hands over to the LQR. `gate` (the run's own: SSAC's learned gate
+    /// with hysteresis, once per agent step) or `roa` (DFKI's SAC-LQR rule: the LQR takes over
+    /// at the first 2 ms step with x'Px < roa_factor * rho, our LQR's P and estimated region
+    /// of attraction, and never hands back; the run's swing-up policy alone otherwise).
+    #[arg(long, value_enum, default_value_t = SwitchKind::Gate)]
+    pub switch: SwitchKind,
+    /// The factor of `--switch roa`'s test (DFKI's 1.5).
+    #[arg(long, default_value_t = 1.5)]
+    pub roa_factor: f64,
+}
+
+/// Who hands a trained run's swing-up over to the LQR in the leaderboard protocols.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SwitchKind {
+    Gate,
+    Roa,
 }
 
 pub fn run(args: &RealaigymArgs) -> Result<()> {
@@ -183,7 +200,13 @@ pub fn factory(
     })
 }
 
+/// Near-goal LQR episodes behind `--switch roa`'s region-of-attraction estimate.
+const ROA_SAMPLES: usize = 20_000;
+
 fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
+    if a.switch == SwitchKind::Roa && a.run.is_none() {
+        bail!("--switch roa switches a trained run's swing-up policy: give --run RUN_DIR");
+    }
     match (a.controller, &a.run) {
         (Some(kind), _) => {
             let name = kind
@@ -219,14 +242,46 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
             let leaf = dir.file_name().map_or(dir.display().to_string(), |f| {
                 f.to_string_lossy().into_owned()
             });
-            let name = format!("trained {} ({leaf})", run.algo.name());
+            if a.switch == SwitchKind::Gate {
+                let name = format!("trained {} ({leaf})", run.algo.name());
+                return Ok((
+                    name,
+                    Box::new(move || {
+                        Ok(
+                            Box::new(ChainAdapter::new(run.policy()?, &run.system, system, limit))
+                                as Box<dyn Controller>,
+                        )
+                    }),
+                ));
+            }
+            if !(a.roa_factor.is_finite() && a.roa_factor > 0.0) {
+                bail!(
+                    "--roa-factor {}: expected a finite factor > 0",
+                    a.roa_factor
+                );
+            }
+            let plant = crate::algo::ssac::ChainPlant::new(run.system.clone())?;
+            let roa = plant.roa_estimate(ROA_SAMPLES)?;
+            let gain = crate::control::SystemLqr::design(&run.system)?.gain();
+            let factor = a.roa_factor;
+            let name = format!(
+                "trained {} swing-up + LQR by x'Px < {factor} rho, rho = {:.4} ({leaf})",
+                run.algo.name(),
+                roa.rho
+            );
+            crate::io::stderr_line(&format!(
+                "region-of-attraction switch: rho = {:.6} from {} near-goal LQR episodes \
+                 (recall {:.3}), the LQR takes over below {factor} rho and never hands back",
+                roa.rho, roa.samples, roa.recall
+            ));
             Ok((
                 name,
                 Box::new(move || {
-                    Ok(
-                        Box::new(ChainAdapter::new(run.policy()?, &run.system, system, limit))
-                            as Box<dyn Controller>,
-                    )
+                    let switch = chain_run::RoaSwitch::new(roa.clone(), factor, gain);
+                    Ok(Box::new(
+                        ChainAdapter::new(run.swingup_policy()?, &run.system, system, limit)
+                            .with_roa_switch(switch),
+                    ) as Box<dyn Controller>)
                 }),
             ))
         }
@@ -241,6 +296,11 @@ struct ProtocolConfig<'a> {
     controller: &'a str,
     seed: u64,
     seeds: u64,
+    /// With a run: who hands over to the LQR (`gate` or `roa`, with its factor).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    switch: Option<SwitchKind>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    roa_factor: Option<f64>,
     dt: f64,
     plant: DfkiParams,
 }
@@ -258,6 +318,8 @@ fn prepare(a: &ProtocolArgs, protocol: &str, name: &str) -> Result<()> {
             controller: name,
             seed: a.seed,
             seeds: a.seeds,
+            switch: a.run.is_some().then_some(a.switch),
+            roa_factor: (a.run.is_some() && a.switch == SwitchKind::Roa).then_some(a.roa_factor),
             dt: protocol::DT,
             plant: DfkiParams::leaderboard(a.system),
         },

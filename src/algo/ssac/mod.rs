@@ -15,7 +15,7 @@ pub mod plant;
 pub mod replay;
 pub mod switch;
 
-pub use plant::{AcrobotPlant, ChainPlant, Plant};
+pub use plant::{AcrobotPlant, ChainPlant, ChainRoa, Plant};
 pub use switch::{ChainSwitchedPolicy, Switch, SwitchedPolicy, hysteresis};
 
 use std::path::Path;

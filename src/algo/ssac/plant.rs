@@ -11,6 +11,7 @@ use std::sync::Arc;
 use anyhow::Result;
 use rand::Rng as _;
 use rayon::prelude::*;
+use serde::Serialize;
 
 use super::SsacConfig;
 use super::gate::{self, Gate, GateData, RoaFloor};
@@ -277,6 +278,51 @@ impl ChainPlant {
 
     /// T(LQR episode) from each initial state, in parallel chunks of the batched system (the
     /// states are fixed up front, so the labels do not depend on the number of threads).
+    /// An estimate of the LQR's region of attraction on this system, `{obs : obs' P obs <
+    /// rho}` (P the Riccati solution): `n` states sampled near the goal (the gate's near-goal
+    /// box, from a fixed stream), labelled by LQR episodes; rho is the smallest level of a state
+    /// the LQR fails from (the largest sublevel set holding no observed failure). The
+    /// region-of-attraction switch of DFKI's SAC-LQR (`--switch roa`) uses it.
+    pub fn roa_estimate(&self, n: usize) -> Result<ChainRoa, LqrError> {
+        let lqr = SystemLqr::design(&self.sys)?;
+        let dim = self.sys.state_dim();
+        let mut rng = crate::rng::stream(0, "chain-lqr-region-of-attraction");
+        // sample_states puts the first half near the goal.
+        let states: Vec<Vec<f64>> = self
+            .sample_states(2 * n, &mut rng)
+            .into_iter()
+            .take(n)
+            .collect();
+        let labels = self.label_states(&states);
+        let p: Vec<Vec<f64>> = (0..dim)
+            .map(|i| (0..dim).map(|j| lqr.p[(i, j)]).collect())
+            .collect();
+        let mut roa = ChainRoa {
+            p,
+            rho: f64::INFINITY,
+            samples: n,
+            recall: 0.0,
+        };
+        let mut o = [0.0; MAX_STATE];
+        let levels: Vec<f64> = states
+            .iter()
+            .map(|s| {
+                self.sys.observe(s, &mut o);
+                roa.level(&o[..dim])
+            })
+            .collect();
+        roa.rho = levels
+            .iter()
+            .zip(&labels)
+            .filter(|(_, ok)| !**ok)
+            .map(|(v, _)| *v)
+            .fold(f64::INFINITY, f64::min);
+        let positives = labels.iter().filter(|&&b| b).count();
+        let inside = levels.iter().filter(|&&v| v < roa.rho).count();
+        roa.recall = inside as f64 / positives.max(1) as f64;
+        Ok(roa)
+    }
+
     pub fn label_states(&self, states: &[Vec<f64>]) -> Vec<bool> {
         const CHUNK: usize = 1024;
         states
@@ -390,6 +436,30 @@ impl Plant for ChainPlant {
     }
 }
 
+/// A chain system's LQR region-of-attraction estimate ([`ChainPlant::roa_estimate`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChainRoa {
+    /// The Riccati solution P (n x n, the state's order).
+    pub p: Vec<Vec<f64>>,
+    pub rho: f64,
+    /// Sampled near-goal states, and the fraction of those the LQR balances that lie inside.
+    pub samples: usize,
+    pub recall: f64,
+}
+
+impl ChainRoa {
+    /// `obs' P obs` (the goal is 0).
+    pub fn level(&self, obs: &[f64]) -> f64 {
+        let mut v = 0.0;
+        for (i, row) in self.p.iter().enumerate() {
+            for (j, pij) in row.iter().enumerate() {
+                v += obs[i] * pij * obs[j];
+            }
+        }
+        v
+    }
+}
+
 /// Settings that exist only for the paper acrobot, refused on a chain system (whose gate
 /// samples [`ChainGateBoxes`] rather than `ssac.gate.near_top`).
 pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String> {
@@ -411,4 +481,45 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The region-of-attraction estimate holds what the LQR balances: fresh near-goal states
+    /// (another stream than the estimate's) inside the level set are balanced.
+    #[test]
+    fn the_roa_estimate_holds_states_the_lqr_balances() {
+        for name in ["acrobot-realaigym", "pendubot-realaigym", "cartpole"] {
+            let sys = Arc::new(crate::env::system::builtin(name).expect("built-in"));
+            let plant = ChainPlant::new(sys.clone()).expect("LQR");
+            let roa = plant.roa_estimate(4000).expect("estimate");
+            assert!(
+                roa.rho.is_finite() && roa.rho > 0.0,
+                "{name}: rho {}",
+                roa.rho
+            );
+            assert!((0.0..=1.0).contains(&roa.recall), "{name}");
+            let mut rng = crate::rng::seeded(77);
+            let dim = sys.state_dim();
+            let mut o = [0.0; MAX_STATE];
+            let inside: Vec<Vec<f64>> = plant
+                .sample_states(20_000, &mut rng)
+                .into_iter()
+                .take(10_000)
+                .filter(|s| {
+                    sys.observe(s, &mut o);
+                    roa.level(&o[..dim]) < roa.rho
+                })
+                .collect();
+            assert!(inside.len() >= 50, "{name}: {} inside", inside.len());
+            let labels = plant.label_states(&inside);
+            let ok = labels.iter().filter(|&&b| b).count() as f64 / labels.len() as f64;
+            assert!(
+                ok >= 0.98,
+                "{name}: the LQR balances {ok} of the states inside"
+            );
+        }
+    }
 }
