@@ -5,6 +5,7 @@ small files of every run (no checkpoints) and table.md (mean ± std and worst se
 algorithm). Usage: collect_systems.py RUNS_DIR RESULTS_DIR"""
 
 import json
+import re
 import shutil
 import statistics
 import sys
@@ -23,6 +24,25 @@ def pct(xs):
     return f"{100 * statistics.mean(xs):.1f} ± {100 * statistics.pstdev(xs):.1f}% (worst {100 * min(xs):.1f}%)"
 
 
+def lqr_weights(system_toml: Path) -> str:
+    """The diagonal of the run's LQR Q where it is not the system's default (SYSTEMS.md: 10
+    per angle, 1 for x and every velocity), else ''."""
+    if not system_toml.exists():
+        return ""
+    text = system_toml.read_text()
+    m = re.search(r"\[lqr\][^\[]*?q = \[([^\]]*)\]", text, re.S)
+    if not m:
+        return ""
+    q = [float(x) for x in m.group(1).split(",") if x.strip()]
+    family = re.search(r'family = "(\w+)"', text)
+    n = len(q) // 2
+    if family and family.group(1) == "cart":
+        default = [1.0] + [10.0] * (n - 1) + [1.0] * n
+    else:
+        default = [10.0] * n + [1.0] * n
+    return "" if q == default else ", ".join(f"{x:g}" for x in q)
+
+
 def main(runs: Path, results: Path) -> None:
     for system in sorted(p for p in runs.iterdir() if p.is_dir()):
         groups = {}
@@ -33,10 +53,16 @@ def main(runs: Path, results: Path) -> None:
                 if (run / f).exists():
                     shutil.copy2(run / f, out / f)
             e = json.loads((run / "eval.json").read_text())
-            # Runs of one algorithm with different budgets are separate rows.
+            # Runs of one algorithm with different budgets, LQR weights or seed sets (held-out
+            # 1-4, validation 100-103) are separate rows.
             key = e.get("algo", e.get("policy"))
             if "env_steps" in e:
                 key = f"{key} ({e['env_steps']:,} steps)"
+            q = lqr_weights(run / "system.toml")
+            if q:
+                key = f"{key}, LQR Q = diag({q})"
+            if e.get("seed", 0) >= 100:
+                key = f"{key}, validation seeds"
             groups.setdefault(key, []).append(e)
         if not groups:
             continue

@@ -511,10 +511,8 @@ fn table(r: &Report) -> String {
             ),
         )
     } else {
-        (
-            r.system.clone(),
-            format!("{} initial states (the balance-map grid)", r.episodes),
-        )
+        // The criterion's description says where the starts come from.
+        (r.system.clone(), format!("{} initial states", r.episodes))
     };
     let mut s = format!(
         "# Robustness of {} on {on}\n\n{states}, T(s): {}. Success: mean over seeds (± std \
