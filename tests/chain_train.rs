@@ -225,9 +225,9 @@ fn bad_chain_training_input_is_a_clear_error() {
                 "--env",
                 "cartpole",
                 "--set",
-                "ssac_chain.randomize_masses=0.1",
+                "ssac_chain.randomize_velocity=[1.0, 1.0]",
             ],
-            "ssac_chain.randomize_masses is the paper acrobot's",
+            "ssac_chain.randomize_velocity is the paper acrobot's",
         ),
         (
             vec!["--env", "cartpole", "--set", "env.nosuch=1"],

@@ -237,7 +237,12 @@ pub fn train(
     match &task.system {
         Some(sys) => {
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
-            train_on(&mut ChainPlant::new(sys.clone())?, cfg, opts, resume)
+            train_on(
+                &mut ChainPlant::new(sys.clone())?.with_randomized_masses(cfg.randomize_masses),
+                cfg,
+                opts,
+                resume,
+            )
         }
         None => {
             let design = Lqr::design(&task.acrobot, &task.lqr)?;

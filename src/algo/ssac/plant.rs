@@ -234,6 +234,10 @@ pub struct ChainPlant {
     env: ChainEnv,
     gain: Gain,
     boxes: ChainGateBoxes,
+    /// Domain randomisation (`ssac_chain.randomize_masses`): every training episode's plant
+    /// has each link mass and the cart's mass times U(1 - w, 1 + w); the LQR, the gate's
+    /// labels and the evaluation stay nominal.
+    randomize_masses: f64,
 }
 
 impl ChainPlant {
@@ -244,7 +248,24 @@ impl ChainPlant {
             sys,
             gain,
             boxes: ChainGateBoxes::default(),
+            randomize_masses: 0.0,
         })
+    }
+
+    /// With per-episode mass randomisation of half-width `w` (relative).
+    pub fn with_randomized_masses(mut self, w: f64) -> Self {
+        self.randomize_masses = w;
+        self
+    }
+
+    /// The plant of one randomised episode: masses times U(1 - w, 1 + w), one draw each.
+    fn randomized(&self, rng: &mut Rng) -> Result<System, String> {
+        let w = self.randomize_masses;
+        let mut spec = self.sys.spec().clone();
+        for m in spec.m.iter_mut().chain(spec.m_cart.as_mut()) {
+            *m *= 1.0 + rng.random_range(-w..w);
+        }
+        System::new(spec)
     }
 
     /// Initial states for the gate's labels: the first half near the goal, the rest
@@ -350,6 +371,11 @@ impl Plant for ChainPlant {
         self.sys.episode_steps()
     }
     fn reset(&mut self, rng: &mut Rng) -> ChainObs {
+        if self.randomize_masses > 0.0 {
+            // Masses within ±w < 100% of a valid system stay valid (positive).
+            let plant = self.randomized(rng).unwrap_or_else(|_| (*self.sys).clone());
+            self.env = ChainEnv::new(Arc::new(plant));
+        }
         self.env.reset_random(rng);
         ChainObs::new(self.env.obs(), self.sys.state_dim())
     }
@@ -465,7 +491,6 @@ impl ChainRoa {
 pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String> {
     // Named as the `[ssac_chain]` keys that set them.
     let acrobot_only = [
-        ("ssac_chain.randomize_masses", cfg.randomize_masses != 0.0),
         (
             "ssac_chain.randomize_velocity",
             cfg.randomize_velocity.iter().any(|&w| w != 0.0),
@@ -486,6 +511,53 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `randomize_masses` on a chain system: each episode's masses within ±w of nominal, all
+    /// different draws, the rest of the system unchanged; w = 0 keeps the nominal plant.
+    #[test]
+    fn randomized_chain_plants_vary_the_masses_only() {
+        let sys = Arc::new(crate::env::system::builtin("double-cartpole").expect("built-in"));
+        let plant = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_randomized_masses(0.2);
+        let mut rng = crate::rng::seeded(4);
+        let nominal = sys.spec();
+        let mut seen = Vec::new();
+        for _ in 0..200 {
+            let p = plant.randomized(&mut rng).expect("valid");
+            let spec = p.spec();
+            let ms: Vec<f64> = spec.m.iter().chain(spec.m_cart.iter()).copied().collect();
+            let nom: Vec<f64> = nominal
+                .m
+                .iter()
+                .chain(nominal.m_cart.iter())
+                .copied()
+                .collect();
+            for (m, n) in ms.iter().zip(&nom) {
+                assert!((m / n - 1.0).abs() <= 0.2, "{m} vs {n}");
+            }
+            assert_eq!(
+                (&spec.l, &spec.lc, spec.u_max),
+                (&nominal.l, &nominal.lc, nominal.u_max)
+            );
+            seen.push(ms);
+        }
+        let spread = seen.iter().map(|m| m[0]).fold(f64::MIN, f64::max)
+            - seen.iter().map(|m| m[0]).fold(f64::MAX, f64::min);
+        assert!(spread > 0.3 * nominal.m[0], "the masses vary: {spread}");
+        // The training loop's reset swaps the plant only when w > 0.
+        let mut nominal_plant = ChainPlant::new(sys.clone()).expect("LQR");
+        let mut a = crate::rng::seeded(9);
+        let mut b = crate::rng::seeded(9);
+        nominal_plant.reset(&mut a);
+        let mut env = ChainEnv::new(sys.clone());
+        env.reset_random(&mut b);
+        assert_eq!(
+            nominal_plant.env.state(),
+            env.state(),
+            "w = 0 draws nothing extra"
+        );
+    }
 
     /// The region-of-attraction estimate holds what the LQR balances: fresh near-goal states
     /// (another stream than the estimate's) inside the level set are balanced.

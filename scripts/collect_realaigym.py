@@ -1,0 +1,61 @@
+#!/usr/bin/env python3
+"""Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
+worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
+mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
+SYSTEM-ALGO-seedK[-roa]-PROTOCOL). Prints a Markdown table.
+Usage: collect_realaigym.py RESULTS_DIR"""
+_UNUSED = """, robustness v2 (with its categories) and global-policy scores
+over the seeds found (directories SYSTEM-ALGO-seedK[-roa]-PROTOCOL). Prints a Markdown table.
+Usage: collect_realaigym.py RESULTS_DIR"""
+
+import json
+import re
+import statistics
+import sys
+from pathlib import Path
+
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)-seed(\d+)(-roa)?-(performance|robustness|global)$")
+FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
+CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
+
+
+def stat(xs):
+    if not xs:
+        return "-"
+    if len(xs) == 1:
+        return f"{xs[0]:.3f}"
+    return f"{statistics.mean(xs):.3f} ± {statistics.pstdev(xs):.3f} (worst {min(xs):.3f})"
+
+
+def main(root: Path) -> None:
+    rows = {}
+    for d in sorted(root.iterdir()):
+        m = PAT.match(d.name)
+        if not m or not (d / FILES[m.group(5)]).exists():
+            continue
+        robot, algo, seed, roa, protocol = m.groups()
+        v = json.loads((d / FILES[protocol]).read_text())
+        r = rows.setdefault((robot, algo, "roa" if roa else "gate"), {})
+        # With --seeds N the protocols' score is the first seed's; score_mean the mean.
+        r.setdefault(protocol, []).append(v.get("score_mean", v["score"]))
+        if protocol == "robustness":
+            cats = v.get("mean", v["categories"])
+            for c in CATS:
+                r.setdefault(c, []).append(cats[c])
+        r.setdefault("seeds", set()).add(int(seed))
+    print("| robot | swing-up | switch | seeds | performance v2 | robustness v2 | global | "
+          "robustness categories (mean %: " + " / ".join(CATS) + ") |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (robot, algo, switch), r in sorted(rows.items()):
+        cats = " / ".join(f"{100 * statistics.mean(r[c]):.0f}" for c in CATS if c in r)
+        who = "SSAC" if algo == "ssac" else "SAC alone"
+        how = "learned gate + hysteresis" if switch == "gate" else "x'Px < 1.5 rho, never back"
+        print(f"| {robot} | {who} | {how} | {','.join(map(str, sorted(r['seeds'])))} | "
+              f"{stat(r.get('performance', []))} | {stat(r.get('robustness', []))} | "
+              f"{stat(r.get('global', []))} | {cats} |")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        sys.exit(__doc__)
+    main(Path(sys.argv[1]))
