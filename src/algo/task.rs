@@ -170,3 +170,26 @@ impl Env for AcrobotTask {
         Env::load_state(&mut self.env, state)
     }
 }
+
+/// The chain system a run directory trained on, from its run.json's `env`: `None` for the
+/// acrobot and the pendulum, else the run's `system.toml`, which must name that system.
+pub fn run_system(dir: &std::path::Path, env: &str) -> anyhow::Result<Option<System>> {
+    if EnvKind::from_name(env).is_some() {
+        return Ok(None);
+    }
+    let path = dir.join("system.toml");
+    let sys = System::from_toml_file(&path).map_err(|e| {
+        anyhow::anyhow!(
+            "run.json's env `{env}` is a chain system, whose description {} should hold: {e}",
+            path.display()
+        )
+    })?;
+    if sys.name() != env {
+        anyhow::bail!(
+            "{} describes `{}` but run.json's env is `{env}`",
+            path.display(),
+            sys.name()
+        );
+    }
+    Ok(Some(sys))
+}

@@ -57,26 +57,7 @@ pub fn is_chain_run(dir: &Path) -> bool {
 /// The system a run directory trained on: `None` for the acrobot and the pendulum, else the
 /// run's `system.toml` (which must name the system of `run.json`).
 pub fn run_system(dir: &Path, info: &RunInfo) -> Result<Option<Arc<System>>> {
-    if EnvKind::from_name(&info.env).is_some() {
-        return Ok(None);
-    }
-    let path = dir.join("system.toml");
-    let sys = System::from_toml_file(&path).map_err(|e| {
-        anyhow!(
-            "run.json's env `{}` is a chain system, whose description {} should hold: {e}",
-            info.env,
-            path.display()
-        )
-    })?;
-    if sys.name() != info.env {
-        bail!(
-            "{} describes `{}` but run.json's env is `{}`",
-            path.display(),
-            sys.name(),
-            info.env
-        );
-    }
-    Ok(Some(Arc::new(sys)))
+    Ok(crate::algo::task::run_system(dir, &info.env)?.map(Arc::new))
 }
 
 /// The trained policy of a chain-system run, as the evaluation runs it.

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, bail};
 
 use crate::algo::run::RunInfo;
 use crate::algo::task::{Algo, EnvKind};
@@ -137,29 +137,7 @@ impl Model {
         let info = RunInfo::read(dir)?;
         let algo = Algo::from_name(&info.algo)
             .with_context(|| format!("{}: unknown algo `{}`", dir.display(), info.algo))?;
-        let system = match EnvKind::from_name(&info.env) {
-            Some(_) => None,
-            None => {
-                let path = dir.join("system.toml");
-                let sys = System::from_toml_file(&path).map_err(|e| {
-                    anyhow!(
-                        "run.json's env `{}` is a chain system, whose description {} should \
-                         hold: {e}",
-                        info.env,
-                        path.display()
-                    )
-                })?;
-                if sys.name() != info.env {
-                    bail!(
-                        "{} describes `{}` but run.json's env is `{}`",
-                        path.display(),
-                        sys.name(),
-                        info.env
-                    );
-                }
-                Some(sys)
-            }
-        };
+        let system = crate::algo::task::run_system(dir, &info.env)?;
         let env = EnvKind::from_name(&info.env).unwrap_or(EnvKind::Chain);
         let config = Config::load(Some(&dir.join("config.toml")), &[])?;
         let path = dir.join("model.safetensors");

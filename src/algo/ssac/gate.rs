@@ -680,17 +680,24 @@ impl RoaFloor {
                 floor.level(&o)
             })
             .collect();
-        floor.rho = levels
-            .iter()
-            .zip(&labels)
-            .filter(|(_, ok)| !**ok)
-            .map(|(v, _)| *v)
-            .fold(f64::INFINITY, f64::min);
-        let positives = labels.iter().filter(|&&b| b).count();
-        let inside = levels.iter().filter(|&&v| v < floor.rho).count();
-        floor.recall = inside as f64 / positives.max(1) as f64;
+        (floor.rho, floor.recall) = largest_safe_level(&levels, &labels);
         floor
     }
+}
+
+/// Of sampled states with Lyapunov levels `levels` and LQR outcomes `balanced`: rho, the
+/// smallest level of a failure (the largest sublevel set without an observed failure), and the
+/// fraction of the balanced states that lie below it (its recall).
+pub fn largest_safe_level(levels: &[f64], balanced: &[bool]) -> (f64, f64) {
+    let rho = levels
+        .iter()
+        .zip(balanced)
+        .filter(|(_, ok)| !**ok)
+        .map(|(v, _)| *v)
+        .fold(f64::INFINITY, f64::min);
+    let positives = balanced.iter().filter(|&&b| b).count();
+    let inside = levels.iter().filter(|&&v| v < rho).count();
+    (rho, inside as f64 / positives.max(1) as f64)
 }
 
 #[cfg(test)]

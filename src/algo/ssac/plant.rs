@@ -332,15 +332,7 @@ impl ChainPlant {
                 roa.level(&o[..dim])
             })
             .collect();
-        roa.rho = levels
-            .iter()
-            .zip(&labels)
-            .filter(|(_, ok)| !**ok)
-            .map(|(v, _)| *v)
-            .fold(f64::INFINITY, f64::min);
-        let positives = labels.iter().filter(|&&b| b).count();
-        let inside = levels.iter().filter(|&&v| v < roa.rho).count();
-        roa.recall = inside as f64 / positives.max(1) as f64;
+        (roa.rho, roa.recall) = gate::largest_safe_level(&levels, &labels);
         Ok(roa)
     }
 
