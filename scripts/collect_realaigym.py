@@ -14,7 +14,8 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)-seed(\d+)(-roa)?-(performance|robustness|global)$")
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+)?-seed(\d+)(-roa)?-"
+                 r"(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
 
@@ -31,11 +32,13 @@ def main(root: Path) -> None:
     rows = {}
     for d in sorted(root.iterdir()):
         m = PAT.match(d.name)
-        if not m or not (d / FILES[m.group(5)]).exists():
+        if not m or not (d / FILES[m.group(6)]).exists():
             continue
-        robot, algo, seed, roa, protocol = m.groups()
+        robot, algo, rm, seed, roa, protocol = m.groups()
         v = json.loads((d / FILES[protocol]).read_text())
-        r = rows.setdefault((robot, algo, "roa" if roa else "gate"), {})
+        # -rmNN: trained with ssac_chain.randomize_masses = 0.NN.
+        training = f"masses ±{100 * float(rm[3] + '.' + rm[4:]):.0f}% in training" if rm else "nominal"
+        r = rows.setdefault((robot, algo, training, "roa" if roa else "gate"), {})
         # With --seeds N the protocols' score is the first seed's; score_mean the mean.
         r.setdefault(protocol, []).append(v.get("score_mean", v["score"]))
         if protocol == "robustness":
@@ -43,14 +46,14 @@ def main(root: Path) -> None:
             for c in CATS:
                 r.setdefault(c, []).append(cats[c])
         r.setdefault("seeds", set()).add(int(seed))
-    print("| robot | swing-up | switch | seeds | performance v2 | robustness v2 | global | "
-          "robustness categories (mean %: " + " / ".join(CATS) + ") |")
-    print("|---|---|---|---|---|---|---|---|")
-    for (robot, algo, switch), r in sorted(rows.items()):
+    print("| robot | swing-up | training plant | switch | seeds | performance v2 | robustness v2 | "
+          "global | robustness categories (mean %: " + " / ".join(CATS) + ") |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for (robot, algo, training, switch), r in sorted(rows.items()):
         cats = " / ".join(f"{100 * statistics.mean(r[c]):.0f}" for c in CATS if c in r)
         who = "SSAC" if algo == "ssac" else "SAC alone"
         how = "learned gate + hysteresis" if switch == "gate" else "x'Px < 1.5 rho, never back"
-        print(f"| {robot} | {who} | {how} | {','.join(map(str, sorted(r['seeds'])))} | "
+        print(f"| {robot} | {who} | {training} | {how} | {','.join(map(str, sorted(r['seeds'])))} | "
               f"{stat(r.get('performance', []))} | {stat(r.get('robustness', []))} | "
               f"{stat(r.get('global', []))} | {cats} |")
 

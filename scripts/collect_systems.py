@@ -43,6 +43,15 @@ def lqr_weights(system_toml: Path) -> str:
     return "" if q == default else ", ".join(f"{x:g}" for x in q)
 
 
+def randomized_masses(config_toml: Path) -> float:
+    """`[ssac_chain] randomize_masses` of the run (0 when absent)."""
+    if not config_toml.exists():
+        return 0.0
+    m = re.search(r"\[ssac_chain\][^\[]*?randomize_masses = ([0-9.eE+-]+)", config_toml.read_text(),
+                  re.S)
+    return float(m.group(1)) if m else 0.0
+
+
 def main(runs: Path, results: Path) -> None:
     for system in sorted(p for p in runs.iterdir() if p.is_dir()):
         groups = {}
@@ -61,6 +70,9 @@ def main(runs: Path, results: Path) -> None:
             q = lqr_weights(run / "system.toml")
             if q:
                 key = f"{key}, LQR Q = diag({q})"
+            w = randomized_masses(run / "config.toml")
+            if w:
+                key = f"{key}, masses ±{100 * w:g}% in training"
             if e.get("seed", 0) >= 100:
                 key = f"{key}, validation seeds"
             groups.setdefault(key, []).append(e)
