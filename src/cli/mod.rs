@@ -164,11 +164,13 @@ pub enum Command {
         #[arg(long, value_name = "NAME|FILE.toml", requires = "controller")]
         env: Option<String>,
     },
-    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV.
+    /// The RealAIGym / AI Olympics leaderboards on the DFKI plant: `score` a trajectory CSV;
+    /// `performance`, `robustness`, `global` of a controller or a trained run.
     Realaigym(RealaigymArgs),
     /// Success against the level of each perturbation family (wrong model, measurement and
-    /// torque noise, motor lag, delay, torque pulses) on the paper's acrobot, with a balance
-    /// map per family (docs/evaluation.md#robustness).
+    /// torque noise, motor lag, delay, torque pulses) on the paper's acrobot or any chain
+    /// system (a run trained on it, or its LQR), with a balance map per family
+    /// (docs/evaluation.md#robustness).
     Robustness(RobustnessArgs),
 }
 
