@@ -2,10 +2,10 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO-seedK[-roa]-PROTOCOL). Prints a Markdown table.
+SYSTEM-ALGO[-rmNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 _UNUSED = """, robustness v2 (with its categories) and global-policy scores
-over the seeds found (directories SYSTEM-ALGO-seedK[-roa]-PROTOCOL). Prints a Markdown table.
+over the seeds found (directories SYSTEM-ALGO[-rmNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
@@ -14,7 +14,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+)?-seed(\d+)(-roa)?-"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+)?-seed(\d+)(-roa|-g2ms)?-"
                  r"(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -38,7 +38,8 @@ def main(root: Path) -> None:
         v = json.loads((d / FILES[protocol]).read_text())
         # -rmNN: trained with ssac_chain.randomize_masses = 0.NN.
         training = f"masses ±{100 * float(rm[3] + '.' + rm[4:]):.0f}% in training" if rm else "nominal"
-        r = rows.setdefault((robot, algo, training, "roa" if roa else "gate"), {})
+        switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
+        r = rows.setdefault((robot, algo, training, switch), {})
         # With --seeds N the protocols' score is the first seed's; score_mean the mean.
         r.setdefault(protocol, []).append(v.get("score_mean", v["score"]))
         if protocol == "robustness":
@@ -52,7 +53,9 @@ def main(root: Path) -> None:
     for (robot, algo, training, switch), r in sorted(rows.items()):
         cats = " / ".join(f"{100 * statistics.mean(r[c]):.0f}" for c in CATS if c in r)
         who = "SSAC" if algo == "ssac" else "SAC alone"
-        how = "learned gate + hysteresis" if switch == "gate" else "x'Px < 1.5 rho, never back"
+        how = {"gate": "learned gate + hysteresis (every 50 ms)",
+               "gate-2ms": "learned gate + hysteresis every 2 ms",
+               "roa": "x'Px < 1.5 rho, never back"}[switch]
         print(f"| {robot} | {who} | {training} | {how} | {','.join(map(str, sorted(r['seeds'])))} | "
               f"{stat(r.get('performance', []))} | {stat(r.get('robustness', []))} | "
               f"{stat(r.get('global', []))} | {cats} |")

@@ -392,6 +392,25 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
             .is_some_and(|c| c.contains("x'Px <")),
         "{config}"
     );
+    // The learned gate at every 2 ms call: the same run, its own switch tested 25 times as often.
+    let fast = tmp.path().join("gate-2ms");
+    let text = ok(&[
+        "realaigym",
+        "performance",
+        "--run",
+        path(&run),
+        "--system",
+        "acrobot",
+        "--switch",
+        "gate-2ms",
+        "--out",
+        path(&fast),
+        "--json",
+    ]);
+    let v: Value = serde_json::from_str(&text).expect("json");
+    assert!(v["score"].as_f64().is_some(), "{v}");
+    let config: Value = common::read_json(&fast.join("config.json"));
+    assert_eq!(config["switch"].as_str(), Some("gate-2ms"));
     common::fails_with(
         &[
             "realaigym",

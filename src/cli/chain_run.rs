@@ -179,6 +179,17 @@ impl TrainedRun {
         trained_policy(self.algo, &self.config, &self.store, &self.system)
     }
 
+    /// An SSAC run's switched policy itself (gate, swing-up, LQR, hysteresis).
+    pub fn switched_policy(&self) -> Result<ssac::ChainSwitchedPolicy> {
+        if self.algo != Algo::Ssac {
+            bail!(
+                "a {} run has no gate; the learned gate belongs to SSAC runs",
+                self.algo.name()
+            );
+        }
+        ssac::chain_policy_from_store(&self.store, &self.system, &self.config.ssac_chain)
+    }
+
     /// The learned swing-up policy alone: an SSAC run's without its gate (its hysteresis never
     /// hands over), any other run's actor.
     pub fn swingup_policy(&self) -> Result<Box<dyn ChainPolicy + Send>> {
@@ -194,6 +205,78 @@ impl TrainedRun {
             }
             _ => self.policy()?,
         })
+    }
+}
+
+/// An SSAC run on the leaderboard's loop with its learned gate and hysteresis evaluated at
+/// **every** 2 ms call (`--switch gate-2ms`), not once per agent step: the LQR in charge from
+/// the call G rises above `on` to the call it falls below `off`; the swing-up's action is
+/// asked every `substeps` calls (and at a hand-back) and held in between.
+pub struct GateEveryCall {
+    policy: ssac::ChainSwitchedPolicy,
+    system: Arc<System>,
+    dfki: crate::realaigym::System,
+    limit: f64,
+    hold: usize,
+    step: usize,
+    held: f64,
+    active: bool,
+}
+
+impl GateEveryCall {
+    pub fn new(
+        policy: ssac::ChainSwitchedPolicy,
+        system: &Arc<System>,
+        dfki: crate::realaigym::System,
+        limit: f64,
+    ) -> Self {
+        Self {
+            policy,
+            system: system.clone(),
+            dfki,
+            limit,
+            hold: system.substeps().max(1),
+            step: 0,
+            held: 0.0,
+            active: false,
+        }
+    }
+}
+
+impl crate::realaigym::Controller for GateEveryCall {
+    fn name(&self) -> String {
+        "ssac (gate every 2 ms)".into()
+    }
+    fn reset(&mut self) {
+        self.step = 0;
+        self.held = 0.0;
+        self.active = false;
+    }
+    fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
+        let ours = [x[0] - std::f64::consts::PI, x[1], x[2], x[3]];
+        let mut obs = [0.0; MAX_STATE];
+        self.system.observe(&ours, &mut obs);
+        let dim = self.system.state_dim();
+        let o32: Vec<f32> = obs[..dim].iter().map(|&v| v as f32).collect();
+        let mut g = [0.0f32];
+        self.policy.gate.probabilities(&o32, &mut g);
+        let p = &self.policy;
+        let was = self.active;
+        self.active = ssac::hysteresis(self.active, g[0] as f64, p.on, p.off);
+        let u = if self.active {
+            p.gain.input(&obs[..dim])
+        } else {
+            if self.step.is_multiple_of(self.hold) || was {
+                let mut a = [0.0f32];
+                self.policy.swingup.actions(&o32, &mut a);
+                self.held = self.policy.limit * a[0] as f64;
+            }
+            self.held
+        };
+        self.step += 1;
+        let mut tau = [0.0; 2];
+        tau[self.dfki.actuated()] = u.clamp(-self.limit, self.limit);
+        tau
     }
 }
 

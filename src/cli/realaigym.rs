@@ -98,7 +98,8 @@ pub struct ProtocolArgs {
     #[arg(long, value_name = "FILE.toml")]
     pub energy_config: Option<PathBuf>,
     /// With --run: who hands over to the LQR. `gate` (the run's own: SSAC's learned gate
-    /// with hysteresis, once per agent step) or `roa` (DFKI's SAC-LQR rule: the LQR takes over
+    /// with hysteresis, once per agent step), `gate-2ms` (the same gate and hysteresis at
+    /// every 2 ms call; SSAC runs) or `roa` (DFKI's SAC-LQR rule: the LQR takes over
     /// at the first 2 ms step with x'Px < roa_factor * rho, our LQR's P and estimated region
     /// of attraction, and never hands back; the run's swing-up policy alone otherwise).
     #[arg(long, value_enum, default_value_t = SwitchKind::Gate)]
@@ -113,6 +114,10 @@ pub struct ProtocolArgs {
 #[serde(rename_all = "lowercase")]
 pub enum SwitchKind {
     Gate,
+    /// SSAC's learned gate and hysteresis tested at every 2 ms call.
+    #[value(name = "gate-2ms")]
+    #[serde(rename = "gate-2ms")]
+    Gate2ms,
     Roa,
 }
 
@@ -204,8 +209,8 @@ pub fn factory(
 const ROA_SAMPLES: usize = 20_000;
 
 fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
-    if a.switch == SwitchKind::Roa && a.run.is_none() {
-        bail!("--switch roa switches a trained run's swing-up policy: give --run RUN_DIR");
+    if a.switch != SwitchKind::Gate && a.run.is_none() {
+        bail!("--switch gate-2ms|roa switches a trained run's swing-up policy: give --run RUN_DIR");
     }
     match (a.controller, &a.run) {
         (Some(kind), _) => {
@@ -251,6 +256,21 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
                             Box::new(ChainAdapter::new(run.policy()?, &run.system, system, limit))
                                 as Box<dyn Controller>,
                         )
+                    }),
+                ));
+            }
+            if a.switch == SwitchKind::Gate2ms {
+                run.switched_policy()?; // not an SSAC run: refused here, once
+                let name = format!("trained ssac, gate every 2 ms ({leaf})");
+                return Ok((
+                    name,
+                    Box::new(move || {
+                        Ok(Box::new(chain_run::GateEveryCall::new(
+                            run.switched_policy()?,
+                            &run.system,
+                            system,
+                            limit,
+                        )) as Box<dyn Controller>)
                     }),
                 ));
             }
