@@ -332,19 +332,16 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
             "ssac_chain.sac.learning_starts=1000",
         ],
     );
+    // `realaigym performance --run RUN --system acrobot [extra] --out DIR --json`: its JSON.
+    let performance = |out: &Path, extra: &[&str]| -> Value {
+        let mut args = vec!["realaigym", "performance", "--run", path(&run)];
+        args.extend_from_slice(&["--system", "acrobot"]);
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path(out), "--json"]);
+        serde_json::from_str(&ok(&args)).expect("json")
+    };
     let out = tmp.path().join("perf");
-    let text = ok(&[
-        "realaigym",
-        "performance",
-        "--run",
-        path(&run),
-        "--system",
-        "acrobot",
-        "--out",
-        path(&out),
-        "--json",
-    ]);
-    let v: Value = serde_json::from_str(&text).expect("json");
+    let v = performance(&out, &[]);
     for key in ["success", "swingup_time", "energy", "torque_cost", "score"] {
         assert!(v.get(key).is_some(), "{key} in {v}");
     }
@@ -366,20 +363,7 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
     assert!(r.to_string().contains("velocity_noise"), "{r}");
     // DFKI's region-of-attraction switch instead of the learned gate: named in config.json.
     let roa = tmp.path().join("roa");
-    let text = ok(&[
-        "realaigym",
-        "performance",
-        "--run",
-        path(&run),
-        "--system",
-        "acrobot",
-        "--switch",
-        "roa",
-        "--out",
-        path(&roa),
-        "--json",
-    ]);
-    let v: Value = serde_json::from_str(&text).expect("json");
+    let v = performance(&roa, &["--switch", "roa"]);
     assert!(v["score"].as_f64().is_some(), "{v}");
     let config: Value = common::read_json(&roa.join("config.json"));
     assert_eq!(
@@ -394,20 +378,7 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
     );
     // The learned gate at every 2 ms call: the same run, its own switch tested 25 times as often.
     let fast = tmp.path().join("gate-2ms");
-    let text = ok(&[
-        "realaigym",
-        "performance",
-        "--run",
-        path(&run),
-        "--system",
-        "acrobot",
-        "--switch",
-        "gate-2ms",
-        "--out",
-        path(&fast),
-        "--json",
-    ]);
-    let v: Value = serde_json::from_str(&text).expect("json");
+    let v = performance(&fast, &["--switch", "gate-2ms"]);
     assert!(v["score"].as_f64().is_some(), "{v}");
     let config: Value = common::read_json(&fast.join("config.json"));
     assert_eq!(config["switch"].as_str(), Some("gate-2ms"));

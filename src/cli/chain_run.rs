@@ -152,14 +152,21 @@ pub struct TrainedRun {
 impl TrainedRun {
     /// The run in `dir`, which must have trained on the system named `want`.
     pub fn open(dir: &Path, want: &str) -> Result<TrainedRun> {
-        let info = RunInfo::read(dir)?;
-        let system = match run_system(dir, &info)? {
-            Some(s) if s.name() == want => s,
+        match Self::open_chain(dir)? {
+            Some(run) if run.system.name() == want => Ok(run),
             _ => bail!(
                 "{} was trained on {}, not on {want} (train one with `ssac train --env {want}`)",
                 dir.display(),
-                info.env
+                RunInfo::read(dir)?.env
             ),
+        }
+    }
+
+    /// The run in `dir` if it trained on a chain system (`None`: the acrobot or the pendulum).
+    pub fn open_chain(dir: &Path) -> Result<Option<TrainedRun>> {
+        let info = RunInfo::read(dir)?;
+        let Some(system) = run_system(dir, &info)? else {
+            return Ok(None);
         };
         let algo = Algo::from_name(&info.algo)
             .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
@@ -167,12 +174,12 @@ impl TrainedRun {
         let path = crate::algo::run::checkpoint_path(dir);
         let store = TensorStore::load(&path)
             .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;
-        Ok(TrainedRun {
+        Ok(Some(TrainedRun {
             algo,
             config,
             store,
             system,
-        })
+        }))
     }
 
     pub fn policy(&self) -> Result<Box<dyn ChainPolicy + Send>> {
@@ -208,34 +215,74 @@ impl TrainedRun {
     }
 }
 
+/// Our model of a DFKI robot seen from the leaderboard's loop: the measured state (DFKI's
+/// convention) as our observation (q1 − π, angles wrapped, docs/systems.md), and our input as
+/// the loop's torque pair (clipped, on the actuated joint).
+#[derive(Clone)]
+pub struct DfkiView {
+    pub system: Arc<System>,
+    pub dfki: crate::realaigym::System,
+    pub limit: f64,
+}
+
+impl DfkiView {
+    pub fn observe(&self, x: &[f64; 4]) -> [f64; MAX_STATE] {
+        let mut obs = [0.0; MAX_STATE];
+        self.system
+            .observe(&[x[0] - std::f64::consts::PI, x[1], x[2], x[3]], &mut obs);
+        obs
+    }
+
+    pub fn torque(&self, u: f64) -> [f64; 2] {
+        let mut tau = [0.0; 2];
+        tau[self.dfki.actuated()] = u.clamp(-self.limit, self.limit);
+        tau
+    }
+
+    /// Controller calls per agent step (the loop calls every 2 ms = one substep).
+    fn hold(&self) -> usize {
+        self.system.substeps().max(1)
+    }
+}
+
+/// Our LQR as the balance side of DFKI's SAC-LQR switch (`--switch roa`,
+/// [`crate::realaigym::control::RoaSwitch`]): the level `x' P x` of our region-of-attraction
+/// estimate, and the system's LQR.
+pub struct ChainBalance {
+    pub view: DfkiView,
+    pub roa: ssac::ChainRoa,
+    pub gain: crate::env::Gain,
+}
+
+impl crate::realaigym::control::BalanceLaw for ChainBalance {
+    fn level(&self, x: &[f64; 4]) -> f64 {
+        let obs = self.view.observe(x);
+        self.roa.level(&obs[..self.view.system.state_dim()])
+    }
+    fn torque(&self, x: &[f64; 4]) -> [f64; 2] {
+        let obs = self.view.observe(x);
+        self.view
+            .torque(self.gain.input(&obs[..self.view.system.state_dim()]))
+    }
+}
+
 /// An SSAC run on the leaderboard's loop with its learned gate and hysteresis evaluated at
 /// **every** 2 ms call (`--switch gate-2ms`), not once per agent step: the LQR in charge from
 /// the call G rises above `on` to the call it falls below `off`; the swing-up's action is
 /// asked every `substeps` calls (and at a hand-back) and held in between.
 pub struct GateEveryCall {
     policy: ssac::ChainSwitchedPolicy,
-    system: Arc<System>,
-    dfki: crate::realaigym::System,
-    limit: f64,
-    hold: usize,
+    view: DfkiView,
     step: usize,
     held: f64,
     active: bool,
 }
 
 impl GateEveryCall {
-    pub fn new(
-        policy: ssac::ChainSwitchedPolicy,
-        system: &Arc<System>,
-        dfki: crate::realaigym::System,
-        limit: f64,
-    ) -> Self {
+    pub fn new(policy: ssac::ChainSwitchedPolicy, view: DfkiView) -> Self {
         Self {
             policy,
-            system: system.clone(),
-            dfki,
-            limit,
-            hold: system.substeps().max(1),
+            view,
             step: 0,
             held: 0.0,
             active: false,
@@ -253,94 +300,50 @@ impl crate::realaigym::Controller for GateEveryCall {
         self.active = false;
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
-        let ours = [x[0] - std::f64::consts::PI, x[1], x[2], x[3]];
-        let mut obs = [0.0; MAX_STATE];
-        self.system.observe(&ours, &mut obs);
-        let dim = self.system.state_dim();
-        let o32: Vec<f32> = obs[..dim].iter().map(|&v| v as f32).collect();
+        let obs = self.view.observe(x);
+        let dim = self.view.system.state_dim();
+        let mut o32 = [0.0f32; MAX_STATE];
+        crate::env::write_obs(&obs[..dim], &mut o32[..dim]);
         let mut g = [0.0f32];
-        self.policy.gate.probabilities(&o32, &mut g);
-        let p = &self.policy;
+        self.policy.gate.probabilities(&o32[..dim], &mut g);
+        let p = &mut self.policy;
         let was = self.active;
         self.active = ssac::hysteresis(self.active, g[0] as f64, p.on, p.off);
         let u = if self.active {
             p.gain.input(&obs[..dim])
         } else {
-            if self.step.is_multiple_of(self.hold) || was {
+            if self.step.is_multiple_of(self.view.hold()) || was {
                 let mut a = [0.0f32];
-                self.policy.swingup.actions(&o32, &mut a);
-                self.held = self.policy.limit * a[0] as f64;
+                p.swingup.actions(&o32[..dim], &mut a);
+                self.held = p.limit * a[0] as f64;
             }
             self.held
         };
         self.step += 1;
-        let mut tau = [0.0; 2];
-        tau[self.dfki.actuated()] = u.clamp(-self.limit, self.limit);
-        tau
-    }
-}
-
-/// DFKI's SAC-LQR switch (docs/realaigym.md): at every 2 ms call the LQR takes over once the
-/// measured state enters `x' P x < factor * rho` (our LQR's P and region-of-attraction
-/// estimate), and it never hands back.
-pub struct RoaSwitch {
-    pub roa: ssac::ChainRoa,
-    pub factor: f64,
-    pub gain: crate::env::Gain,
-    latched: bool,
-}
-
-impl RoaSwitch {
-    pub fn new(roa: ssac::ChainRoa, factor: f64, gain: crate::env::Gain) -> Self {
-        Self {
-            roa,
-            factor,
-            gain,
-            latched: false,
-        }
+        self.view.torque(u)
     }
 }
 
 /// A chain-system policy trained on our model of a DFKI robot, as a controller of the
 /// leaderboard's loop (`realaigym::sim`, called every 2 ms with the measured state in DFKI's
-/// convention): the state is mapped to ours (q1 − π, docs/systems.md), the policy is asked
-/// every `substeps` calls (its agent step: the gate, the hysteresis and the swing-up's held
-/// torque), and a feedback law in charge (the LQR) is evaluated at every call, as in training.
+/// convention, seen through [`DfkiView`]): the policy is asked every `substeps` calls (its
+/// agent step: the gate, the hysteresis and the swing-up's held torque), and a feedback law in
+/// charge (the LQR) is evaluated at every call, as in training.
 pub struct ChainAdapter {
     policy: Box<dyn ChainPolicy + Send>,
-    system: Arc<System>,
-    dfki: crate::realaigym::System,
-    limit: f64,
-    hold: usize,
+    view: DfkiView,
     step: usize,
     input: Input,
-    /// Instead of the policy's own switch: DFKI's region-of-attraction test every call.
-    roa: Option<RoaSwitch>,
 }
 
 impl ChainAdapter {
-    pub fn new(
-        policy: Box<dyn ChainPolicy + Send>,
-        system: &Arc<System>,
-        dfki: crate::realaigym::System,
-        limit: f64,
-    ) -> Self {
+    pub fn new(policy: Box<dyn ChainPolicy + Send>, view: DfkiView) -> Self {
         Self {
             policy,
-            system: system.clone(),
-            dfki,
-            limit,
-            hold: system.substeps().max(1),
+            view,
             step: 0,
             input: Input::Hold(0.0),
-            roa: None,
         }
-    }
-
-    /// With DFKI's region-of-attraction switch (`policy` then the swing-up alone).
-    pub fn with_roa_switch(mut self, roa: RoaSwitch) -> Self {
-        self.roa = Some(roa);
-        self
     }
 }
 
@@ -352,36 +355,19 @@ impl crate::realaigym::Controller for ChainAdapter {
         self.policy.reset(1);
         self.step = 0;
         self.input = Input::Hold(0.0);
-        if let Some(r) = &mut self.roa {
-            r.latched = false;
-        }
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
-        let ours = [x[0] - std::f64::consts::PI, x[1], x[2], x[3]];
-        let mut obs = [0.0; MAX_STATE];
-        self.system.observe(&ours, &mut obs);
-        let dim = self.system.state_dim();
-        if let Some(r) = &mut self.roa {
-            r.latched = r.latched || r.roa.level(&obs[..dim]) < r.factor * r.roa.rho;
-            if r.latched {
-                self.input = Input::Feedback(r.gain);
-            }
-        }
-        let latched = self.roa.as_ref().is_some_and(|r| r.latched);
-        if !latched && self.step.is_multiple_of(self.hold) {
+        let obs = self.view.observe(x);
+        if self.step.is_multiple_of(self.view.hold()) {
             let mut input = [Input::Hold(0.0)];
             self.policy.act(&[obs], &mut input);
             self.input = input[0];
         }
         self.step += 1;
-        let u = match self.input {
+        self.view.torque(match self.input {
             Input::Hold(u) => u,
-            Input::Feedback(g) => g.input(&obs[..dim]),
-        }
-        .clamp(-self.limit, self.limit);
-        let mut tau = [0.0; 2];
-        tau[self.dfki.actuated()] = u;
-        tau
+            Input::Feedback(g) => g.input(&obs[..self.view.system.state_dim()]),
+        })
     }
 }
 
@@ -400,9 +386,19 @@ mod tests {
         let plant = ssac::ChainPlant::new(sys.clone()).expect("LQR");
         let roa = plant.roa_estimate(2000).expect("estimate");
         let gain = crate::control::SystemLqr::design(&sys).expect("LQR").gain();
-        let dfki = crate::realaigym::System::Acrobot;
-        let mut c = ChainAdapter::new(Box::new(ZeroInput), &sys, dfki, 6.0)
-            .with_roa_switch(RoaSwitch::new(roa, 1.5, gain));
+        let view = DfkiView {
+            system: sys.clone(),
+            dfki: crate::realaigym::System::Acrobot,
+            limit: 6.0,
+        };
+        let rho = roa.rho;
+        let balance = ChainBalance {
+            view: view.clone(),
+            roa,
+            gain,
+        };
+        let swing = Box::new(ChainAdapter::new(Box::new(ZeroInput), view));
+        let mut c = crate::realaigym::control::RoaSwitch::new(swing, balance, rho, 1.5);
         // DFKI's convention: upright is q1 = pi.
         let (near, far) = ([PI + 0.01, -0.01, 0.0, 0.0], [0.0, 0.3, 1.0, 0.0]);
         let lqr = |x: &[f64; 4]| {

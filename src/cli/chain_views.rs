@@ -15,6 +15,7 @@ use super::{ControllerKind, GlobalArgs};
 use crate::env::chain::Family;
 use crate::env::system::System;
 use crate::eval::animation::{self, FRAME_PERIOD, in_charge};
+use crate::eval::chain::ChainPolicy;
 use crate::io::{create_dir, stdout_line, write_atomic, write_json};
 use crate::report::animate::{self as gif, Frame, Overlay};
 use crate::report::plots;
@@ -65,11 +66,13 @@ impl Subject {
     /// `--set env.FIELD=VALUE` changes the plant the run's policy (and its LQR, designed
     /// from the run's own model) is tested on.
     pub fn of_run(dir: &Path, env: Option<&str>, g: &GlobalArgs) -> Result<Option<Subject>> {
+        // An unreadable run.json is left to the acrobot's commands, which report it.
         if !super::chain_run::is_chain_run(dir) {
             return Ok(None);
         }
-        let info = crate::algo::run::RunInfo::read(dir)?;
-        let run = TrainedRun::open(dir, &info.env)?;
+        let Some(run) = TrainedRun::open_chain(dir)? else {
+            return Ok(None);
+        };
         if let Some(name) = env
             && let Some(named) = super::systems::chain_system(Some(name))?
             && named.name() != run.system.name()
@@ -100,19 +103,23 @@ impl Subject {
         }
     }
 
-    pub fn source(&self) -> Result<ChainSource> {
-        Ok(match self {
-            Subject::Run(run, _) => ChainSource::Trained(run.policy()?),
-            Subject::Controller(kind, _) => ChainSource::Controller(*kind),
-        })
+    /// The policy: the run's trained one (built from its own model), or the controller
+    /// designed on the plant.
+    pub fn policy(&self) -> Result<Box<dyn ChainPolicy + Send>> {
+        match self {
+            Subject::Run(run, _) => run.policy(),
+            Subject::Controller(kind, sys) => super::systems::controller(sys, *kind),
+        }
+    }
+
+    /// Whether the policy was trained (a run), not a built-in controller.
+    pub fn trained(&self) -> bool {
+        matches!(self, Subject::Run(..))
     }
 
     /// `ssac balance-map` over the plant's own slice (`points` per axis).
     pub fn balance_map(&self, points: usize, out: &Path) -> Result<()> {
-        let mut policy = match self {
-            Subject::Run(run, _) => run.policy()?,
-            Subject::Controller(kind, sys) => super::systems::controller(sys, *kind)?,
-        };
+        let mut policy = self.policy()?;
         super::systems::balance_map(self.plant().clone(), policy.as_mut(), points, out)
     }
 
@@ -120,7 +127,13 @@ impl Subject {
     pub fn episode(&self, init: Option<Vec<f64>>, steps: Option<usize>) -> Result<SimulateReport> {
         let plant = self.plant();
         let init = init.unwrap_or_else(|| plant.hanging());
-        let r = rollout_with(plant.clone(), init, self.source()?, steps, true)?;
+        let r = rollout_with(
+            plant.clone(),
+            init,
+            ChainSource::Trained(self.policy()?),
+            steps,
+            true,
+        )?;
         if let Some(k) = r
             .states
             .iter()
@@ -140,7 +153,6 @@ impl Subject {
 /// the cart and rail where the system has them, coloured by the controller in charge.
 pub fn frames(sys: &System, r: &SimulateReport) -> (Vec<Frame>, Vec<f64>) {
     let stride = ((FRAME_PERIOD / sys.dt()).round() as usize).max(1);
-    let substeps = sys.substeps().max(1);
     let force = sys.family() == Family::Cart;
     let frame = |s: &[f64], t: f64, input: Option<f64>, step: usize| Frame {
         pose: sys.pose(s),
@@ -157,16 +169,10 @@ pub fn frames(sys: &System, r: &SimulateReport) -> (Vec<Frame>, Vec<f64>) {
     let mut frames = vec![frame(&r.init, 0.0, None, 0)];
     let mut times = vec![0.0];
     if let Some(trace) = &r.substeps {
-        for (i, ((t, s), u)) in trace
-            .time
-            .iter()
-            .zip(&trace.states)
-            .zip(&trace.torques)
-            .enumerate()
-        {
+        for (i, step, t, s, u) in trace.rows(sys.substeps()) {
             if (i + 1).is_multiple_of(stride) {
-                frames.push(frame(s, *t, Some(*u), i / substeps));
-                times.push(*t);
+                frames.push(frame(s, t, Some(u), step));
+                times.push(t);
             }
         }
     }
@@ -201,7 +207,6 @@ pub fn trajectory(subject: &Subject, out: &Path) -> Result<()> {
         .ok_or_else(|| anyhow!("no substeps recorded"))?;
     let names = sys.state_names();
     let dim = sys.state_dim();
-    let substeps = sys.substeps().max(1);
     let mut csv = String::from("time,agent_step");
     for n in &names {
         let _ = write!(csv, ",{n}");
@@ -212,14 +217,7 @@ pub fn trajectory(subject: &Subject, out: &Path) -> Result<()> {
     csv.push_str(",input,balance_controller\n");
     let mut obs = vec![0.0; crate::env::chain::MAX_STATE];
     let mut observed: Vec<Vec<f64>> = Vec::with_capacity(trace.states.len());
-    for (i, ((t, s), u)) in trace
-        .time
-        .iter()
-        .zip(&trace.states)
-        .zip(&trace.torques)
-        .enumerate()
-    {
-        let step = i / substeps;
+    for (_, step, t, s, u) in trace.rows(sys.substeps()) {
         sys.observe(s, &mut obs);
         let _ = write!(csv, "{t},{step}");
         for x in s {

@@ -241,8 +241,11 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
             // acrobot-realaigym`): the paper acrobot's agents act on a 1 m, 25 N m robot.
             let want = format!("{}-realaigym", a.system.name());
             let run = Arc::new(chain_run::TrainedRun::open(dir, &want)?);
-            let limit = DfkiParams::leaderboard(a.system).torque_limit[a.system.actuated()];
-            let system = a.system;
+            let view = chain_run::DfkiView {
+                system: run.system.clone(),
+                dfki: a.system,
+                limit: DfkiParams::leaderboard(a.system).torque_limit[a.system.actuated()],
+            };
             run.policy()?; // a run whose networks cannot be read fails here, once
             let leaf = dir.file_name().map_or(dir.display().to_string(), |f| {
                 f.to_string_lossy().into_owned()
@@ -252,10 +255,8 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
                 return Ok((
                     name,
                     Box::new(move || {
-                        Ok(
-                            Box::new(ChainAdapter::new(run.policy()?, &run.system, system, limit))
-                                as Box<dyn Controller>,
-                        )
+                        Ok(Box::new(ChainAdapter::new(run.policy()?, view.clone()))
+                            as Box<dyn Controller>)
                     }),
                 ));
             }
@@ -267,9 +268,7 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
                     Box::new(move || {
                         Ok(Box::new(chain_run::GateEveryCall::new(
                             run.switched_policy()?,
-                            &run.system,
-                            system,
-                            limit,
+                            view.clone(),
                         )) as Box<dyn Controller>)
                     }),
                 ));
@@ -297,11 +296,14 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
             Ok((
                 name,
                 Box::new(move || {
-                    let switch = chain_run::RoaSwitch::new(roa.clone(), factor, gain);
-                    Ok(Box::new(
-                        ChainAdapter::new(run.swingup_policy()?, &run.system, system, limit)
-                            .with_roa_switch(switch),
-                    ) as Box<dyn Controller>)
+                    let swing = Box::new(ChainAdapter::new(run.swingup_policy()?, view.clone()));
+                    let balance = chain_run::ChainBalance {
+                        view: view.clone(),
+                        roa: roa.clone(),
+                        gain,
+                    };
+                    Ok(Box::new(RoaSwitch::new(swing, balance, roa.rho, factor))
+                        as Box<dyn Controller>)
                 }),
             ))
         }

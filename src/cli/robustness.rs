@@ -187,9 +187,8 @@ pub fn robustness(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs)
         .run
         .as_deref()
         .is_some_and(super::chain_run::is_chain_run);
-    let sys = super::systems::chain_system_with(Some(&args.env), g)?;
-    if chain_run || sys.is_some() {
-        return chain(config, g, sys.filter(|_| !chain_run), args);
+    if chain_run || super::systems::chain_system(Some(&args.env))?.is_some() {
+        return chain(config, g, args);
     }
     let families = selected(args, default_families())?;
     let _lock = prepare_out(config, &args.out, "robustness")?;
@@ -256,12 +255,7 @@ pub fn robustness(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs)
 /// `eval.seed`, plus a balance map per family at its map level) or under its LQR or no input
 /// (`--controller`: the fraction of the balance map's grid, `eval.map_points` per axis, since
 /// neither balances from the reset).
-fn chain(
-    config: &Config,
-    g: &super::GlobalArgs,
-    sys: Option<std::sync::Arc<crate::env::System>>,
-    args: &RobustnessArgs,
-) -> Result<()> {
+fn chain(config: &Config, g: &super::GlobalArgs, args: &RobustnessArgs) -> Result<()> {
     use crate::eval::chain::{map_starts, reset_starts};
     use crate::eval::perturb::{chain_families, run_perturbed_chain};
     let env = (args.env != "acrobot").then_some(args.env.as_str());
@@ -274,13 +268,8 @@ fn chain(
         None => bail!("--env {}: not a chain system", args.env),
     };
     // The plant the families perturb: the run's own system (or --env's) with --set env.*.
-    let sys = sys.unwrap_or_else(|| subject.plant().clone());
-    let (mut policy, trained) = match &subject {
-        super::chain_views::Subject::Run(run, _) => (run.policy()?, true),
-        super::chain_views::Subject::Controller(kind, _) => {
-            (super::systems::controller(&sys, *kind)?, false)
-        }
-    };
+    let sys = subject.plant().clone();
+    let (mut policy, trained) = (subject.policy()?, subject.trained());
     let name = policy.name();
     let families = selected(args, chain_families(&sys))?;
     let _lock = prepare_out(config, &args.out, "robustness")?;

@@ -189,6 +189,17 @@ pub struct SubstepTrace {
     pub torques: Vec<f64>,
 }
 
+impl SubstepTrace {
+    /// Every substep as `(index, agent step, time, state, input)`, with `substeps` substeps
+    /// to an agent step.
+    pub fn rows(&self, substeps: usize) -> impl Iterator<Item = (usize, usize, f64, &[f64], f64)> {
+        let per_step = substeps.max(1);
+        (self.time.iter().zip(&self.states).zip(&self.torques))
+            .enumerate()
+            .map(move |(i, ((&t, s), &u))| (i, i / per_step, t, s.as_slice(), u))
+    }
+}
+
 pub fn parse_init(sys: &System, text: &str) -> Result<Vec<f64>> {
     let names = sys.state_names();
     let n = names.len();

@@ -236,17 +236,35 @@ impl Controller for SpongAdapter {
     }
 }
 
-/// DFKI's SAC-LQR switch: `swing` until x̃ᵀ S x̃ < `factor` ρ on the measured state, then the
-/// LQR for the rest of the run.
-pub struct RoaSwitch {
+/// The balance side of a [`RoaSwitch`]: a Lyapunov level of the measured state (DFKI's
+/// state convention) and the torques of the law that takes over.
+pub trait BalanceLaw: Send {
+    fn level(&self, x: &[f64; 4]) -> f64;
+    fn torque(&self, x: &[f64; 4]) -> [f64; 2];
+}
+
+impl BalanceLaw for DfkiLqr {
+    fn level(&self, x: &[f64; 4]) -> f64 {
+        self.cost_to_go(x)
+    }
+    fn torque(&self, x: &[f64; 4]) -> [f64; 2] {
+        DfkiLqr::torque(self, x)
+    }
+}
+
+/// DFKI's SAC-LQR switch: `swing` until the balance law's level of the measured state is
+/// below `factor` ρ, then that law for the rest of the run (never switching back). With
+/// [`DfkiLqr`] it is DFKI's own (x̃ᵀ S x̃ < 1.5 ρ); a trained run's `--switch roa` puts our
+/// LQR and our region-of-attraction estimate there.
+pub struct RoaSwitch<L: BalanceLaw = DfkiLqr> {
     pub swing: Box<dyn Controller>,
-    pub lqr: DfkiLqr,
+    pub lqr: L,
     pub threshold: f64,
     latched: bool,
 }
 
-impl RoaSwitch {
-    pub fn new(swing: Box<dyn Controller>, lqr: DfkiLqr, rho: f64, factor: f64) -> Self {
+impl<L: BalanceLaw> RoaSwitch<L> {
+    pub fn new(swing: Box<dyn Controller>, lqr: L, rho: f64, factor: f64) -> Self {
         Self {
             swing,
             lqr,
@@ -256,7 +274,7 @@ impl RoaSwitch {
     }
 }
 
-impl Controller for RoaSwitch {
+impl<L: BalanceLaw> Controller for RoaSwitch<L> {
     fn name(&self) -> String {
         format!("{}+lqr-roa", self.swing.name())
     }
@@ -265,7 +283,7 @@ impl Controller for RoaSwitch {
         self.swing.reset();
     }
     fn control(&mut self, x: &[f64; 4], t: f64) -> [f64; 2] {
-        if !self.latched && self.lqr.cost_to_go(x) < self.threshold {
+        if !self.latched && self.lqr.level(x) < self.threshold {
             self.latched = true;
         }
         if self.latched {
