@@ -333,3 +333,75 @@ fn a_diverging_run_stops_with_a_clear_message_and_keeps_its_checkpoint() {
     assert!(!err.contains("panicked"), "{err}");
     assert!(dir.join("checkpoint.safetensors").exists());
 }
+
+/// [`SSAC_SMALL`] with the policy selection on: a candidate every 2,000 steps of the last
+/// 10,000 (the run's last 10,000 of 30,000), 40 episodes each.
+const SSAC_SELECT_SMALL: &[&str] = &[
+    "--set",
+    "ssac.select.every=2000",
+    "--set",
+    "ssac.select.from=0.0",
+    "--set",
+    "ssac.select.episodes=40",
+];
+
+fn with_selection(base: &[&'static str]) -> Vec<&'static str> {
+    let mut args = base.to_vec();
+    args.extend_from_slice(SSAC_SELECT_SMALL);
+    args
+}
+
+#[test]
+fn ssac_with_policy_selection_resumes_exactly() {
+    killed_and_resumed_equals_uninterrupted(&with_selection(SSAC_SMALL));
+}
+
+/// The selection tests candidates and keeps the best without touching training: the metrics
+/// are those of the run without it, and the final weights are the last ones exactly when the
+/// last candidate is the one chosen.
+#[test]
+fn policy_selection_keeps_the_best_candidate_and_leaves_training_alone() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (plain, selected) = (tmp.path().join("plain"), tmp.path().join("selected"));
+    train(&plain, "3", SSAC_SMALL);
+    train(&selected, "3", &with_selection(SSAC_SMALL));
+    assert!(!plain.join("selection.json").exists());
+    assert_eq!(
+        metrics_without_wall_time(&plain),
+        metrics_without_wall_time(&selected)
+    );
+    let report = common::read_json(&selected.join("selection.json"));
+    let candidates = report["candidates"].as_array().expect("candidates");
+    // SSAC starts after 20,000 steps of gate data: candidates at 20,000 + 2,000 k (the first
+    // episode boundary at or after each), and at the end.
+    assert!(candidates.len() >= 5, "{report}");
+    let steps: Vec<u64> = candidates
+        .iter()
+        .map(|c| c["env_steps"].as_u64().expect("env_steps"))
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    assert_eq!(steps.last(), Some(&30000));
+    let key = |c: &Value| {
+        (
+            c["balanced"].as_u64().expect("balanced"),
+            c["mean_return"].as_f64().expect("mean_return"),
+        )
+    };
+    let best = candidates
+        .iter()
+        .fold(None::<&Value>, |b, c| match b {
+            Some(b) if key(b) >= key(c) => Some(b),
+            _ => Some(c),
+        })
+        .expect("a candidate");
+    assert_eq!(&report["chosen"], best, "{report}");
+    let model = |d: &Path| std::fs::read(d.join("model.safetensors")).expect("model");
+    let last_chosen = best["env_steps"] == 30000;
+    assert_eq!(
+        model(&plain) == model(&selected),
+        last_chosen,
+        "chosen: {best}"
+    );
+    let config = std::fs::read_to_string(selected.join("config.toml")).expect("config");
+    assert!(config.contains("[ssac.select]"), "{config}");
+}

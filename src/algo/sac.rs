@@ -298,6 +298,11 @@ impl SacLearner {
         &self.policy.mlp
     }
 
+    /// Replaces the policy network's weights (same shape), keeping its optimiser state.
+    pub fn set_policy_mlp(&mut self, mlp: &Mlp) {
+        self.policy.mlp.clone_from(mlp);
+    }
+
     /// One action in [-1, 1] for one observation: sampled, or `tanh(mu)` if deterministic.
     pub fn act(&mut self, obs: &[f32], rng: &mut Rng, deterministic: bool, action: &mut [f32]) {
         let d = self.act_dim;

@@ -13,6 +13,7 @@
 pub mod gate;
 pub mod plant;
 pub mod replay;
+pub mod select;
 pub mod switch;
 
 pub use plant::{AcrobotPlant, ChainPlant, ChainRoa, Plant};
@@ -44,6 +45,7 @@ use gate::{
     Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis, RoaFloor,
 };
 use replay::{End, SplitReplay};
+use select::{SelectConfig, Selection};
 use std::sync::Arc;
 
 /// SSAC's hyperparameters (docs/algorithms.md#ssac-settings; the appendix of the paper).
@@ -77,6 +79,9 @@ pub struct SsacConfig {
     /// Half-widths of uniform initial velocities (th1dot, th2dot) of the training episodes'
     /// resets, on top of `env.reset_spread`. 0 (the default): the reset of docs/model.md#reset.
     pub randomize_velocity: [f64; 2],
+    /// Policy selection: the run ends with the best of its late policies on training-side
+    /// episodes (docs/algorithms.md#policy-selection); off by default.
+    pub select: SelectConfig,
 }
 
 impl Default for SsacConfig {
@@ -92,6 +97,7 @@ impl Default for SsacConfig {
             gate: GateConfig::default(),
             randomize_masses: 0.0,
             randomize_velocity: [0.0, 0.0],
+            select: SelectConfig::default(),
         }
     }
 }
@@ -142,6 +148,7 @@ impl SsacConfig {
             ));
         }
         self.sac.validate(&format!("{section}.sac"))?;
+        self.select.validate(&format!("{section}.select"))?;
         self.gate.validate(&format!("{section}.gate"))
     }
 }
@@ -223,6 +230,7 @@ struct State {
     since_update: usize,
     next_gate_update: usize,
     report: GateReport,
+    selection: Selection,
     wall_before: f64,
 }
 
@@ -237,8 +245,11 @@ pub fn train(
     match &task.system {
         Some(sys) => {
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
+            let plant =
+                |w| Ok::<_, anyhow::Error>(ChainPlant::new(sys.clone())?.with_randomized_masses(w));
             train_on(
-                &mut ChainPlant::new(sys.clone())?.with_randomized_masses(cfg.randomize_masses),
+                &mut plant(cfg.randomize_masses)?,
+                &mut plant(cfg.select.randomize_masses)?,
                 cfg,
                 opts,
                 resume,
@@ -246,8 +257,14 @@ pub fn train(
         }
         None => {
             let design = Lqr::design(&task.acrobot, &task.lqr)?;
+            let select_cfg = SsacConfig {
+                randomize_masses: cfg.select.randomize_masses,
+                randomize_velocity: cfg.select.randomize_velocity,
+                ..cfg.clone()
+            };
             train_on(
-                &mut AcrobotPlant::new(&task.acrobot, design, cfg),
+                &mut AcrobotPlant::new(&task.acrobot, design.clone(), cfg),
+                &mut AcrobotPlant::new(&task.acrobot, design, &select_cfg),
                 cfg,
                 opts,
                 resume,
@@ -256,9 +273,11 @@ pub fn train(
     }
 }
 
-/// Algorithm 1 of the paper on one [`Plant`].
+/// Algorithm 1 of the paper on one [`Plant`]; `select_plant` runs the policy selection's
+/// episodes.
 fn train_on<P: Plant>(
     plant: &mut P,
+    select_plant: &mut P,
     cfg: &SsacConfig,
     opts: &RunOptions,
     resume: bool,
@@ -394,6 +413,17 @@ fn train_on<P: Plant>(
             gate_loss = fit.loss;
             st.report.online_updates += 1;
         }
+        if st.env_steps < opts.total_steps {
+            st.selection.consider(
+                cfg,
+                select_plant,
+                &mut st.learner,
+                &mut st.gate,
+                st.env_steps,
+                false,
+                opts.seed,
+            );
+        }
 
         let stats = st.learner.take_stats();
         let idle = |v: f64| if stats.updates == 0 { f64::NAN } else { v };
@@ -450,6 +480,19 @@ fn train_on<P: Plant>(
         }
     }
     progress.finish();
+    if cfg.select.enabled() {
+        st.selection.consider(
+            cfg,
+            select_plant,
+            &mut st.learner,
+            &mut st.gate,
+            st.env_steps,
+            true,
+            opts.seed,
+        );
+        st.selection.apply(&mut st.learner, &mut st.gate);
+        write_json(&opts.out.join("selection.json"), &st.selection.report)?;
+    }
     st.report.after = gate::quality(&mut st.gate, &test, cfg.hysteresis_on);
     st.report.final_samples = st.gate_data.len();
     st.report.final_positives = st.gate_data.positives();
@@ -538,6 +581,7 @@ fn pretrain<P: Plant>(
         since_update: 0,
         next_gate_update: cfg.gate.update_every,
         report,
+        selection: Selection::new(&cfg.select, data_steps, opts.total_steps),
         wall_before: generation_seconds + pretrain_seconds,
     })
 }
@@ -642,6 +686,7 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     LoopRecord::save(&mut store, &counters, wall, &st.rng, &st.metrics)?;
     let report = serde_json::to_string(&st.report).context("serialising the gate report")?;
     store.set_metadata("gate_report", &report);
+    st.selection.save_to(&mut store)?;
     store.save(checkpoint_path(&opts.out))?;
     st.metrics.write_outputs(opts)
 }
@@ -660,7 +705,10 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions, dim: usize) -> Result<State> 
     let r = LoopRecord::load(&store, 6, COLUMNS)?;
     let c = &r.counters;
     let report = restore_report(&store)?;
+    let mut selection = Selection::new(&cfg.select, report.data_steps, opts.total_steps);
+    selection.load_from(&store, learner.policy_mlp(), &gate.net.mlp)?;
     Ok(State {
+        selection,
         learner,
         gate,
         gate_data: GateData::load_from(&store, "gate_data", dim)?,

@@ -1,0 +1,347 @@
+//! Policy selection (docs/algorithms.md#policy-selection): late in training, the switched
+//! policy of the moment (the swing-up policy's mean action, the gate with its hysteresis and
+//! the LQR) is tested every `every` steps on a fixed set of training-side episodes, and the run
+//! ends with the best one instead of the last.
+//!
+//! The selection episodes come from the training reset (a seeded stream of the run's own,
+//! `selection-episodes`), never from an evaluation seed: it is part of training, as an early
+//! stopping rule is, and the evaluation stays held out.
+
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::algo::sac::SacLearner;
+use crate::env::write_obs;
+use crate::nn::{Mlp, TensorStore};
+use crate::rng;
+
+use super::gate::Gate;
+use super::{Plant, hysteresis};
+
+/// `[ssac.select]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SelectConfig {
+    /// Environment steps between two candidates; 0 (the default): off, the run ends with its
+    /// last policy.
+    pub every: usize,
+    /// Candidates are tested from this fraction of the SSAC phase on (0: from its start); the
+    /// last policy is always a candidate.
+    pub from: f64,
+    /// Selection episodes per candidate (the same episodes for every candidate).
+    pub episodes: usize,
+    /// The selection episodes' plants have m1, m2 (chains: every link mass) scaled by
+    /// independent factors U(1 - w, 1 + w); 0: the nominal plant.
+    pub randomize_masses: f64,
+    /// Half-widths of uniform initial velocities of the selection episodes (acrobot only).
+    pub randomize_velocity: [f64; 2],
+    /// Candidates whose balanced episodes are within this fraction of the episodes of the
+    /// best count are tied, and the tie goes to the highest mean return; 0: the most balanced
+    /// episodes win, the return only breaks exact ties.
+    pub tolerance: f64,
+}
+
+impl Default for SelectConfig {
+    fn default() -> Self {
+        Self {
+            every: 0,
+            from: 0.5,
+            episodes: 1000,
+            randomize_masses: 0.0,
+            randomize_velocity: [0.0, 0.0],
+            tolerance: 0.0,
+        }
+    }
+}
+
+impl SelectConfig {
+    pub fn enabled(&self) -> bool {
+        self.every > 0
+    }
+
+    pub fn validate(&self, section: &str) -> Result<(), String> {
+        if !(0.0..=1.0).contains(&self.from) {
+            return Err(format!(
+                "{section}.from = {}, expected a fraction in [0, 1]",
+                self.from
+            ));
+        }
+        if self.enabled() && self.episodes == 0 {
+            return Err(format!(
+                "{section}.episodes = 0, expected at least one episode while every = {}",
+                self.every
+            ));
+        }
+        if !(0.0..1.0).contains(&self.randomize_masses) {
+            return Err(format!(
+                "{section}.randomize_masses = {}, expected a relative half-width in [0, 1)",
+                self.randomize_masses
+            ));
+        }
+        if self
+            .randomize_velocity
+            .iter()
+            .any(|w| !(w.is_finite() && *w >= 0.0))
+        {
+            return Err(format!(
+                "{section}.randomize_velocity = {:?}, expected finite half-widths >= 0",
+                self.randomize_velocity
+            ));
+        }
+        if !(0.0..1.0).contains(&self.tolerance) {
+            return Err(format!(
+                "{section}.tolerance = {}, expected a fraction of the episodes in [0, 1)",
+                self.tolerance
+            ));
+        }
+        Ok(())
+    }
+
+    /// The tolerance in episodes.
+    fn slack(&self) -> usize {
+        (self.tolerance * self.episodes as f64).floor() as usize
+    }
+}
+
+/// One candidate's result on the selection episodes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    pub env_steps: usize,
+    /// Episodes that satisfied the training T(s).
+    pub balanced: usize,
+    pub episodes: usize,
+    pub mean_return: f64,
+}
+
+/// The choice among `candidates`: of those within `slack` balanced episodes of the most
+/// balanced, the highest mean return (then the most balanced, then the earliest).
+fn choose(candidates: &[Candidate], slack: usize) -> Option<usize> {
+    let best = candidates.iter().map(|c| c.balanced).max()?;
+    let mut chosen: Option<usize> = None;
+    for (i, c) in candidates.iter().enumerate() {
+        if c.balanced + slack < best {
+            continue;
+        }
+        let better = chosen.is_none_or(|j| {
+            let b = &candidates[j];
+            (c.mean_return, c.balanced) > (b.mean_return, b.balanced)
+        });
+        if better {
+            chosen = Some(i);
+        }
+    }
+    chosen
+}
+
+/// What `selection.json` records.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SelectionReport {
+    pub candidates: Vec<Candidate>,
+    /// The candidate the run ended with.
+    pub chosen: Option<Candidate>,
+    /// Wall time of the selection episodes, s.
+    pub seconds: f64,
+}
+
+/// The selection's running state, in every checkpoint.
+#[derive(Clone, Debug)]
+pub struct Selection {
+    /// Environment steps of the next candidate.
+    pub next: usize,
+    pub report: SelectionReport,
+    /// The candidates that can still be chosen, with their swing-up policy and gate network.
+    kept: Vec<(Candidate, Mlp, Mlp)>,
+}
+
+impl Selection {
+    /// Candidates from `start` (environment steps) on, every `cfg.every`.
+    pub fn new(cfg: &SelectConfig, data_steps: usize, total_steps: usize) -> Self {
+        let ssac = total_steps.saturating_sub(data_steps) as f64;
+        Self {
+            next: data_steps + (cfg.from * ssac).ceil() as usize,
+            report: SelectionReport::default(),
+            kept: Vec::new(),
+        }
+    }
+
+    /// Tests the current policy if a candidate is due (always at the end of the run).
+    pub fn consider<P: Plant>(
+        &mut self,
+        cfg: &super::SsacConfig,
+        plant: &mut P,
+        learner: &mut SacLearner,
+        gate: &mut Gate,
+        env_steps: usize,
+        last: bool,
+        seed: u64,
+    ) {
+        if !cfg.select.enabled() || !(last || env_steps >= self.next) {
+            return;
+        }
+        while self.next <= env_steps {
+            self.next += cfg.select.every;
+        }
+        let t = std::time::Instant::now();
+        let c = evaluate(cfg, plant, learner, gate, env_steps, seed);
+        self.report.seconds += t.elapsed().as_secs_f64();
+        self.report.candidates.push(c);
+        self.kept
+            .push((c, learner.policy_mlp().clone(), gate.net.mlp.clone()));
+        // A candidate further than the slack below the best can never be chosen again.
+        let slack = cfg.select.slack();
+        let best = self.kept.iter().map(|k| k.0.balanced).max().unwrap_or(0);
+        self.kept.retain(|k| k.0.balanced + slack >= best);
+        let kept: Vec<Candidate> = self.kept.iter().map(|k| k.0).collect();
+        self.report.chosen = choose(&kept, slack).map(|i| kept[i]);
+    }
+
+    /// Ends the run with the chosen candidate: its policy and gate replace the last ones.
+    pub fn apply(&self, learner: &mut SacLearner, gate: &mut Gate) {
+        let chosen = self.kept.iter().find(|k| Some(k.0) == self.report.chosen);
+        if let Some((_, policy, g)) = chosen {
+            learner.set_policy_mlp(policy);
+            gate.net.mlp.clone_from(g);
+        }
+    }
+
+    pub fn save_to(&self, store: &mut TensorStore) -> Result<()> {
+        let mut kept = Vec::with_capacity(self.kept.len());
+        for (i, (c, policy, g)) in self.kept.iter().enumerate() {
+            policy.save_to(store, &format!("select.{i}.policy"));
+            g.save_to(store, &format!("select.{i}.gate"));
+            kept.push(*c);
+        }
+        let meta = serde_json::to_string(&(self.next, &self.report, kept))
+            .context("serialising the policy selection")?;
+        store.set_metadata("selection", &meta);
+        Ok(())
+    }
+
+    /// Restores what [`Selection::save_to`] saved; `like` gives the networks' shapes.
+    pub fn load_from(
+        &mut self,
+        store: &TensorStore,
+        policy_like: &Mlp,
+        gate_like: &Mlp,
+    ) -> Result<()> {
+        let Some(meta) = store.metadata("selection") else {
+            return Ok(());
+        };
+        let (next, report, kept): (usize, SelectionReport, Vec<Candidate>) =
+            serde_json::from_str(meta).context("checkpoint: the policy selection")?;
+        self.next = next;
+        self.kept.clear();
+        for (i, c) in kept.into_iter().enumerate() {
+            let (mut p, mut g) = (policy_like.clone(), gate_like.clone());
+            p.load_from(store, &format!("select.{i}.policy"))?;
+            g.load_from(store, &format!("select.{i}.gate"))?;
+            self.kept.push((c, p, g));
+        }
+        self.report = report;
+        Ok(())
+    }
+}
+
+/// The switched policy as it acts at evaluation (deterministic swing-up), on the selection
+/// episodes.
+fn evaluate<P: Plant>(
+    cfg: &super::SsacConfig,
+    plant: &mut P,
+    learner: &mut SacLearner,
+    gate: &mut Gate,
+    env_steps: usize,
+    seed: u64,
+) -> Candidate {
+    let mut rng = rng::stream(seed, "selection-episodes");
+    let dim = plant.obs_dim();
+    let mut o32 = vec![0.0f32; dim];
+    let (mut g, mut a) = ([0.0f32], [0.0f32]);
+    let mut next_obs = Vec::with_capacity(plant.episode_steps());
+    let (mut balanced, mut total) = (0, 0.0);
+    for _ in 0..cfg.select.episodes {
+        let mut obs = plant.reset(&mut rng);
+        let mut active = false;
+        let mut terminated = false;
+        next_obs.clear();
+        loop {
+            write_obs(obs.as_ref(), &mut o32);
+            gate.probabilities(&o32, &mut g);
+            active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
+            if !active {
+                // Deterministic: the generator is not drawn from.
+                learner.act(&o32, &mut rng, true, &mut a);
+            }
+            let r = plant.step(active, a[0]);
+            total += r.reward;
+            next_obs.push(r.obs);
+            obs = r.obs;
+            if r.terminated {
+                terminated = true;
+                break;
+            }
+            if r.truncated {
+                break;
+            }
+        }
+        balanced += (!terminated && plant.is_balanced(&next_obs)) as usize;
+    }
+    Candidate {
+        env_steps,
+        balanced,
+        episodes: cfg.select.episodes,
+        mean_return: total / cfg.select.episodes.max(1) as f64,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn c(env_steps: usize, balanced: usize, mean_return: f64) -> Candidate {
+        Candidate {
+            env_steps,
+            balanced,
+            episodes: 1000,
+            mean_return,
+        }
+    }
+
+    #[test]
+    fn the_choice_is_the_most_balanced_then_the_best_return_within_the_slack() {
+        let cs = [
+            c(1, 990, 91.0),
+            c(2, 1000, 89.0),
+            c(3, 998, 90.5),
+            c(4, 1000, 89.0),
+        ];
+        // Exact: the most balanced; equal returns keep the earlier.
+        assert_eq!(choose(&cs, 0), Some(1));
+        // Within 2 episodes of the best: the best return among 2, 3, 4.
+        assert_eq!(choose(&cs, 2), Some(2));
+        assert_eq!(choose(&cs, 10), Some(0));
+        assert_eq!(choose(&[], 3), None);
+    }
+
+    #[test]
+    fn the_slack_is_a_whole_number_of_episodes() {
+        let cfg = SelectConfig {
+            every: 1,
+            episodes: 5000,
+            tolerance: 0.001,
+            ..SelectConfig::default()
+        };
+        assert_eq!(cfg.slack(), 5);
+        assert!(cfg.validate("ssac.select").is_ok());
+        let bad = SelectConfig {
+            tolerance: 1.0,
+            ..cfg.clone()
+        };
+        assert!(bad.validate("ssac.select").is_err());
+        let none = SelectConfig { episodes: 0, ..cfg };
+        assert!(
+            none.validate("ssac.select")
+                .unwrap_err()
+                .contains("episodes")
+        );
+    }
+}
