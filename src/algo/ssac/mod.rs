@@ -413,14 +413,13 @@ fn train_on<P: Plant>(
             gate_loss = fit.loss;
             st.report.online_updates += 1;
         }
-        if st.env_steps < opts.total_steps {
+        if st.env_steps < opts.total_steps && st.selection.due(&cfg.select, st.env_steps, false) {
             st.selection.consider(
                 cfg,
                 select_plant,
                 &mut st.learner,
                 &mut st.gate,
                 st.env_steps,
-                false,
                 opts.seed,
             );
         }
@@ -480,14 +479,13 @@ fn train_on<P: Plant>(
         }
     }
     progress.finish();
-    if cfg.select.enabled() {
+    if st.selection.due(&cfg.select, st.env_steps, true) {
         st.selection.consider(
             cfg,
             select_plant,
             &mut st.learner,
             &mut st.gate,
             st.env_steps,
-            true,
             opts.seed,
         );
         st.selection.apply(&mut st.learner, &mut st.gate);

@@ -164,7 +164,12 @@ impl Selection {
         }
     }
 
-    /// Tests the current policy if a candidate is due (always at the end of the run).
+    /// Whether a candidate is due after `env_steps` (always at the end of the run).
+    pub fn due(&self, cfg: &SelectConfig, env_steps: usize, last: bool) -> bool {
+        cfg.enabled() && (last || env_steps >= self.next)
+    }
+
+    /// Tests the current policy as a candidate.
     pub fn consider<P: Plant>(
         &mut self,
         cfg: &super::SsacConfig,
@@ -172,12 +177,8 @@ impl Selection {
         learner: &mut SacLearner,
         gate: &mut Gate,
         env_steps: usize,
-        last: bool,
         seed: u64,
     ) {
-        if !cfg.select.enabled() || !(last || env_steps >= self.next) {
-            return;
-        }
         while self.next <= env_steps {
             self.next += cfg.select.every;
         }
