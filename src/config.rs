@@ -25,9 +25,11 @@ use crate::env::AcrobotConfig;
 use crate::eval::{Criterion, EvalConfig};
 
 /// Named configurations built into the binary (`--preset NAME`), applied on top of the
-/// defaults and below `--config` and `--set`. `paper` is the defaults themselves.
+/// defaults and below `--config` and `--set`. `select` is the defaults themselves; `paper` is
+/// the paper's appendix literally: the defaults without the policy selection.
 pub const PRESETS: &[(&str, &str)] = &[
-    ("paper", ""),
+    ("paper", "[ssac.select]\nevery = 0\n"),
+    ("select", include_str!("../configs/ssac-select.toml")),
     ("authors", include_str!("../configs/ssac-authors.toml")),
     ("sb2-std", include_str!("../configs/onpolicy-sb2-std.toml")),
 ];
@@ -356,22 +358,33 @@ mod tests {
         assert_eq!(c.ssac.sac.gamma, 0.9, "--set wins over the preset");
         assert_eq!(c.ssac.train_criterion.threshold, 0.25);
         assert_eq!(c.criterion, Criterion::default(), "evaluation keeps T(s)");
+        let paper = Config::load_preset(Some("paper"), None, &[]).expect("loads");
+        assert_eq!(paper.ssac.select.every, 0, "the appendix has no selection");
+        let mut with_selection = paper.clone();
+        with_selection.ssac.select.every = Config::default().ssac.select.every;
         assert_eq!(
-            Config::load_preset(Some("paper"), None, &[]).expect("loads"),
+            with_selection,
+            Config::default(),
+            "paper = defaults - selection"
+        );
+        assert_eq!(
+            Config::load_preset(Some("select"), None, &[]).expect("loads"),
             Config::default()
         );
+        let authors = Config::load_preset(Some("authors"), None, &[]).expect("loads");
+        assert_eq!(authors.ssac.select.every, 0);
         let err = Config::load_preset(Some("nope"), None, &[]).unwrap_err();
         assert!(err.to_string().contains("authors"), "{err}");
     }
 
     #[test]
-    fn paper_toml_is_the_defaults() {
+    fn paper_toml_is_the_paper_preset() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper.toml");
         let c = Config::load(Some(&path), &[]).expect("configs/paper.toml loads");
         assert_eq!(
             c,
-            Config::default(),
-            "configs/paper.toml must list the built-in defaults"
+            Config::load_preset(Some("paper"), None, &[]).expect("loads"),
+            "configs/paper.toml must list --preset paper"
         );
     }
 }

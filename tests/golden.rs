@@ -1,6 +1,6 @@
 //! Pins the outputs of a short run of every algorithm, bit for bit: `eval.json` and
-//! `metrics.csv` (without their wall-time fields), and for SSAC also `gate.json` and
-//! `balance_map.json`. The runs use the seeds and budgets of the end-to-end tests in
+//! `metrics.csv` (without their wall-time fields), and for SSAC also `gate.json`,
+//! `balance_map.json` and `selection.json`. The runs use the seeds and budgets of the end-to-end tests in
 //! `tests/train.rs`, `tests/td3.rs` and `tests/onpolicy.rs`. A refactor must leave every file
 //! byte-identical; a change that is meant to change an output re-blesses the files with
 //!
@@ -176,7 +176,7 @@ fn ssac_outputs_are_pinned() {
     check(
         "ssac_acrobot",
         &[&["--seed", "2"], SSAC_SMALL].concat(),
-        &["gate.json", "balance_map.json"],
+        &["gate.json", "balance_map.json", "selection.json"],
     );
 }
 

@@ -363,7 +363,7 @@ fn ssac_with_policy_selection_resumes_exactly() {
 fn policy_selection_keeps_the_best_candidate_and_leaves_training_alone() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (plain, selected) = (tmp.path().join("plain"), tmp.path().join("selected"));
-    train(&plain, "3", SSAC_SMALL);
+    train(&plain, "3", &[SSAC_SMALL, &["--preset", "paper"]].concat());
     train(&selected, "3", &with_selection(SSAC_SMALL));
     assert!(!plain.join("selection.json").exists());
     assert_eq!(

@@ -47,13 +47,16 @@ pub struct Cli {
 /// Options every subcommand takes.
 #[derive(Args, Debug, Clone)]
 pub struct GlobalArgs {
-    /// TOML configuration file (see configs/paper.toml); defaults are the paper's values.
+    /// TOML configuration file (see configs/paper.toml); defaults are the paper's values plus
+    /// SSAC's policy selection (configs/ssac-select.toml).
     #[arg(long, global = true, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// A built-in configuration: `paper` (the defaults), `authors` (SSAC with the authors'
-    /// run-script settings, configs/ssac-authors.toml) or `sb2-std` (the on-policy baselines
-    /// with SB2's initial exploration std, configs/onpolicy-sb2-std.toml). Applied below
-    /// --config and --set.
+    /// A built-in configuration: `select` (the defaults: the paper's appendix plus SSAC's
+    /// policy selection, configs/ssac-select.toml), `paper` (the appendix literally, without
+    /// the selection, configs/paper.toml), `authors` (SSAC with the authors' run-script
+    /// settings, configs/ssac-authors.toml) or `sb2-std` (the on-policy baselines with SB2's
+    /// initial exploration std, configs/onpolicy-sb2-std.toml). Applied below --config and
+    /// --set.
     #[arg(long, global = true, value_name = "NAME")]
     pub preset: Option<String>,
     /// Override one configuration value, e.g. --set env.max_torque=20 (repeatable).

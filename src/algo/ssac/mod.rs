@@ -45,7 +45,7 @@ use gate::{
     Gate, GateConfig, GateData, GateFit, GateQuality, OnlineLabels, PosWeightBasis, RoaFloor,
 };
 use replay::{End, SplitReplay};
-use select::{SelectConfig, Selection};
+use select::{SelectConfig, SelectPlants, Selection};
 use std::sync::Arc;
 
 /// SSAC's hyperparameters (docs/algorithms.md#ssac-settings; the appendix of the paper).
@@ -80,7 +80,8 @@ pub struct SsacConfig {
     /// resets, on top of `env.reset_spread`. 0 (the default): the reset of docs/model.md#reset.
     pub randomize_velocity: [f64; 2],
     /// Policy selection: the run ends with the best of its late policies on training-side
-    /// episodes (docs/algorithms.md#policy-selection); off by default.
+    /// episodes (docs/algorithms.md#policy-selection); on by default for the paper acrobot
+    /// (`SelectConfig::recommended`), off in `--preset paper` and on chain systems.
     pub select: SelectConfig,
 }
 
@@ -97,7 +98,7 @@ impl Default for SsacConfig {
             gate: GateConfig::default(),
             randomize_masses: 0.0,
             randomize_velocity: [0.0, 0.0],
-            select: SelectConfig::default(),
+            select: SelectConfig::recommended(),
         }
     }
 }
@@ -107,9 +108,14 @@ impl SsacConfig {
     /// (`online_labels = "none"`): with the paper's observed online labels the cart-pole's
     /// gate recall fell from 0.92 to 0.05–0.12 over training (seed 0) and the runs balanced 0–5%
     /// of the reset distribution, against 100% without them.
+    ///
+    /// The policy selection is off (`SelectConfig::default()`): its recommended settings
+    /// randomise the acrobot's initial velocities, which a chain system does not offer; set
+    /// `ssac_chain.select.*` to use it.
     pub fn chain() -> Self {
         let mut c = Self::default();
         c.gate.online_labels = OnlineLabels::None;
+        c.select = SelectConfig::default();
         c
     }
 
@@ -179,6 +185,8 @@ pub struct SsacOutcome {
     pub gate: Gate,
     pub metrics: Metrics,
     pub gate_report: GateReport,
+    /// The policy selection's record, if it was on.
+    pub selection: Option<select::SelectionReport>,
     pub env_steps: usize,
 }
 
@@ -247,9 +255,14 @@ pub fn train(
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
             let plant =
                 |w| Ok::<_, anyhow::Error>(ChainPlant::new(sys.clone())?.with_randomized_masses(w));
+            let mut select = SelectPlants {
+                nominal: plant(0.0)?,
+                perturbed: plant(cfg.select.randomize_masses)?
+                    .with_mass_corners(cfg.select.mass_corners),
+            };
             train_on(
                 &mut plant(cfg.randomize_masses)?,
-                &mut plant(cfg.select.randomize_masses)?,
+                &mut select,
                 cfg,
                 opts,
                 resume,
@@ -262,9 +275,19 @@ pub fn train(
                 randomize_velocity: cfg.select.randomize_velocity,
                 ..cfg.clone()
             };
+            let nominal_cfg = SsacConfig {
+                randomize_masses: 0.0,
+                randomize_velocity: [0.0, 0.0],
+                ..cfg.clone()
+            };
+            let mut select = SelectPlants {
+                nominal: AcrobotPlant::new(&task.acrobot, design.clone(), &nominal_cfg),
+                perturbed: AcrobotPlant::new(&task.acrobot, design.clone(), &select_cfg)
+                    .with_mass_corners(cfg.select.mass_corners),
+            };
             train_on(
-                &mut AcrobotPlant::new(&task.acrobot, design.clone(), cfg),
-                &mut AcrobotPlant::new(&task.acrobot, design, &select_cfg),
+                &mut AcrobotPlant::new(&task.acrobot, design, cfg),
+                &mut select,
                 cfg,
                 opts,
                 resume,
@@ -273,11 +296,11 @@ pub fn train(
     }
 }
 
-/// Algorithm 1 of the paper on one [`Plant`]; `select_plant` runs the policy selection's
+/// Algorithm 1 of the paper on one [`Plant`]; `select_plants` run the policy selection's
 /// episodes.
 fn train_on<P: Plant>(
     plant: &mut P,
-    select_plant: &mut P,
+    select_plants: &mut SelectPlants<P>,
     cfg: &SsacConfig,
     opts: &RunOptions,
     resume: bool,
@@ -416,7 +439,7 @@ fn train_on<P: Plant>(
         if st.env_steps < opts.total_steps && st.selection.due(&cfg.select, st.env_steps, false) {
             st.selection.consider(
                 cfg,
-                select_plant,
+                select_plants,
                 &mut st.learner,
                 &mut st.gate,
                 st.env_steps,
@@ -482,7 +505,7 @@ fn train_on<P: Plant>(
     if st.selection.due(&cfg.select, st.env_steps, true) {
         st.selection.consider(
             cfg,
-            select_plant,
+            select_plants,
             &mut st.learner,
             &mut st.gate,
             st.env_steps,
@@ -503,6 +526,7 @@ fn train_on<P: Plant>(
         gate: st.gate,
         metrics: st.metrics,
         gate_report: st.report,
+        selection: cfg.select.enabled().then_some(st.selection.report),
         env_steps: st.env_steps,
     })
 }

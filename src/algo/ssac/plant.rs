@@ -71,6 +71,8 @@ pub struct AcrobotPlant {
     design: Lqr,
     cfg: SsacConfig,
     randomized: bool,
+    /// Randomised masses at the corners of their box (each factor 1 - w or 1 + w).
+    mass_corners: bool,
 }
 
 impl AcrobotPlant {
@@ -84,7 +86,14 @@ impl AcrobotPlant {
             cfg: cfg.clone(),
             randomized: cfg.randomize_masses > 0.0
                 || cfg.randomize_velocity.iter().any(|&w| w > 0.0),
+            mass_corners: false,
         }
+    }
+
+    /// Draws the randomised masses at the corners of their box only.
+    pub fn with_mass_corners(mut self, corners: bool) -> Self {
+        self.mass_corners = corners;
+        self
     }
 
     fn criterion(&self) -> &Criterion {
@@ -106,7 +115,13 @@ impl Plant for AcrobotPlant {
     }
     fn reset(&mut self, rng: &mut Rng) -> [f64; 4] {
         if self.randomized {
-            self.env = Acrobot::new(randomized_plant(&self.nominal, &self.cfg, rng));
+            let mut plant = randomized_plant(&self.nominal, &self.cfg, rng);
+            if self.mass_corners {
+                let w = self.cfg.randomize_masses;
+                plant.m1 = self.nominal.m1 * corner(plant.m1 / self.nominal.m1, w);
+                plant.m2 = self.nominal.m2 * corner(plant.m2 / self.nominal.m2, w);
+            }
+            self.env = Acrobot::new(plant);
         }
         self.env.reset(rng)
     }
@@ -180,6 +195,11 @@ pub fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng
     plant
 }
 
+/// A factor drawn in U(1 - w, 1 + w), moved to the nearer corner of the box.
+fn corner(factor: f64, w: f64) -> f64 {
+    if factor < 1.0 { 1.0 - w } else { 1.0 + w }
+}
+
 /// An observation of a chain system: the first `n` entries of `v`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ChainObs {
@@ -238,6 +258,8 @@ pub struct ChainPlant {
     /// has each link mass and the cart's mass times U(1 - w, 1 + w); the LQR, the gate's
     /// labels and the evaluation stay nominal.
     randomize_masses: f64,
+    /// The randomised masses at the corners of their box (each factor 1 - w or 1 + w).
+    mass_corners: bool,
 }
 
 impl ChainPlant {
@@ -249,6 +271,7 @@ impl ChainPlant {
             gain,
             boxes: ChainGateBoxes::default(),
             randomize_masses: 0.0,
+            mass_corners: false,
         })
     }
 
@@ -258,12 +281,19 @@ impl ChainPlant {
         self
     }
 
+    /// Draws the randomised masses at the corners of their box only.
+    pub fn with_mass_corners(mut self, corners: bool) -> Self {
+        self.mass_corners = corners;
+        self
+    }
+
     /// The plant of one randomised episode: masses times U(1 - w, 1 + w), one draw each.
     fn randomized(&self, rng: &mut Rng) -> Result<System, String> {
         let w = self.randomize_masses;
         let mut spec = self.sys.spec().clone();
         for m in spec.m.iter_mut().chain(spec.m_cart.as_mut()) {
-            *m *= 1.0 + rng.random_range(-w..w);
+            let f = 1.0 + rng.random_range(-w..w);
+            *m *= if self.mass_corners { corner(f, w) } else { f };
         }
         System::new(spec)
     }
@@ -488,6 +518,10 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
             cfg.randomize_velocity.iter().any(|&w| w != 0.0),
         ),
         ("ssac_chain.gate.roa_floor", cfg.gate.roa_floor),
+        (
+            "ssac_chain.select.randomize_velocity",
+            cfg.select.randomize_velocity.iter().any(|&w| w != 0.0),
+        ),
     ];
     for (key, set) in acrobot_only {
         if set {
@@ -503,6 +537,27 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `with_mass_corners`: every mass factor is 1 - w or 1 + w, and both occur.
+    #[test]
+    fn mass_corners_are_the_vertices_of_the_box() {
+        let sys = Arc::new(crate::env::system::builtin("cartpole").expect("built-in"));
+        let plant = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_randomized_masses(0.1)
+            .with_mass_corners(true);
+        let mut rng = crate::rng::seeded(5);
+        let (mut low, mut high) = (0, 0);
+        for _ in 0..100 {
+            let p = plant.randomized(&mut rng).expect("valid");
+            let f = p.spec().m[0] / sys.spec().m[0];
+            assert!((f - 0.9).abs() < 1e-12 || (f - 1.1).abs() < 1e-12, "{f}");
+            (low, high) = (low + (f < 1.0) as usize, high + (f > 1.0) as usize);
+        }
+        assert!(low > 30 && high > 30, "{low} low, {high} high");
+        assert_eq!(corner(0.95, 0.1), 0.9);
+        assert_eq!(corner(1.0, 0.1), 1.1);
+    }
 
     /// `randomize_masses` on a chain system: each episode's masses within ±w of nominal, all
     /// different draws, the rest of the system unchanged; w = 0 keeps the nominal plant.

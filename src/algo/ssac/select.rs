@@ -33,8 +33,14 @@ pub struct SelectConfig {
     /// The selection episodes' plants have m1, m2 (chains: every link mass) scaled by
     /// independent factors U(1 - w, 1 + w); 0: the nominal plant.
     pub randomize_masses: f64,
+    /// The selection plants' mass factors at the corners of their box only (each 1 - w or
+    /// 1 + w, the vertices a robust design is checked at), not uniform inside it.
+    pub mass_corners: bool,
     /// Half-widths of uniform initial velocities of the selection episodes (acrobot only).
     pub randomize_velocity: [f64; 2],
+    /// The fraction of the selection episodes with the perturbations above (masses,
+    /// velocities); the others are on the nominal plant from the training reset.
+    pub perturbed: f64,
     /// Candidates whose balanced episodes are within this fraction of the episodes of the
     /// best count are tied, and the tie goes to the highest mean return; 0: the most balanced
     /// episodes win, the return only breaks exact ties.
@@ -48,13 +54,32 @@ impl Default for SelectConfig {
             from: 0.5,
             episodes: 1000,
             randomize_masses: 0.0,
+            mass_corners: false,
             randomize_velocity: [0.0, 0.0],
             tolerance: 0.0,
+            perturbed: 1.0,
         }
     }
 }
 
 impl SelectConfig {
+    /// The default of `[ssac]` (`--preset select`, configs/ssac-select.toml; chosen on the
+    /// validation seeds, docs/algorithms.md#policy-selection): 51 candidates over the last 30%
+    /// of training, 5,000 episodes each with m1, m2 x U(0.9, 1.1) and initial velocities
+    /// U(±1 rad/s), ties within 0.1% of the episodes to the higher return.
+    pub fn recommended() -> Self {
+        Self {
+            every: 10_000,
+            from: 0.7,
+            episodes: 5000,
+            randomize_masses: 0.1,
+            mass_corners: false,
+            randomize_velocity: [1.0, 1.0],
+            tolerance: 0.001,
+            perturbed: 1.0,
+        }
+    }
+
     pub fn enabled(&self) -> bool {
         self.every > 0
     }
@@ -88,6 +113,12 @@ impl SelectConfig {
                 self.randomize_velocity
             ));
         }
+        if !(0.0..=1.0).contains(&self.perturbed) {
+            return Err(format!(
+                "{section}.perturbed = {}, expected a fraction in [0, 1]",
+                self.perturbed
+            ));
+        }
         if !(0.0..1.0).contains(&self.tolerance) {
             return Err(format!(
                 "{section}.tolerance = {}, expected a fraction of the episodes in [0, 1)",
@@ -95,6 +126,11 @@ impl SelectConfig {
             ));
         }
         Ok(())
+    }
+
+    /// Selection episodes on the perturbed plant.
+    fn perturbed_episodes(&self) -> usize {
+        (self.perturbed * self.episodes as f64).round() as usize
     }
 
     /// The tolerance in episodes.
@@ -140,7 +176,13 @@ pub struct SelectionReport {
     /// The candidate the run ended with.
     pub chosen: Option<Candidate>,
     /// Wall time of the selection episodes, s.
-    pub seconds: f64,
+    pub wall_time_s: f64,
+}
+
+/// The plants of the selection episodes: nominal, and with the selection's perturbations.
+pub struct SelectPlants<P> {
+    pub nominal: P,
+    pub perturbed: P,
 }
 
 /// The selection's running state, in every checkpoint.
@@ -173,7 +215,7 @@ impl Selection {
     pub fn consider<P: Plant>(
         &mut self,
         cfg: &super::SsacConfig,
-        plant: &mut P,
+        plants: &mut SelectPlants<P>,
         learner: &mut SacLearner,
         gate: &mut Gate,
         env_steps: usize,
@@ -183,8 +225,27 @@ impl Selection {
             self.next += cfg.select.every;
         }
         let t = std::time::Instant::now();
-        let c = evaluate(cfg, plant, learner, gate, env_steps, seed);
-        self.report.seconds += t.elapsed().as_secs_f64();
+        let perturbed = cfg.select.perturbed_episodes();
+        let runs = [
+            (&mut plants.perturbed, perturbed, "selection-episodes"),
+            (
+                &mut plants.nominal,
+                cfg.select.episodes - perturbed,
+                "selection-episodes-nominal",
+            ),
+        ];
+        let (mut balanced, mut total) = (0, 0.0);
+        for (plant, n, stream) in runs {
+            let (b, t) = evaluate(cfg, plant, learner, gate, n, rng::stream(seed, stream));
+            (balanced, total) = (balanced + b, total + t);
+        }
+        let c = Candidate {
+            env_steps,
+            balanced,
+            episodes: cfg.select.episodes,
+            mean_return: total / cfg.select.episodes.max(1) as f64,
+        };
+        self.report.wall_time_s += t.elapsed().as_secs_f64();
         self.report.candidates.push(c);
         self.kept
             .push((c, learner.policy_mlp().clone(), gate.net.mlp.clone()));
@@ -243,23 +304,22 @@ impl Selection {
     }
 }
 
-/// The switched policy as it acts at evaluation (deterministic swing-up), on the selection
-/// episodes.
+/// The switched policy as it acts at evaluation (deterministic swing-up) on `episodes`
+/// selection episodes of `plant`: the balanced ones and the sum of their returns.
 fn evaluate<P: Plant>(
     cfg: &super::SsacConfig,
     plant: &mut P,
     learner: &mut SacLearner,
     gate: &mut Gate,
-    env_steps: usize,
-    seed: u64,
-) -> Candidate {
-    let mut rng = rng::stream(seed, "selection-episodes");
+    episodes: usize,
+    mut rng: rng::Rng,
+) -> (usize, f64) {
     let dim = plant.obs_dim();
     let mut o32 = vec![0.0f32; dim];
     let (mut g, mut a) = ([0.0f32], [0.0f32]);
     let mut next_obs = Vec::with_capacity(plant.episode_steps());
     let (mut balanced, mut total) = (0, 0.0);
-    for _ in 0..cfg.select.episodes {
+    for _ in 0..episodes {
         let mut obs = plant.reset(&mut rng);
         let mut active = false;
         let mut terminated = false;
@@ -286,12 +346,7 @@ fn evaluate<P: Plant>(
         }
         balanced += (!terminated && plant.is_balanced(&next_obs)) as usize;
     }
-    Candidate {
-        env_steps,
-        balanced,
-        episodes: cfg.select.episodes,
-        mean_return: total / cfg.select.episodes.max(1) as f64,
-    }
+    (balanced, total)
 }
 
 #[cfg(test)]
