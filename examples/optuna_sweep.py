@@ -26,6 +26,8 @@ def objective(trial, out_dir: Path, steps: float, fixed: dict | None = None) -> 
             "ssac.sac.ent_coef": trial.suggest_float("ent_coef", 0.01, 0.2, log=True),
             "ssac.gate.positive_weight": trial.suggest_float("positive_weight", 0.01, 1.0, log=True),
             "ssac.hysteresis_on": trial.suggest_float("hysteresis_on", 0.6, 0.95),
+            # Evaluate at the trial's thresholds, not the default deployed G > 0.8.
+            "ssac.deploy_hysteresis": [],
             "ssac.sac.gradient_steps": trial.suggest_int("gradient_steps", 1, 8),
         }
     )

@@ -42,7 +42,7 @@ KEYS = ["env.m1", "env.m2", "env.dt", "env.substeps", "env.episode_steps", "env.
         "eval.map_points", "eval.seed", "eval.trajectory_init", "lqr.r", "lqr.q",
         "sac.hidden", "sac.lr", "sac.gamma", "sac.batch_size", "sac.buffer_size", "sac.tau",
         "td3.policy_delay", "ppo.n_envs", "ppo.n_steps", "ppo.clip_range", "trpo.cg_iters",
-        "ssac.hysteresis_on", "ssac.hysteresis_off", "ssac.gate.hidden",
+        "ssac.hysteresis_on", "ssac.hysteresis_off", "ssac.deploy_hysteresis", "ssac.gate.hidden",
         "ssac.gate.batch_size", "ssac.needle_lookup_prob", "energy.k_e", "nosuch.key", "env",
         "", "=", "env.", ".m1", "sac.hidden.0"]
 SET_VALUES = ["nan", "inf", "-1", "0", "1e308", "1e20", "x", "\"x\"", "[]", "[1,2]",

@@ -26,9 +26,13 @@ use crate::eval::{Criterion, EvalConfig};
 
 /// Named configurations built into the binary (`--preset NAME`), applied on top of the
 /// defaults and below `--config` and `--set`. `select` is the defaults themselves; `paper` is
-/// the paper's appendix literally: the defaults without the policy selection.
+/// the paper's appendix literally: the defaults without the policy selection and with the
+/// trained policy switching at training's hysteresis.
 pub const PRESETS: &[(&str, &str)] = &[
-    ("paper", "[ssac.select]\nevery = 0\n"),
+    (
+        "paper",
+        "[ssac]\ndeploy_hysteresis = []\n\n[ssac.select]\nevery = 0\n",
+    ),
     ("select", include_str!("../configs/ssac-select.toml")),
     ("authors", include_str!("../configs/ssac-authors.toml")),
     ("sb2-std", include_str!("../configs/onpolicy-sb2-std.toml")),
@@ -148,6 +152,30 @@ impl Config {
         for o in overrides {
             apply_override(&mut table, o)?;
         }
+        Self::from_tables(preset_table, table, &origin)
+    }
+
+    /// A run directory's own configuration, `DIR/config.toml` as the run wrote it. A run
+    /// written before `ssac.deploy_hysteresis` existed switched at training's hysteresis once
+    /// trained; it keeps doing so (the key's default would otherwise change its evaluation).
+    pub fn load_run(dir: &Path) -> Result<Self> {
+        let path = dir.join("config.toml");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading the run's config {}", path.display()))?;
+        let mut table = text
+            .parse::<toml::Table>()
+            .with_context(|| format!("{}: not valid TOML", path.display()))?;
+        for section in ["ssac", "ssac_chain"] {
+            if let Some(toml::Value::Table(t)) = table.get_mut(section) {
+                t.entry("deploy_hysteresis")
+                    .or_insert_with(|| toml::Value::Array(Vec::new()));
+            }
+        }
+        Self::from_tables(toml::Table::new(), table, &path.display().to_string())
+    }
+
+    /// The defaults, with `preset_table` and then `table` merged on, validated.
+    fn from_tables(preset_table: toml::Table, table: toml::Table, origin: &str) -> Result<Self> {
         // Merge onto the full defaults rather than relying on serde's per-struct defaults: the
         // presets share a type (`[sac]` and `[sac_paper]` are both `SacConfig`) but not their
         // defaults, and a partial section must keep its own preset's values.
@@ -330,6 +358,43 @@ mod tests {
     }
 
     #[test]
+    fn a_run_keeps_the_hysteresis_it_was_written_with() {
+        let dir = tempfile::tempdir().expect("temporary directory");
+        // A run of today's defaults reads back as written.
+        Config::default().write_to(dir.path()).expect("writes");
+        let run = Config::load_run(dir.path()).expect("loads");
+        assert_eq!(run, Config::default());
+        assert_eq!(run.ssac.deployed_hysteresis(), (0.8, 0.5));
+        // A run written before `deploy_hysteresis` existed keeps training's hysteresis.
+        let path = dir.path().join("config.toml");
+        let text = std::fs::read_to_string(&path).expect("reads");
+        let legacy: String = text
+            .lines()
+            .filter(|l| !l.starts_with("deploy_hysteresis"))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_ne!(legacy, text);
+        std::fs::write(&path, legacy).expect("writes");
+        let run = Config::load_run(dir.path()).expect("loads");
+        assert_eq!(run.ssac.deployed_hysteresis(), (0.9, 0.5));
+        assert_eq!(run.ssac_chain.deployed_hysteresis(), (0.9, 0.5));
+        // A missing file names itself.
+        let err = Config::load_run(&dir.path().join("nope")).unwrap_err();
+        assert!(format!("{err:#}").contains("nope"), "{err:#}");
+    }
+
+    #[test]
+    fn a_deployed_hysteresis_is_empty_or_on_off() {
+        for bad in ["[0.5]", "[0.4, 0.6]", "[1.2, 0.5]", "[0.8, 0.5, 0.1]"] {
+            let set = format!("ssac.deploy_hysteresis={bad}");
+            let err = Config::load(None, &[set]).unwrap_err();
+            assert!(err.to_string().contains("ssac.deploy_hysteresis"), "{err}");
+        }
+        let c = Config::load(None, &["ssac.deploy_hysteresis=[0.7, 0.4]".into()]).expect("loads");
+        assert_eq!(c.ssac.deployed_hysteresis(), (0.7, 0.4));
+    }
+
+    #[test]
     fn resolved_config_round_trips() {
         let c = Config::load(None, &["eval.seed=7".into()]).expect("loads");
         let text = c.to_toml().expect("serialises");
@@ -360,12 +425,18 @@ mod tests {
         assert_eq!(c.criterion, Criterion::default(), "evaluation keeps T(s)");
         let paper = Config::load_preset(Some("paper"), None, &[]).expect("loads");
         assert_eq!(paper.ssac.select.every, 0, "the appendix has no selection");
+        assert_eq!(
+            paper.ssac.deployed_hysteresis(),
+            (0.9, 0.5),
+            "nor a deployed hysteresis"
+        );
         let mut with_selection = paper.clone();
         with_selection.ssac.select.every = Config::default().ssac.select.every;
+        with_selection.ssac.deploy_hysteresis = Config::default().ssac.deploy_hysteresis;
         assert_eq!(
             with_selection,
             Config::default(),
-            "paper = defaults - selection"
+            "paper = defaults - selection - deployed hysteresis"
         );
         assert_eq!(
             Config::load_preset(Some("select"), None, &[]).expect("loads"),

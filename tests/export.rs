@@ -350,7 +350,8 @@ fn rust_side(dir: &Path, obs32: &[Vec<f64>]) -> RustSide {
     side
 }
 
-/// Rewrites the run's `hysteresis_on` / `hysteresis_off` to about the 70% / 40% quantiles of G.
+/// Rewrites the run's deployed hysteresis (`deploy_hysteresis`, what evaluation and export
+/// switch at) to about the 70% / 40% quantiles of G.
 fn set_thresholds_at_quantiles(dir: &Path, model: &Model, obs: &[Vec<f64>]) {
     let mut g: Vec<f64> = obs
         .iter()
@@ -364,18 +365,19 @@ fn set_thresholds_at_quantiles(dir: &Path, model: &Model, obs: &[Vec<f64>]) {
     assert!(on > off, "the gate is constant on the test observations");
     let path = dir.join("config.toml");
     let text = std::fs::read_to_string(&path).expect("config.toml");
+    let mut found = false;
     let text: String = text
         .lines()
         .map(|l| {
-            if l.starts_with("hysteresis_on =") {
-                format!("hysteresis_on = {on:?}\n")
-            } else if l.starts_with("hysteresis_off =") {
-                format!("hysteresis_off = {off:?}\n")
+            if l.starts_with("deploy_hysteresis =") {
+                found = true;
+                format!("deploy_hysteresis = [{on:?}, {off:?}]\n")
             } else {
                 format!("{l}\n")
             }
         })
         .collect();
+    assert!(found, "{}: no deploy_hysteresis line", path.display());
     std::fs::write(&path, text).expect("writes config.toml");
 }
 

@@ -36,7 +36,7 @@ def test_ssac_policy_and_gate_are_the_networks_of_model_safetensors(ssac_run):
     g = 1.0 / (1.0 + np.exp(-mlp_forward(t, "gate", x)[:, 0].astype(np.float64)))
     assert np.abs(c.gate(obs) - g).max() <= 1e-5
     assert isinstance(c.gate(obs[0]), float)
-    assert (c.gate.on, c.gate.off) == (0.9, 0.5)  # configs/paper.toml's hysteresis
+    assert (c.gate.on, c.gate.off) == (0.8, 0.5)  # the default deployed hysteresis
     # The gate was trained: it tells the top from hanging down.
     assert c.gate(ssac.envs._ssac.acrobot_observation(NEAR_TOP)) > c.gate.on
     assert c.gate(ssac.envs._ssac.acrobot_observation(DOWN)) < c.gate.off

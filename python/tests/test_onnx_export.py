@@ -82,7 +82,8 @@ def test_graph_interface(exported):
     meta = session.get_modelmeta().custom_metadata_map
     assert meta["algo"] == algo and float(meta["max_torque"]) == 25.0
     if algo == "ssac":
-        assert (float(meta["hysteresis_on"]), float(meta["hysteresis_off"])) == (0.9, 0.5)
+        # The default deployed hysteresis (training switches at 0.9).
+        assert (float(meta["hysteresis_on"]), float(meta["hysteresis_off"])) == (0.8, 0.5)
         assert len(meta["lqr_K"].split(",")) == 4
 
 

@@ -170,7 +170,7 @@ impl TrainedRun {
         };
         let algo = Algo::from_name(&info.algo)
             .with_context(|| format!("run.json: unknown algo `{}`", info.algo))?;
-        let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+        let config = Config::load_run(dir)?;
         let path = crate::algo::run::checkpoint_path(dir);
         let store = TensorStore::load(&path)
             .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;

@@ -88,7 +88,7 @@ pub fn train(
             RunInfo::read(dir)?;
             let lock = DirLock::acquire(dir)?;
             let info = RunInfo::read(dir)?;
-            let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+            let config = Config::load_run(dir)?;
             if !checkpoint_path(dir).exists() {
                 bail!(
                     "{} has no checkpoint yet: start the run again instead",
@@ -442,7 +442,7 @@ pub fn open_run(dir: &Path, want: EnvKind) -> Result<(Algo, Config, TensorStore)
             want.name()
         );
     }
-    let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+    let config = Config::load_run(dir)?;
     let path = checkpoint_path(dir);
     let store = TensorStore::load(&path)
         .with_context(|| format!("{} has no readable checkpoint", dir.display()))?;

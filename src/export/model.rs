@@ -139,7 +139,7 @@ impl Model {
             .with_context(|| format!("{}: unknown algo `{}`", dir.display(), info.algo))?;
         let system = crate::algo::task::run_system(dir, &info.env)?;
         let env = EnvKind::from_name(&info.env).unwrap_or(EnvKind::Chain);
-        let config = Config::load(Some(&dir.join("config.toml")), &[])?;
+        let config = Config::load_run(dir)?;
         let path = dir.join("model.safetensors");
         let store = TensorStore::load(&path).with_context(|| {
             format!(
@@ -221,8 +221,8 @@ impl Model {
                         let lqr = SystemLqr::design(sys)?;
                         Switch {
                             gate,
-                            on: config.ssac_chain.hysteresis_on,
-                            off: config.ssac_chain.hysteresis_off,
+                            on: config.ssac_chain.deployed_hysteresis().0,
+                            off: config.ssac_chain.deployed_hysteresis().1,
                             gain: lqr.gain().k[..obs_dim].to_vec(),
                             goal: vec![0.0; obs_dim],
                             dt: sys.dt(),
@@ -233,8 +233,8 @@ impl Model {
                         let lqr = Lqr::design(&config.env, &config.lqr)?;
                         Switch {
                             gate,
-                            on: config.ssac.hysteresis_on,
-                            off: config.ssac.hysteresis_off,
+                            on: config.ssac.deployed_hysteresis().0,
+                            off: config.ssac.deployed_hysteresis().1,
                             gain: lqr.k.to_vec(),
                             goal: lqr.goal.to_vec(),
                             dt: config.env.dt,

@@ -61,6 +61,14 @@ pub struct SsacConfig {
     pub hysteresis_on: f64,
     /// ...and hands back when G falls below this.
     pub hysteresis_off: f64,
+    /// The hysteresis `[on, off]` the trained policy runs with — evaluation, the policy
+    /// selection, export — where it differs from training's (`hysteresis_on`,
+    /// `hysteresis_off`); `[]`: the same as training's (`--preset paper`, chain systems).
+    /// The default `[0.8, 0.5]` (docs/algorithms.md#deployed-hysteresis) hands over at G > 0.8:
+    /// the online refits leave the gate under-confident (held-out recall of G > 0.9 falls to
+    /// 0.04), and under a mass error the swing-up policy can circle near the top in states
+    /// the LQR catches but where G stays below 0.9.
+    pub deploy_hysteresis: Vec<f64>,
     /// Store the steps the LQR was in charge in the replay buffers (as the authors did),
     /// with the LQR's mean torque over the agent step as the action.
     pub store_balance_steps: bool,
@@ -92,6 +100,7 @@ impl Default for SsacConfig {
             needle_lookup_prob: 0.5,
             hysteresis_on: 0.9,
             hysteresis_off: 0.5,
+            deploy_hysteresis: vec![0.8, 0.5],
             store_balance_steps: true,
             train_criterion: Criterion::default(),
             sac: SacConfig::paper(),
@@ -116,7 +125,16 @@ impl SsacConfig {
         let mut c = Self::default();
         c.gate.online_labels = OnlineLabels::None;
         c.select = SelectConfig::default();
+        c.deploy_hysteresis = Vec::new();
         c
+    }
+
+    /// The hysteresis `(on, off)` of the trained policy: `deploy_hysteresis`, else training's.
+    pub fn deployed_hysteresis(&self) -> (f64, f64) {
+        match self.deploy_hysteresis[..] {
+            [on, off] => (on, off),
+            _ => (self.hysteresis_on, self.hysteresis_off),
+        }
     }
 
     pub fn validate(&self, section: &str) -> Result<(), String> {
@@ -133,6 +151,17 @@ impl SsacConfig {
                 "{section}.hysteresis_on = {}, hysteresis_off = {}: expected 0 <= off <= on <= 1",
                 self.hysteresis_on, self.hysteresis_off
             ));
+        }
+        match self.deploy_hysteresis[..] {
+            [] => {}
+            [on, off] if (0.0..=1.0).contains(&off) && (off..=1.0).contains(&on) => {}
+            _ => {
+                return Err(format!(
+                    "{section}.deploy_hysteresis = {:?}: expected [] (training's hysteresis) or \
+                     [on, off] with 0 <= off <= on <= 1",
+                    self.deploy_hysteresis
+                ));
+            }
         }
         self.train_criterion
             .validate()

@@ -45,6 +45,11 @@ pub struct SelectConfig {
     /// best count are tied, and the tie goes to the highest mean return; 0: the most balanced
     /// episodes win, the return only breaks exact ties.
     pub tolerance: f64,
+    /// The selection episodes switch at the deployed hysteresis (`[ssac] deploy_hysteresis`);
+    /// false (the default): at training's (`hysteresis_on`, `hysteresis_off`). Measured on the
+    /// validation seeds, choosing at training's and deploying at G > 0.8 kept more of the
+    /// mass-error maps (docs/algorithms.md#deployed-hysteresis).
+    pub deployed_hysteresis: bool,
 }
 
 impl Default for SelectConfig {
@@ -58,6 +63,7 @@ impl Default for SelectConfig {
             randomize_velocity: [0.0, 0.0],
             tolerance: 0.0,
             perturbed: 1.0,
+            deployed_hysteresis: false,
         }
     }
 }
@@ -77,6 +83,7 @@ impl SelectConfig {
             randomize_velocity: [1.0, 1.0],
             tolerance: 0.001,
             perturbed: 1.0,
+            deployed_hysteresis: false,
         }
     }
 
@@ -319,6 +326,11 @@ fn evaluate<P: Plant>(
     let (mut g, mut a) = ([0.0f32], [0.0f32]);
     let mut next_obs = Vec::with_capacity(plant.episode_steps());
     let (mut balanced, mut total) = (0, 0.0);
+    let (on, off) = if cfg.select.deployed_hysteresis {
+        cfg.deployed_hysteresis()
+    } else {
+        (cfg.hysteresis_on, cfg.hysteresis_off)
+    };
     for _ in 0..episodes {
         let mut obs = plant.reset(&mut rng);
         let mut active = false;
@@ -327,7 +339,7 @@ fn evaluate<P: Plant>(
         loop {
             write_obs(obs.as_ref(), &mut o32);
             gate.probabilities(&o32, &mut g);
-            active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
+            active = hysteresis(active, g[0] as f64, on, off);
             if !active {
                 // Deterministic: the generator is not drawn from.
                 learner.act(&o32, &mut rng, true, &mut a);

@@ -31,12 +31,15 @@ pub struct Switch {
 }
 
 impl Switch {
+    /// The trained policy's switch: its hysteresis is `cfg.deployed_hysteresis()` (training's
+    /// own steps apply `hysteresis_on`, `hysteresis_off`).
     pub fn new(balance: LinearFeedback, limit: f64, cfg: &SsacConfig) -> Self {
+        let (on, off) = cfg.deployed_hysteresis();
         Self {
             balance,
             limit,
-            on: cfg.hysteresis_on,
-            off: cfg.hysteresis_off,
+            on,
+            off,
         }
     }
 
@@ -149,8 +152,8 @@ impl ChainSwitchedPolicy {
             swingup,
             gain,
             limit,
-            on: cfg.hysteresis_on,
-            off: cfg.hysteresis_off,
+            on: cfg.deployed_hysteresis().0,
+            off: cfg.deployed_hysteresis().1,
             active: Vec::new(),
             obs: Vec::new(),
             g: Vec::new(),
@@ -197,7 +200,7 @@ mod tests {
             gain: [1.0, 2.0, 3.0, 4.0],
             goal: [0.0; 4],
         };
-        Switch::new(balance, 25.0, &SsacConfig::default())
+        Switch::new(balance, 25.0, &SsacConfig::chain())
     }
 
     /// Who is in charge after each G of a sequence, starting with the swing-up.
@@ -214,8 +217,15 @@ mod tests {
 
     #[test]
     fn the_defaults_are_the_papers_thresholds() {
+        // Without a deployed hysteresis (chain systems, `--preset paper`) the trained policy
+        // switches at training's thresholds, the paper's.
         let s = switch();
         assert_eq!((s.on, s.off), (0.9, 0.5));
+        // The acrobot's default hands over at G > 0.8 once trained; training keeps 0.9.
+        let acrobot = SsacConfig::default();
+        assert_eq!((acrobot.hysteresis_on, acrobot.hysteresis_off), (0.9, 0.5));
+        let s = Switch::new(s.balance, 25.0, &acrobot);
+        assert_eq!((s.on, s.off), (0.8, 0.5));
     }
 
     #[test]
