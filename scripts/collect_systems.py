@@ -13,7 +13,8 @@ from pathlib import Path
 
 KEEP = ["eval.json", "run.json", "config.toml", "system.toml", "gate.json",
         "balance_map.png", "balance_map.json", "learning_curve.png",
-        "gate_map_after_slice.png", "balanced_episodes.png", "lqr_fraction.png"]
+        "gate_map_after_slice.png", "balanced_episodes.png", "lqr_fraction.png",
+        "selection.json"]
 METRICS = [("eval_balanced_fraction", "reset"), ("wide_reset_balanced_fraction", "wide reset"),
            ("map_balanced_fraction", "balance map")]
 
@@ -52,6 +53,20 @@ def randomized_masses(config_toml: Path) -> float:
     return float(m.group(1)) if m else 0.0
 
 
+def selection(config_toml: Path) -> str:
+    """`[ssac_chain.select]` of the run as "every E from F, N episodes" ('' when off)."""
+    if not config_toml.exists():
+        return ""
+    m = re.search(r"\[ssac_chain\.select\]([^\[]*)", config_toml.read_text(), re.S)
+    if not m:
+        return ""
+    keys = dict(re.findall(r"^(\w+) = (\S+)", m.group(1), re.M))
+    every = float(keys.get("every", "0"))
+    if every == 0:
+        return ""
+    return f"every {every:g} steps from {keys.get('from')}, {keys.get('episodes')} episodes"
+
+
 def main(runs: Path, results: Path) -> None:
     for system in sorted(p for p in runs.iterdir() if p.is_dir()):
         groups = {}
@@ -73,6 +88,9 @@ def main(runs: Path, results: Path) -> None:
             w = randomized_masses(run / "config.toml")
             if w:
                 key = f"{key}, masses ±{100 * w:g}% in training"
+            sel = selection(run / "config.toml")
+            if sel:
+                key = f"{key}, policy selection ({sel})"
             if e.get("seed", 0) >= 100:
                 key = f"{key}, validation seeds"
             groups.setdefault(key, []).append(e)

@@ -458,4 +458,16 @@ mod tests {
             "configs/paper.toml must list --preset paper"
         );
     }
+
+    #[test]
+    fn chain_select_toml_turns_on_the_chain_selection_only() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/chain-select.toml");
+        let c = Config::load(Some(&path), &[]).expect("configs/chain-select.toml loads");
+        assert_eq!(c.ssac_chain.select.every, 100_000);
+        assert_eq!(c.ssac_chain.select.episodes, 2000);
+        assert_eq!(c.ssac_chain.select.randomize_masses, 0.0);
+        let mut without = c.clone();
+        without.ssac_chain.select = Config::default().ssac_chain.select;
+        assert_eq!(without, Config::default(), "nothing else changes");
+    }
 }
