@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
+SYSTEM-ALGO[-rmNN|-sel]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 _UNUSED = """, robustness v2 (with its categories) and global-policy scores
 over the seeds found (directories SYSTEM-ALGO[-rmNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
@@ -14,7 +14,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+)?-seed(\d+)(-roa|-g2ms)?-"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?-seed(\d+)(-roa|-g2ms)?-"
                  r"(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -37,7 +37,14 @@ def main(root: Path) -> None:
         robot, algo, rm, seed, roa, protocol = m.groups()
         v = json.loads((d / FILES[protocol]).read_text())
         # -rmNN: trained with ssac_chain.randomize_masses = 0.NN.
-        training = f"masses ±{100 * float(rm[3] + '.' + rm[4:]):.0f}% in training" if rm else "nominal"
+        # -sel: nominal training, the policy selection with masses ±20% (configs/chain-select.toml,
+        # ssac_chain.select.every = 50000, randomize_masses = 0.2).
+        if rm == "-sel":
+            training = "nominal, policy selection with masses ±20%"
+        elif rm:
+            training = f"masses ±{100 * float(rm[3] + '.' + rm[4:]):.0f}% in training"
+        else:
+            training = "nominal"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
         r = rows.setdefault((robot, algo, training, switch), {})
         # With --seeds N the protocols' score is the first seed's; score_mean the mean.
