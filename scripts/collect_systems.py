@@ -64,7 +64,9 @@ def selection(config_toml: Path) -> str:
     every = float(keys.get("every", "0"))
     if every == 0:
         return ""
-    return f"every {every:g} steps from {keys.get('from')}, {keys.get('episodes')} episodes"
+    masses = float(keys.get("randomize_masses", "0"))
+    perturbed = f", masses ±{100 * masses:g}%" if masses > 0 else ""
+    return f"every {every:g} steps from {keys.get('from')}, {keys.get('episodes')} episodes{perturbed}"
 
 
 def main(runs: Path, results: Path) -> None:
