@@ -157,16 +157,18 @@ fn train_task(
                 g.after.precision,
                 g.after.recall
             ));
-            if let Some(chosen) = outcome
-                .selection
-                .as_ref()
-                .and_then(|s| s.chosen.map(|c| (c, s.candidates.len(), s.wall_time_s)))
+            if let Some(s) = &outcome.selection
+                && let Some(c) = s.chosen
             {
-                let (c, n, seconds) = chosen;
                 let _ = stdout_line(&format!(
-                    "policy selection: the policy of step {} of {n} candidates ({}/{} \
-                     selection episodes balanced, mean return {:.2}) in {seconds:.1} s",
-                    c.env_steps, c.balanced, c.episodes, c.mean_return
+                    "policy selection: the policy of step {} of {} candidates ({}/{} \
+                     selection episodes balanced, mean return {:.2}) in {:.1} s",
+                    c.env_steps,
+                    s.candidates.len(),
+                    c.balanced,
+                    c.episodes,
+                    c.mean_return,
+                    s.wall_time_s
                 ));
             }
             Ok(outcome.metrics)

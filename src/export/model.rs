@@ -219,10 +219,11 @@ impl Model {
                 Some(match system {
                     Some(sys) => {
                         let lqr = SystemLqr::design(sys)?;
+                        let (on, off) = config.ssac_chain.deployed_hysteresis();
                         Switch {
                             gate,
-                            on: config.ssac_chain.deployed_hysteresis().0,
-                            off: config.ssac_chain.deployed_hysteresis().1,
+                            on,
+                            off,
                             gain: lqr.gain().k[..obs_dim].to_vec(),
                             goal: vec![0.0; obs_dim],
                             dt: sys.dt(),
@@ -231,10 +232,11 @@ impl Model {
                     }
                     None => {
                         let lqr = Lqr::design(&config.env, &config.lqr)?;
+                        let (on, off) = config.ssac.deployed_hysteresis();
                         Switch {
                             gate,
-                            on: config.ssac.deployed_hysteresis().0,
-                            off: config.ssac.deployed_hysteresis().1,
+                            on,
+                            off,
                             gain: lqr.k.to_vec(),
                             goal: lqr.goal.to_vec(),
                             dt: config.env.dt,

@@ -914,7 +914,7 @@ mod tests {
         let mut rng = rng::seeded(3);
         let (mut lo, mut hi) = (f64::MAX, f64::MIN);
         for _ in 0..1000 {
-            let p = randomized_plant(&nominal, &cfg, &mut rng);
+            let p = randomized_plant(&nominal, &cfg, false, &mut rng);
             for m in [p.m1, p.m2] {
                 assert!((0.9..1.1).contains(&m), "mass {m}");
                 (lo, hi) = (lo.min(m), hi.max(m));
@@ -923,7 +923,7 @@ mod tests {
             assert_eq!((p.l1, p.i2), (nominal.l1, nominal.i2));
         }
         assert!(lo < 0.91 && hi > 1.09, "the range is covered: {lo}..{hi}");
-        let off = randomized_plant(&nominal, &SsacConfig::default(), &mut rng);
+        let off = randomized_plant(&nominal, &SsacConfig::default(), false, &mut rng);
         assert_eq!(off, nominal);
         assert!(
             SsacConfig {

@@ -115,12 +115,7 @@ impl Plant for AcrobotPlant {
     }
     fn reset(&mut self, rng: &mut Rng) -> [f64; 4] {
         if self.randomized {
-            let mut plant = randomized_plant(&self.nominal, &self.cfg, rng);
-            if self.mass_corners {
-                let w = self.cfg.randomize_masses;
-                plant.m1 = self.nominal.m1 * corner(plant.m1 / self.nominal.m1, w);
-                plant.m2 = self.nominal.m2 * corner(plant.m2 / self.nominal.m2, w);
-            }
+            let plant = randomized_plant(&self.nominal, &self.cfg, self.mass_corners, rng);
             self.env = Acrobot::new(plant);
         }
         self.env.reset(rng)
@@ -181,13 +176,19 @@ impl Plant for AcrobotPlant {
     }
 }
 
-/// The plant of one randomised training episode (`randomize_masses`, `randomize_velocity`).
-pub fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng) -> AcrobotConfig {
+/// The plant of one randomised training episode (`randomize_masses`, `randomize_velocity`),
+/// the mass factors at the corners of their box if `mass_corners`.
+pub fn randomized_plant(
+    nominal: &AcrobotConfig,
+    cfg: &SsacConfig,
+    mass_corners: bool,
+    rng: &mut Rng,
+) -> AcrobotConfig {
     let mut plant = nominal.clone();
     let w = cfg.randomize_masses;
     if w > 0.0 {
-        plant.m1 *= 1.0 + rng.random_range(-w..w);
-        plant.m2 *= 1.0 + rng.random_range(-w..w);
+        plant.m1 *= mass_factor(w, mass_corners, rng);
+        plant.m2 *= mass_factor(w, mass_corners, rng);
     }
     for (k, &v) in cfg.randomize_velocity.iter().enumerate() {
         plant.reset_spread[2 + k] = plant.reset_spread[2 + k].max(v);
@@ -195,7 +196,15 @@ pub fn randomized_plant(nominal: &AcrobotConfig, cfg: &SsacConfig, rng: &mut Rng
     plant
 }
 
-/// A factor drawn in U(1 - w, 1 + w), moved to the nearer corner of the box.
+/// A mass factor of a randomised plant (w > 0): U(1 - w, 1 + w), or with `corners` that draw
+/// moved to the nearer corner of the box, 1 - w or 1 + w (one draw either way, so the rest of
+/// the episode's stream is the same).
+fn mass_factor(w: f64, corners: bool, rng: &mut Rng) -> f64 {
+    let f = 1.0 + rng.random_range(-w..w);
+    if corners { corner(f, w) } else { f }
+}
+
+/// A factor in U(1 - w, 1 + w) moved to the nearer corner of the box.
 fn corner(factor: f64, w: f64) -> f64 {
     if factor < 1.0 { 1.0 - w } else { 1.0 + w }
 }
@@ -292,8 +301,7 @@ impl ChainPlant {
         let w = self.randomize_masses;
         let mut spec = self.sys.spec().clone();
         for m in spec.m.iter_mut().chain(spec.m_cart.as_mut()) {
-            let f = 1.0 + rng.random_range(-w..w);
-            *m *= if self.mass_corners { corner(f, w) } else { f };
+            *m *= mass_factor(w, self.mass_corners, rng);
         }
         System::new(spec)
     }
@@ -555,6 +563,18 @@ mod tests {
             (low, high) = (low + (f < 1.0) as usize, high + (f > 1.0) as usize);
         }
         assert!(low > 30 && high > 30, "{low} low, {high} high");
+        // The acrobot's plant draws its corners through the same factor.
+        let nominal = crate::env::AcrobotConfig::default();
+        let cfg = SsacConfig {
+            randomize_masses: 0.1,
+            ..SsacConfig::default()
+        };
+        for _ in 0..20 {
+            let p = randomized_plant(&nominal, &cfg, true, &mut rng);
+            for f in [p.m1 / nominal.m1, p.m2 / nominal.m2] {
+                assert!((f - 0.9).abs() < 1e-12 || (f - 1.1).abs() < 1e-12, "{f}");
+            }
+        }
         assert_eq!(corner(0.95, 0.1), 0.9);
         assert_eq!(corner(1.0, 0.1), 1.1);
     }

@@ -146,14 +146,15 @@ impl ChainSwitchedPolicy {
         limit: f64,
         cfg: &SsacConfig,
     ) -> Self {
+        let (on, off) = cfg.deployed_hysteresis();
         Self {
             dim: gate.dim(),
             gate,
             swingup,
             gain,
             limit,
-            on: cfg.deployed_hysteresis().0,
-            off: cfg.deployed_hysteresis().1,
+            on,
+            off,
             active: Vec::new(),
             obs: Vec::new(),
             g: Vec::new(),
