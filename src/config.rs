@@ -31,7 +31,8 @@ use crate::eval::{Criterion, EvalConfig};
 pub const PRESETS: &[(&str, &str)] = &[
     (
         "paper",
-        "[ssac]\ndeploy_hysteresis = []\n\n[ssac.select]\nevery = 0\n",
+        "[ssac]\ndeploy_hysteresis = []\nlr_anneal = []\n\n[ssac.gate]\nonline_labels = \"observed\"\n\
+         rollout_labels = 0\n\n[ssac.select]\nevery = 0\n",
     ),
     ("select", include_str!("../configs/ssac-select.toml")),
     ("authors", include_str!("../configs/ssac-authors.toml")),
@@ -433,10 +434,21 @@ mod tests {
         let mut with_selection = paper.clone();
         with_selection.ssac.select.every = Config::default().ssac.select.every;
         with_selection.ssac.deploy_hysteresis = Config::default().ssac.deploy_hysteresis;
+        with_selection.ssac.gate = Config::default().ssac.gate;
+        with_selection.ssac.lr_anneal = Config::default().ssac.lr_anneal;
         assert_eq!(
             with_selection,
             Config::default(),
-            "paper = defaults - selection - deployed hysteresis"
+            "paper = defaults - selection - deployed hysteresis - rollout-label gate - annealing"
+        );
+        assert_eq!(
+            paper.ssac.gate,
+            crate::algo::ssac::gate::GateConfig::default(),
+            "the paper's gate"
+        );
+        assert!(
+            paper.ssac.lr_anneal.is_empty(),
+            "and a constant learning rate"
         );
         assert_eq!(
             Config::load_preset(Some("select"), None, &[]).expect("loads"),

@@ -363,8 +363,10 @@ fn ssac_with_policy_selection_resumes_exactly() {
 fn policy_selection_keeps_the_best_candidate_and_leaves_training_alone() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (plain, selected) = (tmp.path().join("plain"), tmp.path().join("selected"));
-    train(&plain, "3", &[SSAC_SMALL, &["--preset", "paper"]].concat());
-    train(&selected, "3", &with_selection(SSAC_SMALL));
+    // Both from `--preset paper` (the default's other additions change training itself).
+    let paper = [SSAC_SMALL, &["--preset", "paper"]].concat();
+    train(&plain, "3", &paper);
+    train(&selected, "3", &with_selection(&paper));
     assert!(!plain.join("selection.json").exists());
     assert_eq!(
         metrics_without_wall_time(&plain),

@@ -298,6 +298,18 @@ impl SacLearner {
         &self.policy.mlp
     }
 
+    /// The learning rate of every network (and of log α) from the next update on: a schedule
+    /// over the run (`[ssac] lr_anneal`).
+    pub fn set_lr(&mut self, lr: f64) {
+        for net in [&mut self.policy, &mut self.q1, &mut self.q2] {
+            net.opt.set_lr(lr);
+        }
+        if let Some(v) = &mut self.v {
+            v.opt.set_lr(lr);
+        }
+        self.alpha_opt.set_lr(lr);
+    }
+
     /// Replaces the policy network's weights (same shape), keeping its optimiser state.
     pub fn set_policy_mlp(&mut self, mlp: &Mlp) {
         self.policy.mlp.clone_from(mlp);

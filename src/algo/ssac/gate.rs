@@ -62,7 +62,8 @@ pub struct GateConfig {
     pub update_epochs: usize,
     /// Update the gate online from SSAC's episodes (false: the ablation "no online updates").
     pub online_updates: bool,
-    /// Which states of SSAC's episodes become gate labels: `observed` (default) labels only
+    /// Which states of SSAC's episodes become gate labels: `observed` (the paper's default;
+    /// `none` in SSAC's, [`GateConfig::recommended`]) labels only
     /// states from which the LQR stayed in charge to the end of the episode — positive if the
     /// episode balanced, negative if it did not and the LQR had at least
     /// `min_negative_steps` agent steps to succeed; `spec` is the paper's literal reading
@@ -90,7 +91,8 @@ pub struct GateConfig {
     pub roa_samples: usize,
     /// Labelled LQR rollouts added at every online gate update, started at states drawn from
     /// `D_all` (the states the swing-up policy actually visits); labelled like the
-    /// pre-training data (T of a whole LQR episode). 0: off (the default).
+    /// pre-training data (T of a whole LQR episode). 0: off (the paper, chain systems);
+    /// 10,000 in SSAC's default ([`GateConfig::recommended`]).
     pub rollout_labels: usize,
 }
 
@@ -121,6 +123,19 @@ impl Default for GateConfig {
 }
 
 impl GateConfig {
+    /// The gate of SSAC's default on the paper's acrobot (`[ssac.gate]`, `--preset select`):
+    /// the paper's, but learning online only from labelled LQR rollouts at visited states
+    /// (`online_labels = "none"`, `rollout_labels = 10000`) rather than from the episodes'
+    /// observed outcomes, which collapsed training on some seeds
+    /// (docs/algorithms.md#rollout-gate).
+    pub fn recommended() -> Self {
+        Self {
+            online_labels: OnlineLabels::None,
+            rollout_labels: 10_000,
+            ..Self::default()
+        }
+    }
+
     pub fn validate(&self, section: &str) -> Result<(), String> {
         let c = Check(section);
         c.widths("hidden", &self.hidden)?;

@@ -91,6 +91,11 @@ pub struct SsacConfig {
     /// episodes (docs/algorithms.md#policy-selection); on by default for the paper acrobot
     /// (`SelectConfig::recommended`), off in `--preset paper` and on chain systems.
     pub select: SelectConfig,
+    /// A learning-rate schedule for the swing-up SAC: `[]` (`--preset paper`, chain systems)
+    /// keeps `sac.lr` throughout; `[from, to]` keeps it until a fraction `from` of the SSAC
+    /// phase (after the gate's pre-training rollouts) and then lowers it linearly to
+    /// `to × sac.lr` at the end of the run. Default `[0.5, 0.1]` (docs/algorithms.md#lr-anneal).
+    pub lr_anneal: Vec<f64>,
 }
 
 impl Default for SsacConfig {
@@ -104,10 +109,11 @@ impl Default for SsacConfig {
             store_balance_steps: true,
             train_criterion: Criterion::default(),
             sac: SacConfig::paper(),
-            gate: GateConfig::default(),
+            gate: GateConfig::recommended(),
             randomize_masses: 0.0,
             randomize_velocity: [0.0, 0.0],
             select: SelectConfig::recommended(),
+            lr_anneal: vec![0.5, 0.1],
         }
     }
 }
@@ -120,13 +126,20 @@ impl SsacConfig {
     ///
     /// The policy selection is off (`SelectConfig::default()`): its recommended settings
     /// randomise the acrobot's initial velocities, which a chain system does not offer; set
-    /// `ssac_chain.select.*` to use it.
+    /// `ssac_chain.select.*` to use it. The acrobot default's other additions are off too
+    /// (no rollout labels, a constant learning rate, training's hysteresis when deployed), so
+    /// the published chain results stand.
     pub fn chain() -> Self {
-        let mut c = Self::default();
-        c.gate.online_labels = OnlineLabels::None;
-        c.select = SelectConfig::default();
-        c.deploy_hysteresis = Vec::new();
-        c
+        Self {
+            gate: GateConfig {
+                online_labels: OnlineLabels::None,
+                ..GateConfig::default()
+            },
+            select: SelectConfig::default(),
+            deploy_hysteresis: Vec::new(),
+            lr_anneal: Vec::new(),
+            ..Self::default()
+        }
     }
 
     /// The hysteresis `(on, off)` of the trained policy: `deploy_hysteresis`, else training's.
@@ -137,7 +150,29 @@ impl SsacConfig {
         }
     }
 
+    /// The factor of `sac.lr` after a fraction `progress` of the SSAC phase (`lr_anneal`).
+    pub fn lr_factor(&self, progress: f64) -> f64 {
+        match self.lr_anneal[..] {
+            [from, to] if progress > from => {
+                let t = ((progress - from) / (1.0 - from)).clamp(0.0, 1.0);
+                1.0 - (1.0 - to) * t
+            }
+            _ => 1.0,
+        }
+    }
+
     pub fn validate(&self, section: &str) -> Result<(), String> {
+        match self.lr_anneal[..] {
+            [] => {}
+            [from, to] if (0.0..1.0).contains(&from) && (0.0..=1.0).contains(&to) => {}
+            _ => {
+                return Err(format!(
+                    "{section}.lr_anneal = {:?}: expected [] (a constant learning rate) or \
+                     [from, to] with 0 <= from < 1 and 0 <= to <= 1",
+                    self.lr_anneal
+                ));
+            }
+        }
         if !(0.0..=1.0).contains(&self.needle_lookup_prob) {
             return Err(format!(
                 "{section}.needle_lookup_prob = {}, expected a probability in [0, 1]",
@@ -439,6 +474,12 @@ fn train_on<P: Plant>(
         // batches from D_all (probability p) or D_bal (docs/algorithms.md#split-replay).
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
+            if !cfg.lr_anneal.is_empty() {
+                let data = st.report.data_steps;
+                let phase = opts.total_steps.saturating_sub(data).max(1) as f64;
+                let progress = st.env_steps.saturating_sub(data) as f64 / phase;
+                st.learner.set_lr(cfg.sac.lr * cfg.lr_factor(progress));
+            }
             for _ in 0..cfg.sac.gradient_steps {
                 st.replay
                     .sample_into(&mut st.rng, cfg.sac.replay_batch, &mut batch);
@@ -933,5 +974,35 @@ mod tests {
             .validate("ssac")
             .is_err()
         );
+    }
+
+    #[test]
+    fn the_learning_rate_anneals_from_its_start_to_its_end_factor() {
+        let off = SsacConfig::chain();
+        assert!(
+            off.lr_anneal.is_empty(),
+            "chain systems keep a constant rate"
+        );
+        assert_eq!(off.lr_factor(0.0), 1.0);
+        assert_eq!(off.lr_factor(1.0), 1.0);
+        let cfg = SsacConfig::default();
+        assert_eq!(cfg.lr_anneal, [0.5, 0.1], "the acrobot default");
+        assert_eq!(cfg.lr_factor(0.2), 1.0);
+        assert_eq!(cfg.lr_factor(0.5), 1.0);
+        assert!((cfg.lr_factor(0.75) - 0.55).abs() < 1e-12);
+        assert!((cfg.lr_factor(1.0) - 0.1).abs() < 1e-12);
+        assert!(
+            (cfg.lr_factor(2.0) - 0.1).abs() < 1e-12,
+            "clamped past the end"
+        );
+        for bad in [vec![1.0, 0.1], vec![0.5, 1.5], vec![0.5], vec![-0.1, 0.0]] {
+            let err = SsacConfig {
+                lr_anneal: bad.clone(),
+                ..SsacConfig::default()
+            }
+            .validate("ssac")
+            .expect_err("refused");
+            assert!(err.contains("ssac.lr_anneal"), "{bad:?}: {err}");
+        }
     }
 }
