@@ -69,6 +69,16 @@ def selection(config_toml: Path) -> str:
     return f"every {every:g} steps from {keys.get('from')}, {keys.get('episodes')} episodes{perturbed}"
 
 
+def rollout_labels(config_toml: Path) -> int:
+    """`ssac_chain.gate.rollout_labels` of the run (0 when absent)."""
+    if not config_toml.exists():
+        return 0
+    section = re.search(r"^\[ssac_chain\.gate\]\n(.*?)(?=^\[|\Z)", config_toml.read_text(),
+                        re.S | re.M)
+    m = section and re.search(r"^rollout_labels = (\d+)", section.group(1), re.M)
+    return int(m.group(1)) if m else 0
+
+
 def main(runs: Path, results: Path) -> None:
     for system in sorted(p for p in runs.iterdir() if p.is_dir()):
         groups = {}
@@ -93,6 +103,9 @@ def main(runs: Path, results: Path) -> None:
             sel = selection(run / "config.toml")
             if sel:
                 key = f"{key}, policy selection ({sel})"
+            n = rollout_labels(run / "config.toml")
+            if n:
+                key = f"{key}, {n:,} rollout labels per gate update"
             if e.get("seed", 0) >= 100:
                 key = f"{key}, validation seeds"
             groups.setdefault(key, []).append(e)

@@ -482,4 +482,19 @@ mod tests {
         without.ssac_chain.select = Config::default().ssac_chain.select;
         assert_eq!(without, Config::default(), "nothing else changes");
     }
+
+    #[test]
+    fn chain_select_rollout_toml_adds_only_the_chain_gate_rollout_labels() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let load = |f: &str| Config::load(Some(&dir.join(f)), &[]).expect("loads");
+        let c = load("chain-select-rollout.toml");
+        assert_eq!(c.ssac_chain.gate.rollout_labels, 2000);
+        let mut without = c.clone();
+        without.ssac_chain.gate.rollout_labels = 0;
+        assert_eq!(
+            without,
+            load("chain-select.toml"),
+            "the rest is chain-select.toml"
+        );
+    }
 }
