@@ -4,9 +4,6 @@ worst seed of the performance v2 (one run), robustness v2 and global-policy scor
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
 SYSTEM-ALGO[-rmNN|-sel]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
-_UNUSED = """, robustness v2 (with its categories) and global-policy scores
-over the seeds found (directories SYSTEM-ALGO[-rmNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
-Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
 import re

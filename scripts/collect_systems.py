@@ -5,10 +5,10 @@ small files of every run (no checkpoints) and table.md (mean ± std and worst se
 algorithm). Usage: collect_systems.py RUNS_DIR RESULTS_DIR"""
 
 import json
-import re
 import shutil
 import statistics
 import sys
+import tomllib
 from pathlib import Path
 
 KEEP = ["eval.json", "run.json", "config.toml", "system.toml", "gate.json",
@@ -25,58 +25,44 @@ def pct(xs):
     return f"{100 * statistics.mean(xs):.1f} ± {100 * statistics.pstdev(xs):.1f}% (worst {100 * min(xs):.1f}%)"
 
 
-def lqr_weights(system_toml: Path) -> str:
-    """The diagonal of the run's LQR Q where it is not the system's default (SYSTEMS.md: 10
-    per angle, 1 for x and every velocity), else ''."""
-    if not system_toml.exists():
+def load_toml(path: Path) -> dict:
+    """A run's TOML file as a dict ({} when absent)."""
+    return tomllib.loads(path.read_text()) if path.exists() else {}
+
+
+def lqr_weights(system: dict) -> str:
+    """The diagonal of the run's LQR Q (system.toml) where it is not the system's default
+    (SYSTEMS.md: 10 per angle, 1 for x and every velocity), else ''."""
+    q = [float(x) for x in system.get("lqr", {}).get("q", [])]
+    if not q:
         return ""
-    text = system_toml.read_text()
-    m = re.search(r"\[lqr\][^\[]*?q = \[([^\]]*)\]", text, re.S)
-    if not m:
-        return ""
-    q = [float(x) for x in m.group(1).split(",") if x.strip()]
-    family = re.search(r'family = "(\w+)"', text)
     n = len(q) // 2
-    if family and family.group(1) == "cart":
+    if system.get("family") == "cart":
         default = [1.0] + [10.0] * (n - 1) + [1.0] * n
     else:
         default = [10.0] * n + [1.0] * n
     return "" if q == default else ", ".join(f"{x:g}" for x in q)
 
 
-def randomized_masses(config_toml: Path) -> float:
-    """`[ssac_chain] randomize_masses` of the run (0 when absent)."""
-    if not config_toml.exists():
-        return 0.0
-    m = re.search(r"\[ssac_chain\][^\[]*?randomize_masses = ([0-9.eE+-]+)", config_toml.read_text(),
-                  re.S)
-    return float(m.group(1)) if m else 0.0
-
-
-def selection(config_toml: Path) -> str:
-    """`[ssac_chain.select]` of the run as "every E from F, N episodes" ('' when off)."""
-    if not config_toml.exists():
-        return ""
-    m = re.search(r"\[ssac_chain\.select\]([^\[]*)", config_toml.read_text(), re.S)
-    if not m:
-        return ""
-    keys = dict(re.findall(r"^(\w+) = (\S+)", m.group(1), re.M))
-    every = float(keys.get("every", "0"))
-    if every == 0:
-        return ""
-    masses = float(keys.get("randomize_masses", "0"))
-    perturbed = f", masses ±{100 * masses:g}%" if masses > 0 else ""
-    return f"every {every:g} steps from {keys.get('from')}, {keys.get('episodes')} episodes{perturbed}"
-
-
-def rollout_labels(config_toml: Path) -> int:
-    """`ssac_chain.gate.rollout_labels` of the run (0 when absent)."""
-    if not config_toml.exists():
-        return 0
-    section = re.search(r"^\[ssac_chain\.gate\]\n(.*?)(?=^\[|\Z)", config_toml.read_text(),
-                        re.S | re.M)
-    m = section and re.search(r"^rollout_labels = (\d+)", section.group(1), re.M)
-    return int(m.group(1)) if m else 0
+def run_label(config: dict) -> str:
+    """What of the run's `[ssac_chain]` (config.toml) sets it apart from the default: masses
+    randomised in training, the policy selection ("every E from F, N episodes"), rollout
+    labels for the gate."""
+    chain = config.get("ssac_chain", {})
+    label = ""
+    w = float(chain.get("randomize_masses", 0.0))
+    if w:
+        label += f", masses ±{100 * w:g}% in training"
+    sel = chain.get("select", {})
+    if float(sel.get("every", 0)):
+        masses = float(sel.get("randomize_masses", 0.0))
+        perturbed = f", masses ±{100 * masses:g}%" if masses > 0 else ""
+        label += (f", policy selection (every {float(sel['every']):g} steps from {sel.get('from')},"
+                  f" {sel.get('episodes')} episodes{perturbed})")
+    n = int(chain.get("gate", {}).get("rollout_labels", 0))
+    if n:
+        label += f", {n:,} rollout labels per gate update"
+    return label
 
 
 def main(runs: Path, results: Path) -> None:
@@ -94,18 +80,10 @@ def main(runs: Path, results: Path) -> None:
             key = e.get("algo", e.get("policy"))
             if "env_steps" in e:
                 key = f"{key} ({e['env_steps']:,} steps)"
-            q = lqr_weights(run / "system.toml")
+            q = lqr_weights(load_toml(run / "system.toml"))
             if q:
                 key = f"{key}, LQR Q = diag({q})"
-            w = randomized_masses(run / "config.toml")
-            if w:
-                key = f"{key}, masses ±{100 * w:g}% in training"
-            sel = selection(run / "config.toml")
-            if sel:
-                key = f"{key}, policy selection ({sel})"
-            n = rollout_labels(run / "config.toml")
-            if n:
-                key = f"{key}, {n:,} rollout labels per gate update"
+            key += run_label(load_toml(run / "config.toml"))
             if e.get("seed", 0) >= 100:
                 key = f"{key}, validation seeds"
             groups.setdefault(key, []).append(e)

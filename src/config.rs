@@ -451,6 +451,11 @@ mod tests {
             "and a constant learning rate"
         );
         assert_eq!(
+            paper.ssac,
+            crate::algo::ssac::SsacConfig::paper(),
+            "--preset paper is SsacConfig::paper"
+        );
+        assert_eq!(
             Config::load_preset(Some("select"), None, &[]).expect("loads"),
             Config::default()
         );

@@ -99,21 +99,15 @@ pub struct SsacConfig {
 }
 
 impl Default for SsacConfig {
+    /// SSAC's default on the paper's acrobot (`--preset select`): the paper's appendix plus the
+    /// four additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
     fn default() -> Self {
         Self {
-            total_steps: 2_000_000,
-            needle_lookup_prob: 0.5,
-            hysteresis_on: 0.9,
-            hysteresis_off: 0.5,
             deploy_hysteresis: vec![0.8, 0.5],
-            store_balance_steps: true,
-            train_criterion: Criterion::default(),
-            sac: SacConfig::paper(),
             gate: GateConfig::recommended(),
-            randomize_masses: 0.0,
-            randomize_velocity: [0.0, 0.0],
             select: SelectConfig::recommended(),
             lr_anneal: vec![0.5, 0.1],
+            ..Self::paper()
         }
     }
 }
@@ -127,18 +121,36 @@ impl SsacConfig {
     /// The policy selection is off (`SelectConfig::default()`): its recommended settings
     /// randomise the acrobot's initial velocities, which a chain system does not offer; set
     /// `ssac_chain.select.*` to use it. The acrobot default's other additions are off too
-    /// (no rollout labels, a constant learning rate, training's hysteresis when deployed), so
-    /// the published chain results stand.
+    /// (it is [`SsacConfig::paper`] with that gate change and the selection's inert
+    /// defaults), so the published chain results stand.
     pub fn chain() -> Self {
+        let mut c = Self::paper();
+        c.gate.online_labels = OnlineLabels::None;
+        c.select = SelectConfig::default();
+        c
+    }
+
+    /// The paper's appendix literally (`--preset paper`): no policy selection, training's
+    /// hysteresis when deployed, the paper's gate labels, a constant learning rate.
+    pub fn paper() -> Self {
         Self {
-            gate: GateConfig {
-                online_labels: OnlineLabels::None,
-                ..GateConfig::default()
-            },
-            select: SelectConfig::default(),
+            total_steps: 2_000_000,
+            needle_lookup_prob: 0.5,
+            hysteresis_on: 0.9,
+            hysteresis_off: 0.5,
             deploy_hysteresis: Vec::new(),
+            store_balance_steps: true,
+            train_criterion: Criterion::default(),
+            sac: SacConfig::paper(),
+            gate: GateConfig::default(),
+            randomize_masses: 0.0,
+            randomize_velocity: [0.0, 0.0],
+            // Off, with the recommended settings left in place for `every = N` to turn on.
+            select: SelectConfig {
+                every: 0,
+                ..SelectConfig::recommended()
+            },
             lr_anneal: Vec::new(),
-            ..Self::default()
         }
     }
 
@@ -148,6 +160,14 @@ impl SsacConfig {
             [on, off] => (on, off),
             _ => (self.hysteresis_on, self.hysteresis_off),
         }
+    }
+
+    /// The swing-up's learning rate after `env_steps` of a run of `total_steps` whose first
+    /// `data_steps` were the gate's pre-training rollouts (`lr_anneal` over the SSAC phase).
+    pub fn sac_lr_at(&self, env_steps: usize, data_steps: usize, total_steps: usize) -> f64 {
+        let phase = total_steps.saturating_sub(data_steps).max(1) as f64;
+        let progress = env_steps.saturating_sub(data_steps) as f64 / phase;
+        self.sac.lr * self.lr_factor(progress)
     }
 
     /// The factor of `sac.lr` after a fraction `progress` of the SSAC phase (`lr_anneal`).
@@ -475,10 +495,8 @@ fn train_on<P: Plant>(
         if st.ssac_steps >= cfg.sac.learning_starts && st.since_update >= cfg.sac.train_freq {
             st.since_update = 0;
             if !cfg.lr_anneal.is_empty() {
-                let data = st.report.data_steps;
-                let phase = opts.total_steps.saturating_sub(data).max(1) as f64;
-                let progress = st.env_steps.saturating_sub(data) as f64 / phase;
-                st.learner.set_lr(cfg.sac.lr * cfg.lr_factor(progress));
+                let lr = cfg.sac_lr_at(st.env_steps, st.report.data_steps, opts.total_steps);
+                st.learner.set_lr(lr);
             }
             for _ in 0..cfg.sac.gradient_steps {
                 st.replay
@@ -995,6 +1013,10 @@ mod tests {
             (cfg.lr_factor(2.0) - 0.1).abs() < 1e-12,
             "clamped past the end"
         );
+        // The SSAC phase starts after the gate data: half-way through it at 1.5e6 of 2e6.
+        assert_eq!(cfg.sac_lr_at(1_200_000, 1_000_000, 2_000_000), cfg.sac.lr);
+        let end = cfg.sac_lr_at(2_000_000, 1_000_000, 2_000_000);
+        assert!((end - 0.1 * cfg.sac.lr).abs() < 1e-15, "{end}");
         for bad in [vec![1.0, 0.1], vec![0.5, 1.5], vec![0.5], vec![-0.1, 0.0]] {
             let err = SsacConfig {
                 lr_anneal: bad.clone(),
