@@ -215,11 +215,72 @@ fn a_system_file_and_env_overrides_train_like_a_built_in() {
     assert_eq!(run["env"], name.as_str());
 }
 
+/// `[ssac_chain.perturb]`: a perturbed run is reproducible, differs from the nominal one,
+/// labels its gate under the perturbation, and records the levels in its config.
+#[test]
+fn perturbed_chain_training_is_reproducible_and_recorded() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let perturbed: Vec<&str> = SSAC_CHAIN_SMALL
+        .iter()
+        .copied()
+        .chain([
+            "--set",
+            "ssac_chain.perturb.velocity_noise=0.3",
+            "--set",
+            "ssac_chain.perturb.delay=0.04",
+            "--set",
+            "ssac_chain.perturb.draw=uniform",
+        ])
+        .collect();
+    let (a, b, n) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("n"),
+    );
+    train(&a, "2", &perturbed);
+    train(&b, "2", &perturbed);
+    train(&n, "2", SSAC_CHAIN_SMALL);
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    assert_ne!(metrics_without_wall_time(&a), metrics_without_wall_time(&n));
+    let positives = |d: &Path| {
+        common::read_json(&d.join("gate.json"))["positives"]
+            .as_u64()
+            .expect("positives")
+    };
+    assert!(
+        positives(&a) < positives(&n),
+        "perturbed labels {} vs nominal {}",
+        positives(&a),
+        positives(&n)
+    );
+    let config = std::fs::read_to_string(a.join("config.toml")).expect("config.toml");
+    let section = config
+        .split("[ssac_chain.perturb]")
+        .nth(1)
+        .expect("[ssac_chain.perturb] in config.toml");
+    for line in ["velocity_noise = 0.3", "delay = 0.04", "draw = \"uniform\""] {
+        assert!(section.contains(line), "{line} not in {section}");
+    }
+}
+
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 4] = [
+    let cases: [(Vec<&str>, &str); 6] = [
         (vec!["--env", "nosuch"], "--env nosuch"),
+        (
+            vec!["--set", "ssac.perturb.delay=0.01"],
+            "ssac.perturb is for chain systems",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.perturb.velocity_noise=-1",
+            ],
+            "ssac_chain.perturb.velocity_noise = -1",
+        ),
         (
             vec![
                 "--env",

@@ -430,6 +430,171 @@ fn chain_plant(
     crate::env::System::new(spec)
 }
 
+/// A chain system under one [`Perturbation`], stepped one agent step at a time: the loop of
+/// [`run_perturbed_chain`] (the robustness evaluation) and of SSAC's perturbed training
+/// (`ssac_chain.perturb`, docs/systems.md#perturbed-training). A controller sees only
+/// [`PerturbedChain::measure`] (the state `delay` substeps back, plus noise on positions and
+/// velocities); the input it commands reaches the plant through the first-order motor, with
+/// torque noise and the episode's one pulse added.
+#[derive(Clone, Debug)]
+pub struct PerturbedChain {
+    plant: crate::env::System,
+    p: Perturbation,
+    /// The nominal system's input limit.
+    limit: f64,
+    pos_noise: Normal<f64>,
+    vel_noise: Normal<f64>,
+    u_noise: Normal<f64>,
+    /// Motor: the applied input moves this fraction of the way to the command per substep.
+    motor: f64,
+    pulse_len: usize,
+    state: [f64; crate::env::chain::MAX_STATE],
+    history: std::collections::VecDeque<[f64; crate::env::chain::MAX_STATE]>,
+    applied: f64,
+    pulse_start: usize,
+    pulse: f64,
+    /// Substeps since the reset.
+    t: usize,
+}
+
+impl PerturbedChain {
+    /// The nominal system `sys` under `p` (its model mismatch applied to the plant).
+    pub fn new(sys: &crate::env::System, p: &Perturbation) -> Result<Self, String> {
+        let plant = chain_plant(sys, &p.model)?;
+        let dt = plant.dt();
+        let total = plant.episode_steps() * plant.substeps();
+        let limit = sys.u_max();
+        let noise =
+            |sd: f64| Normal::new(0.0, sd.max(f64::MIN_POSITIVE)).map_err(|e| e.to_string());
+        let dim = plant.state_dim();
+        Ok(PerturbedChain {
+            pos_noise: noise(p.position_noise)?,
+            vel_noise: noise(p.velocity_noise)?,
+            u_noise: noise(p.torque_noise * limit)?,
+            motor: if p.motor_tau > 0.0 {
+                1.0 - (-dt / p.motor_tau).exp()
+            } else {
+                1.0
+            },
+            pulse_len: ((PULSE_DURATION / dt).round() as usize).clamp(1, total.max(1)),
+            state: [0.0; crate::env::chain::MAX_STATE],
+            history: std::iter::repeat_n([0.0; crate::env::chain::MAX_STATE], p.delay + 1)
+                .collect(),
+            applied: 0.0,
+            pulse_start: 0,
+            pulse: 0.0,
+            t: 0,
+            limit,
+            p: p.clone(),
+            plant: {
+                debug_assert_eq!(dim, sys.state_dim());
+                plant
+            },
+        })
+    }
+
+    /// The (perturbed) plant.
+    pub fn plant(&self) -> &crate::env::System {
+        &self.plant
+    }
+
+    /// Starts an episode from `init`: an empty motor, a history of `init`, and the time and
+    /// sign of the episode's pulse (two draws from `rng`).
+    pub fn reset(&mut self, init: &[f64], rng: &mut Rng) {
+        let dim = self.plant.state_dim();
+        self.state = [0.0; crate::env::chain::MAX_STATE];
+        self.state[..dim].copy_from_slice(&init[..dim]);
+        for h in self.history.iter_mut() {
+            *h = self.state;
+        }
+        let total = self.plant.episode_steps() * self.plant.substeps();
+        self.pulse_start = rng.random_range(0..=total - self.pulse_len);
+        self.pulse = if rng.random_bool(0.5) { 1.0 } else { -1.0 } * self.p.pulse * self.limit;
+        self.applied = 0.0;
+        self.t = 0;
+    }
+
+    /// The measured observation: the delayed state plus noise (one draw per component whose
+    /// noise is on, positions first).
+    pub fn measure(&self, rng: &mut Rng) -> [f64; crate::env::chain::MAX_STATE] {
+        let dim = self.plant.state_dim();
+        let coords = dim / 2;
+        let mut m = self.history[0];
+        for (i, x) in m.iter_mut().enumerate().take(dim) {
+            let (sd, level) = if i < coords {
+                (&self.pos_noise, self.p.position_noise)
+            } else {
+                (&self.vel_noise, self.p.velocity_noise)
+            };
+            if level > 0.0 {
+                *x += sd.sample(rng);
+            }
+        }
+        let mut obs = [0.0; crate::env::chain::MAX_STATE];
+        self.plant.observe(&m, &mut obs);
+        obs
+    }
+
+    /// One agent step under `input`, chosen on the measurement `first`; a feedback law is
+    /// re-evaluated on a fresh measurement at every later substep. Returns the mean commanded
+    /// (clipped) input.
+    pub fn step(
+        &mut self,
+        input: crate::env::Input,
+        first: &[f64; crate::env::chain::MAX_STATE],
+        rng: &mut Rng,
+    ) -> f64 {
+        use crate::env::Input;
+        let dim = self.plant.state_dim();
+        let substeps = self.plant.substeps();
+        let mut sum = 0.0;
+        for k in 0..substeps {
+            let commanded = match input {
+                Input::Hold(u) => u,
+                Input::Feedback(g) if k == 0 => g.input(&first[..dim]),
+                Input::Feedback(g) => g.input(&self.measure(rng)[..dim]),
+            }
+            .clamp(-self.limit, self.limit);
+            sum += commanded;
+            self.applied += self.motor * (commanded - self.applied);
+            let mut u = self.applied;
+            if self.p.torque_noise > 0.0 {
+                u += self.u_noise.sample(rng);
+            }
+            if (self.pulse_start..self.pulse_start + self.pulse_len).contains(&self.t) {
+                u += self.pulse;
+            }
+            self.plant.chain().substep(
+                self.plant.integrator(),
+                self.plant.dt(),
+                &mut self.state,
+                u,
+            );
+            self.history.push_back(self.state);
+            self.history.pop_front();
+            self.t += 1;
+        }
+        sum / substeps as f64
+    }
+
+    /// The true (never-wrapped) state.
+    pub fn state(&self) -> &[f64] {
+        &self.state[..self.plant.state_dim()]
+    }
+
+    /// The true observation.
+    pub fn obs(&self) -> [f64; crate::env::chain::MAX_STATE] {
+        let mut o = [0.0; crate::env::chain::MAX_STATE];
+        self.plant.observe(&self.state, &mut o);
+        o
+    }
+
+    /// The episode ends as a failure: a cart off its rail, or a state that is not finite.
+    pub fn failed(&self) -> bool {
+        self.plant.off_rail(&self.state) || self.state().iter().any(|x| !x.is_finite())
+    }
+}
+
 /// [`run_perturbed`] for a chain system under `policy` (designed on the nominal model; the
 /// LQR alone is [`crate::eval::chain::LqrOnly`]). The policy decides once per agent step from
 /// the measured observation (delayed, noisy); a feedback law in charge is re-evaluated on a
@@ -443,95 +608,28 @@ pub fn run_perturbed_chain(
     rng: &mut Rng,
 ) -> Result<(Vec<bool>, Vec<f64>), String> {
     use crate::env::Input;
-    use crate::env::chain::MAX_STATE;
-    let plant = chain_plant(sys, &p.model)?;
-    let (dim, dt, substeps, steps) = (
-        sys.state_dim(),
-        plant.dt(),
-        plant.substeps(),
-        plant.episode_steps(),
-    );
-    let limit = sys.u_max();
-    let total = steps * substeps;
-    let pulse_len = ((PULSE_DURATION / dt).round() as usize).clamp(1, total.max(1));
-    let noise = |sd: f64| Normal::new(0.0, sd.max(f64::MIN_POSITIVE)).map_err(|e| e.to_string());
-    let (pos_noise, vel_noise, u_noise) = (
-        noise(p.position_noise)?,
-        noise(p.velocity_noise)?,
-        noise(p.torque_noise * limit)?,
-    );
-    let motor = if p.motor_tau > 0.0 {
-        1.0 - (-dt / p.motor_tau).exp()
-    } else {
-        1.0
-    };
-    let coords = dim / 2;
-    // The measured observation: the delayed state plus noise on positions and velocities.
-    let measure = |state: &[f64; MAX_STATE], rng: &mut Rng| -> [f64; MAX_STATE] {
-        let mut m = *state;
-        for (i, x) in m.iter_mut().enumerate().take(dim) {
-            let (sd, level) = if i < coords {
-                (&pos_noise, p.position_noise)
-            } else {
-                (&vel_noise, p.velocity_noise)
-            };
-            if level > 0.0 {
-                *x += sd.sample(rng);
-            }
-        }
-        let mut obs = [0.0; MAX_STATE];
-        plant.observe(&m, &mut obs);
-        obs
-    };
+    let mut world = PerturbedChain::new(sys, p)?;
+    let (dim, steps) = (sys.state_dim(), world.plant().episode_steps());
     let mut flags = Vec::with_capacity(inits.len());
     let mut returns = Vec::with_capacity(inits.len());
     let mut input = [Input::Hold(0.0)];
     for init in inits {
-        let mut s = [0.0; MAX_STATE];
-        s[..dim].copy_from_slice(&init[..dim]);
-        let mut history: std::collections::VecDeque<[f64; MAX_STATE]> =
-            std::iter::repeat_n(s, p.delay + 1).collect();
-        let start = rng.random_range(0..=total - pulse_len);
-        let pulse = if rng.random_bool(0.5) { 1.0 } else { -1.0 } * p.pulse * limit;
-        let (mut applied, mut ret, mut failed) = (0.0f64, 0.0, false);
+        world.reset(init, rng);
+        let (mut ret, mut failed) = (0.0, false);
         let mut observations: Vec<Vec<f64>> = Vec::with_capacity(steps);
-        let mut obs = [0.0; MAX_STATE];
         policy.reset(1);
-        'episode: for step in 0..steps {
-            for k in 0..substeps {
-                let t = step * substeps + k;
-                let measured = (k == 0 || matches!(input[0], Input::Feedback(_)))
-                    .then(|| measure(&history[0], rng));
-                if k == 0 {
-                    policy.act(&[measured.unwrap_or_default()], &mut input);
-                }
-                let commanded = match (input[0], measured) {
-                    (Input::Feedback(g), Some(m)) => g.input(&m[..dim]),
-                    (Input::Hold(u), _) => u,
-                    (Input::Feedback(_), None) => unreachable!("measured above"),
-                }
-                .clamp(-limit, limit);
-                applied += motor * (commanded - applied);
-                let mut u = applied;
-                if p.torque_noise > 0.0 {
-                    u += u_noise.sample(rng);
-                }
-                if (start..start + pulse_len).contains(&t) {
-                    u += pulse;
-                }
-                plant.chain().substep(plant.integrator(), dt, &mut s, u);
-                history.push_back(s);
-                history.pop_front();
-            }
-            plant.observe(&s, &mut obs);
-            observations.push(obs[..dim].to_vec());
-            ret += plant.reward(&s);
-            if plant.off_rail(&s) || s[..dim].iter().any(|x| !x.is_finite()) {
+        for _ in 0..steps {
+            let measured = world.measure(rng);
+            policy.act(&[measured], &mut input);
+            world.step(input[0], &measured, rng);
+            observations.push(world.obs()[..dim].to_vec());
+            ret += world.plant().reward(world.state());
+            if world.failed() {
                 failed = true;
-                break 'episode;
+                break;
             }
         }
-        flags.push(!failed && plant.is_balanced(&observations));
+        flags.push(!failed && world.plant().is_balanced(&observations));
         returns.push(ret);
     }
     Ok((flags, returns))

@@ -16,7 +16,7 @@ pub mod replay;
 pub mod select;
 pub mod switch;
 
-pub use plant::{AcrobotPlant, ChainPlant, ChainRoa, Plant};
+pub use plant::{AcrobotPlant, ChainPlant, ChainRoa, PerturbDraw, Plant, TrainPerturb};
 pub use switch::{ChainSwitchedPolicy, Switch, SwitchedPolicy, hysteresis};
 
 use std::path::Path;
@@ -96,6 +96,10 @@ pub struct SsacConfig {
     /// phase (after the gate's pre-training rollouts) and then lowers it linearly to
     /// `to × sac.lr` at the end of the run. Default `[0.5, 0.1]` (docs/algorithms.md#lr-anneal).
     pub lr_anneal: Vec<f64>,
+    /// Perturbed training on a chain system (`[ssac_chain.perturb]`: measurement noise, input
+    /// noise, motor lag, delay; docs/systems.md#perturbed-training). Off by default; refused on
+    /// the paper acrobot.
+    pub perturb: TrainPerturb,
 }
 
 impl Default for SsacConfig {
@@ -151,6 +155,7 @@ impl SsacConfig {
                 ..SelectConfig::recommended()
             },
             lr_anneal: Vec::new(),
+            perturb: TrainPerturb::default(),
         }
     }
 
@@ -237,6 +242,7 @@ impl SsacConfig {
                 self.randomize_velocity
             ));
         }
+        self.perturb.validate(section)?;
         self.sac.validate(&format!("{section}.sac"))?;
         self.select.validate(&format!("{section}.select"))?;
         self.gate.validate(&format!("{section}.gate"))
@@ -339,13 +345,14 @@ pub fn train(
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
             let plant =
                 |w| Ok::<_, anyhow::Error>(ChainPlant::new(sys.clone())?.with_randomized_masses(w));
+            // The policy selection's episodes stay unperturbed (nominal, or masses only).
             let mut select = SelectPlants {
                 nominal: plant(0.0)?,
                 perturbed: plant(cfg.select.randomize_masses)?
                     .with_mass_corners(cfg.select.mass_corners),
             };
             train_on(
-                &mut plant(cfg.randomize_masses)?,
+                &mut plant(cfg.randomize_masses)?.with_perturbation(cfg.perturb.clone()),
                 &mut select,
                 cfg,
                 opts,
@@ -353,6 +360,12 @@ pub fn train(
             )
         }
         None => {
+            if cfg.perturb.is_active() {
+                anyhow::bail!(
+                    "ssac.perturb is for chain systems (--env NAME other than acrobot); on the \
+                     paper acrobot use ssac.randomize_masses / randomize_velocity"
+                );
+            }
             let design = Lqr::design(&task.acrobot, &task.lqr)?;
             let select_cfg = SsacConfig {
                 randomize_masses: cfg.select.randomize_masses,

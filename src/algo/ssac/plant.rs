@@ -11,7 +11,7 @@ use std::sync::Arc;
 use anyhow::Result;
 use rand::Rng as _;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::SsacConfig;
 use super::gate::{self, Gate, GateData, RoaFloor};
@@ -21,6 +21,7 @@ use crate::env::chain::MAX_STATE;
 use crate::env::{Acrobot, AcrobotConfig, ChainEnv, Gain, Input, System};
 use crate::eval::Criterion;
 use crate::eval::chain::{LqrOnly, map_starts, run_episodes};
+use crate::eval::perturb::{Perturbation, PerturbedChain, run_perturbed_chain};
 use crate::io::write_json;
 use crate::report::plots;
 use crate::rng::Rng;
@@ -257,6 +258,107 @@ impl Default for ChainGateBoxes {
     }
 }
 
+/// Perturbed training on a chain system (`[ssac_chain.perturb]`,
+/// docs/systems.md#perturbed-training): the perturbations of `ssac robustness` acting during
+/// training. The swing-up policy, the gate and the LQR see only the measured state; rewards and
+/// T(s) are judged on the true one. All zero (the default): the nominal loop, unchanged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainPerturb {
+    /// Std of the noise on the measured positions (rad; m for a cart).
+    pub position_noise: f64,
+    /// Std of the noise on the measured rates (rad/s; m/s for a cart).
+    pub velocity_noise: f64,
+    /// Std of the input noise added at every substep, as a fraction of `u_max`.
+    pub torque_noise: f64,
+    /// Time constant of a first-order motor between the command and the plant (s).
+    pub motor: f64,
+    /// Measurement delay (s; whole substeps, rounded).
+    pub delay: f64,
+    /// `fixed`: every episode at these levels; `uniform`: each episode draws every level from
+    /// U(0, level), so training sees the whole range up to it.
+    pub draw: PerturbDraw,
+    /// Label the gate's LQR rollouts under the same perturbation, at the full levels (the gate
+    /// then trusts only states the LQR balances despite it). `false`: nominal labels.
+    pub gate: bool,
+}
+
+/// How [`TrainPerturb`]'s levels are drawn per episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PerturbDraw {
+    #[default]
+    Fixed,
+    Uniform,
+}
+
+impl Default for TrainPerturb {
+    fn default() -> Self {
+        Self {
+            position_noise: 0.0,
+            velocity_noise: 0.0,
+            torque_noise: 0.0,
+            motor: 0.0,
+            delay: 0.0,
+            draw: PerturbDraw::Fixed,
+            gate: true,
+        }
+    }
+}
+
+impl TrainPerturb {
+    fn levels(&self) -> [(&'static str, f64); 5] {
+        [
+            ("position_noise", self.position_noise),
+            ("velocity_noise", self.velocity_noise),
+            ("torque_noise", self.torque_noise),
+            ("motor", self.motor),
+            ("delay", self.delay),
+        ]
+    }
+
+    /// Some level is on.
+    pub fn is_active(&self) -> bool {
+        self.levels().iter().any(|&(_, v)| v > 0.0)
+    }
+
+    pub fn validate(&self, section: &str) -> Result<(), String> {
+        for (name, v) in self.levels() {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "{section}.perturb.{name} = {v}, expected a finite level >= 0"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The perturbation at these levels times `scale` (one factor per level), on a plant with
+    /// substep `dt`.
+    fn perturbation(&self, scale: [f64; 5], dt: f64) -> Perturbation {
+        Perturbation {
+            position_noise: self.position_noise * scale[0],
+            velocity_noise: self.velocity_noise * scale[1],
+            torque_noise: self.torque_noise * scale[2],
+            motor_tau: self.motor * scale[3],
+            delay: (self.delay * scale[4] / dt).round() as usize,
+            ..Perturbation::default()
+        }
+    }
+}
+
+/// The perturbed loop of one training episode.
+struct Perturbed {
+    world: PerturbedChain,
+    /// Draws the episode's noise (seeded from the run's stream at the reset).
+    rng: Rng,
+    /// What the controller sees next.
+    measured: [f64; MAX_STATE],
+    /// The episode's true observations, for T(s).
+    truth: Vec<ChainObs>,
+    steps: usize,
+}
+
 /// A chain system (`--env NAME` or a TOML file), balanced by its LQR at every substep.
 pub struct ChainPlant {
     sys: Arc<System>,
@@ -269,6 +371,9 @@ pub struct ChainPlant {
     randomize_masses: f64,
     /// The randomised masses at the corners of their box (each factor 1 - w or 1 + w).
     mass_corners: bool,
+    /// Perturbed training (`ssac_chain.perturb`), and the episode's loop when it is on.
+    perturb: TrainPerturb,
+    perturbed: Option<Perturbed>,
 }
 
 impl ChainPlant {
@@ -281,7 +386,21 @@ impl ChainPlant {
             boxes: ChainGateBoxes::default(),
             randomize_masses: 0.0,
             mass_corners: false,
+            perturb: TrainPerturb::default(),
+            perturbed: None,
         })
+    }
+
+    /// With perturbed training episodes (and gate labels, if `p.gate`).
+    pub fn with_perturbation(mut self, p: TrainPerturb) -> Self {
+        self.perturb = p;
+        self
+    }
+
+    /// The perturbation the gate's labels are drawn under, if any.
+    fn label_perturbation(&self) -> Option<Perturbation> {
+        (self.perturb.is_active() && self.perturb.gate)
+            .then(|| self.perturb.perturbation([1.0; 5], self.sys.dt()))
     }
 
     /// With per-episode mass randomisation of half-width `w` (relative).
@@ -376,6 +495,21 @@ impl ChainPlant {
 
     pub fn label_states(&self, states: &[Vec<f64>]) -> Vec<bool> {
         const CHUNK: usize = 1024;
+        if let Some(p) = self.label_perturbation() {
+            // Scalar perturbed rollouts; each chunk's noise is seeded by its states, so the
+            // labels depend neither on the threads nor on what was labelled before.
+            return states
+                .par_chunks(CHUNK)
+                .flat_map_iter(|chunk| {
+                    let mut lqr = LqrOnly(self.gain);
+                    let mut rng = crate::rng::seeded(content_seed(chunk));
+                    run_perturbed_chain(&self.sys, &mut lqr, chunk, &p, &mut rng)
+                        .map(|(flags, _)| flags)
+                        // The nominal model has no mismatch to refuse.
+                        .unwrap_or_else(|_| vec![false; chunk.len()])
+                })
+                .collect();
+        }
         states
             .par_chunks(CHUNK)
             .flat_map_iter(|chunk| {
@@ -406,8 +540,30 @@ impl Plant for ChainPlant {
             let plant = self.randomized(rng).unwrap_or_else(|_| (*self.sys).clone());
             self.env = ChainEnv::new(Arc::new(plant));
         }
-        self.env.reset_random(rng);
-        ChainObs::new(self.env.obs(), self.sys.state_dim())
+        if !self.perturb.is_active() {
+            self.env.reset_random(rng);
+            return ChainObs::new(self.env.obs(), self.sys.state_dim());
+        }
+        let scale = match self.perturb.draw {
+            PerturbDraw::Fixed => [1.0; 5],
+            PerturbDraw::Uniform => std::array::from_fn(|_| rng.random_range(0.0..1.0)),
+        };
+        let p = self.perturb.perturbation(scale, self.sys.dt());
+        let init = self.env.system().sample_reset(rng);
+        let mut episode_rng = crate::rng::seeded(rng.random());
+        // The episode's plant (masses randomised, or the nominal one) has no mismatch to refuse.
+        let mut world = PerturbedChain::new(self.env.system(), &p)
+            .unwrap_or_else(|e| unreachable!("a perturbation without a model mismatch: {e}"));
+        world.reset(&init, &mut episode_rng);
+        let measured = world.measure(&mut episode_rng);
+        self.perturbed = Some(Perturbed {
+            world,
+            rng: episode_rng,
+            measured,
+            truth: Vec::with_capacity(self.sys.episode_steps()),
+            steps: 0,
+        });
+        ChainObs::new(measured, self.sys.state_dim())
     }
     fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<ChainObs> {
         let input = if balancing {
@@ -415,6 +571,20 @@ impl Plant for ChainPlant {
         } else {
             Input::Hold(self.sys.u_max() * swingup as f64)
         };
+        let dim = self.sys.state_dim();
+        if let Some(e) = self.perturbed.as_mut() {
+            let mean = e.world.step(input, &e.measured, &mut e.rng);
+            e.measured = e.world.measure(&mut e.rng);
+            e.truth.push(ChainObs::new(e.world.obs(), dim));
+            e.steps += 1;
+            return PlantStep {
+                obs: ChainObs::new(e.measured, dim),
+                reward: e.world.plant().reward(e.world.state()),
+                input: mean,
+                truncated: e.steps >= self.sys.episode_steps(),
+                terminated: e.world.failed(),
+            };
+        }
         let r = self.env.step(input);
         PlantStep {
             obs: ChainObs::new(r.obs, self.sys.state_dim()),
@@ -424,8 +594,13 @@ impl Plant for ChainPlant {
             terminated: r.terminated,
         }
     }
+    /// T(s); under perturbed training, of the episode's true observations (the ones given
+    /// are the measured ones).
     fn is_balanced(&self, observations: &[ChainObs]) -> bool {
-        self.sys.is_balanced(observations)
+        match &self.perturbed {
+            Some(e) => self.sys.is_balanced(&e.truth),
+            None => self.sys.is_balanced(observations),
+        }
     }
     fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData {
         let states = self.sample_states(n, rng);
@@ -490,6 +665,17 @@ impl Plant for ChainPlant {
             (0.0, 1.0),
         )
     }
+}
+
+/// A seed from the bits of some states (FNV-1a).
+fn content_seed(states: &[Vec<f64>]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for x in states.iter().flatten() {
+        for b in x.to_bits().to_le_bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
 }
 
 /// A chain system's LQR region-of-attraction estimate ([`ChainPlant::roa_estimate`]).
@@ -623,6 +809,123 @@ mod tests {
             nominal_plant.env.state(),
             env.state(),
             "w = 0 draws nothing extra"
+        );
+    }
+
+    /// Perturbed training with a delay of one agent step and no noise: the policy sees the
+    /// true observation one step late, rewards and T(s) follow the true state; with velocity
+    /// noise the measurement differs from the truth, reproducibly for one seed.
+    #[test]
+    fn perturbed_training_measures_late_and_noisy_and_judges_the_truth() {
+        let sys = Arc::new(crate::env::system::builtin("pendubot-realaigym").expect("built-in"));
+        let step_s = sys.dt() * sys.substeps() as f64;
+        let delayed = TrainPerturb {
+            delay: step_s,
+            ..TrainPerturb::default()
+        };
+        let mut plant = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_perturbation(delayed);
+        let mut rng = crate::rng::seeded(3);
+        let first = plant.reset(&mut rng);
+        let mut truth = vec![first];
+        for k in 0..20 {
+            let push = if k < 10 { 0.7 } else { -0.4 };
+            let r = plant.step(false, push);
+            // The measurement after step k is the true state after step k - 1.
+            assert_eq!(r.obs.as_ref(), truth[k].as_ref(), "step {k}");
+            let truth_now = plant.perturbed.as_ref().expect("perturbed").truth[k];
+            truth.push(truth_now);
+            let world = &plant.perturbed.as_ref().expect("perturbed").world;
+            assert_eq!(
+                r.reward,
+                sys.reward(world.state()),
+                "the true state's reward"
+            );
+        }
+        // T(s) is judged on the true observations, whatever is passed.
+        let far = vec![ChainObs::new([0.0; MAX_STATE], sys.state_dim()); 200];
+        assert!(
+            !plant.is_balanced(&far),
+            "the pendubot is not up after 20 pushes"
+        );
+
+        let noisy = TrainPerturb {
+            velocity_noise: 0.1,
+            draw: PerturbDraw::Uniform,
+            ..TrainPerturb::default()
+        };
+        let run = |seed| {
+            let mut p = ChainPlant::new(sys.clone())
+                .expect("LQR")
+                .with_perturbation(noisy.clone());
+            let mut rng = crate::rng::seeded(seed);
+            p.reset(&mut rng);
+            let mut out = Vec::new();
+            for _ in 0..10 {
+                let r = p.step(true, 0.0);
+                let t = p.perturbed.as_ref().unwrap().truth.last().copied().unwrap();
+                out.push((r.obs.as_ref().to_vec(), t.as_ref().to_vec()));
+            }
+            out
+        };
+        let a = run(5);
+        assert_eq!(a, run(5), "reproducible");
+        assert_ne!(a, run(6));
+        for (measured, truth) in &a {
+            assert_eq!(measured[..2], truth[..2], "positions are exact");
+            assert_ne!(measured[2..], truth[2..], "rates are noisy");
+        }
+    }
+
+    /// Gate labels under the training perturbation: reproducible, and velocity noise the LQR
+    /// cannot hold through makes fewer states balance than nominal labels; `gate = false`
+    /// keeps the nominal labels.
+    #[test]
+    fn perturbed_gate_labels_are_harder_and_reproducible() {
+        let sys = Arc::new(crate::env::system::builtin("cartpole").expect("built-in"));
+        let nominal = ChainPlant::new(sys.clone()).expect("LQR");
+        let states: Vec<Vec<f64>> = nominal
+            .sample_states(4000, &mut crate::rng::seeded(11))
+            .into_iter()
+            .take(2000)
+            .collect();
+        let count = |l: &[bool]| l.iter().filter(|&&b| b).count();
+        let base = nominal.label_states(&states);
+        let p = TrainPerturb {
+            velocity_noise: 0.2,
+            ..TrainPerturb::default()
+        };
+        let noisy = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_perturbation(p.clone());
+        let labels = noisy.label_states(&states);
+        assert_eq!(labels, noisy.label_states(&states), "reproducible");
+        assert!(
+            count(&labels) + 100 < count(&base),
+            "{} of 2000 balance under noise, {} nominal",
+            count(&labels),
+            count(&base)
+        );
+        let unlabelled = ChainPlant::new(sys)
+            .expect("LQR")
+            .with_perturbation(TrainPerturb { gate: false, ..p });
+        assert_eq!(unlabelled.label_states(&states), base);
+        assert!(
+            TrainPerturb {
+                delay: -0.1,
+                ..TrainPerturb::default()
+            }
+            .validate("s")
+            .is_err()
+        );
+        assert!(
+            TrainPerturb {
+                motor: f64::NAN,
+                ..TrainPerturb::default()
+            }
+            .validate("s")
+            .is_err()
         );
     }
 
