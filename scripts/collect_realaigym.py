@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-pert]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
@@ -11,8 +11,8 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?-seed(\d+)(-roa|-g2ms)?-"
-                 r"(performance|robustness|global)$")
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-pert)?-seed(\d+)"
+                 r"(-roa|-g2ms)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
 
@@ -29,9 +29,9 @@ def main(root: Path) -> None:
     rows = {}
     for d in sorted(root.iterdir()):
         m = PAT.match(d.name)
-        if not m or not (d / FILES[m.group(6)]).exists():
+        if not m or not (d / FILES[m.group(8)]).exists():
             continue
-        robot, algo, rm, seed, roa, protocol = m.groups()
+        robot, algo, rm, lqr_r, pert, seed, roa, protocol = m.groups()
         v = json.loads((d / FILES[protocol]).read_text())
         # -rmNN: trained with ssac_chain.randomize_masses = 0.NN.
         # -sel: nominal training, the policy selection with masses ±20% (configs/chain-select.toml,
@@ -42,6 +42,12 @@ def main(root: Path) -> None:
             training = f"masses ±{100 * float(rm[3] + '.' + rm[4:]):.0f}% in training"
         else:
             training = "nominal"
+        # -lqrrN: the LQR designed with R = N (env.lqr = {r = N}) instead of 1.
+        if lqr_r:
+            training += f", LQR R = {lqr_r[5:]}"
+        # -pert: ssac_chain.perturb with delay = 0.04, velocity_noise = 0.02, draw = "uniform".
+        if pert:
+            training += ", delay U(0, 40 ms) + velocity noise U(0, 0.02 rad/s) in training"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
         r = rows.setdefault((robot, algo, training, switch), {})
         # With --seeds N the protocols' score is the first seed's; score_mean the mean.

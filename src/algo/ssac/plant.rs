@@ -278,8 +278,9 @@ pub struct TrainPerturb {
     /// `fixed`: every episode at these levels; `uniform`: each episode draws every level from
     /// U(0, level), so training sees the whole range up to it.
     pub draw: PerturbDraw,
-    /// Label the gate's LQR rollouts under the same perturbation, at the full levels (the gate
-    /// then trusts only states the LQR balances despite it). `false`: nominal labels.
+    /// Label the gate's LQR rollouts under the same perturbation, each rollout's levels drawn
+    /// as an episode's (the gate then learns how likely the LQR balances despite it).
+    /// `false`: nominal labels.
     pub gate: bool,
 }
 
@@ -397,10 +398,14 @@ impl ChainPlant {
         self
     }
 
-    /// The perturbation the gate's labels are drawn under, if any.
-    fn label_perturbation(&self) -> Option<Perturbation> {
-        (self.perturb.is_active() && self.perturb.gate)
-            .then(|| self.perturb.perturbation([1.0; 5], self.sys.dt()))
+    /// The perturbation of one episode (or one gate label's rollout): the levels, or under
+    /// `draw = "uniform"` each level times U(0, 1) (five draws from `rng`).
+    fn draw_perturbation(&self, rng: &mut Rng) -> Perturbation {
+        let scale = match self.perturb.draw {
+            PerturbDraw::Fixed => [1.0; 5],
+            PerturbDraw::Uniform => std::array::from_fn(|_| rng.random_range(0.0..1.0)),
+        };
+        self.perturb.perturbation(scale, self.sys.dt())
     }
 
     /// With per-episode mass randomisation of half-width `w` (relative).
@@ -495,18 +500,25 @@ impl ChainPlant {
 
     pub fn label_states(&self, states: &[Vec<f64>]) -> Vec<bool> {
         const CHUNK: usize = 1024;
-        if let Some(p) = self.label_perturbation() {
-            // Scalar perturbed rollouts; each chunk's noise is seeded by its states, so the
-            // labels depend neither on the threads nor on what was labelled before.
+        if self.perturb.is_active() && self.perturb.gate {
+            // One scalar perturbed rollout per state, its levels drawn as a training episode's
+            // and its noise seeded by the state itself: the labels depend neither on the
+            // threads nor on what was labelled before.
             return states
-                .par_chunks(CHUNK)
-                .flat_map_iter(|chunk| {
+                .par_iter()
+                .map(|state| {
+                    let mut rng = crate::rng::seeded(content_seed(std::slice::from_ref(state)));
+                    let p = self.draw_perturbation(&mut rng);
                     let mut lqr = LqrOnly(self.gain);
-                    let mut rng = crate::rng::seeded(content_seed(chunk));
-                    run_perturbed_chain(&self.sys, &mut lqr, chunk, &p, &mut rng)
-                        .map(|(flags, _)| flags)
-                        // The nominal model has no mismatch to refuse.
-                        .unwrap_or_else(|_| vec![false; chunk.len()])
+                    run_perturbed_chain(
+                        &self.sys,
+                        &mut lqr,
+                        std::slice::from_ref(state),
+                        &p,
+                        &mut rng,
+                    )
+                    // The nominal model has no mismatch to refuse.
+                    .is_ok_and(|(flags, _)| flags[0])
                 })
                 .collect();
         }
@@ -544,11 +556,7 @@ impl Plant for ChainPlant {
             self.env.reset_random(rng);
             return ChainObs::new(self.env.obs(), self.sys.state_dim());
         }
-        let scale = match self.perturb.draw {
-            PerturbDraw::Fixed => [1.0; 5],
-            PerturbDraw::Uniform => std::array::from_fn(|_| rng.random_range(0.0..1.0)),
-        };
-        let p = self.perturb.perturbation(scale, self.sys.dt());
+        let p = self.draw_perturbation(rng);
         let init = self.env.system().sample_reset(rng);
         let mut episode_rng = crate::rng::seeded(rng.random());
         // The episode's plant (masses randomised, or the nominal one) has no mismatch to refuse.
@@ -904,6 +912,20 @@ mod tests {
         assert!(
             count(&labels) + 100 < count(&base),
             "{} of 2000 balance under noise, {} nominal",
+            count(&labels),
+            count(&base)
+        );
+        // Under `uniform` each rollout draws its levels: milder on average than the full ones.
+        let drawn = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_perturbation(TrainPerturb {
+                draw: PerturbDraw::Uniform,
+                ..p.clone()
+            });
+        let drawn = count(&drawn.label_states(&states));
+        assert!(
+            drawn > count(&labels) + 50 && drawn < count(&base),
+            "uniform {drawn}, full {}, nominal {}",
             count(&labels),
             count(&base)
         );
