@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-pert]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-pert|-pertg]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
@@ -11,7 +11,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-pert)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-pert|-pertg)?-seed(\d+)"
                  r"(-roa|-g2ms)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -45,9 +45,12 @@ def main(root: Path) -> None:
         # -lqrrN: the LQR designed with R = N (env.lqr = {r = N}) instead of 1.
         if lqr_r:
             training += f", LQR R = {lqr_r[5:]}"
-        # -pert: ssac_chain.perturb with delay = 0.04, velocity_noise = 0.02, draw = "uniform".
+        # -pert: ssac_chain.perturb with delay = 0.04, velocity_noise = 0.02, draw = "uniform",
+        # gate = false (nominal gate labels); -pertg: the same with gate = true.
         if pert:
             training += ", delay U(0, 40 ms) + velocity noise U(0, 0.02 rad/s) in training"
+        if pert == "-pertg":
+            training += ", gate labels under it too"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
         r = rows.setdefault((robot, algo, training, switch), {})
         # With --seeds N the protocols' score is the first seed's; score_mean the mean.
