@@ -216,7 +216,8 @@ fn a_system_file_and_env_overrides_train_like_a_built_in() {
 }
 
 /// `[ssac_chain.perturb]`: a perturbed run is reproducible, differs from the nominal one,
-/// labels its gate under the perturbation, and records the levels in its config.
+/// labels its gate under the perturbation only with `gate = true`, and records the levels in
+/// its config.
 #[test]
 fn perturbed_chain_training_is_reproducible_and_recorded() {
     let tmp = tempfile::tempdir().expect("tempdir");
@@ -232,14 +233,21 @@ fn perturbed_chain_training_is_reproducible_and_recorded() {
             "ssac_chain.perturb.draw=uniform",
         ])
         .collect();
-    let (a, b, n) = (
+    let labelled: Vec<&str> = perturbed
+        .iter()
+        .copied()
+        .chain(["--set", "ssac_chain.perturb.gate=true"])
+        .collect();
+    let (a, b, n, g) = (
         tmp.path().join("a"),
         tmp.path().join("b"),
         tmp.path().join("n"),
+        tmp.path().join("g"),
     );
     train(&a, "2", &perturbed);
     train(&b, "2", &perturbed);
     train(&n, "2", SSAC_CHAIN_SMALL);
+    train(&g, "2", &labelled);
     assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
     assert_ne!(metrics_without_wall_time(&a), metrics_without_wall_time(&n));
     let positives = |d: &Path| {
@@ -247,10 +255,12 @@ fn perturbed_chain_training_is_reproducible_and_recorded() {
             .as_u64()
             .expect("positives")
     };
+    // The gate's labels are nominal by default, and under the perturbation with `gate`.
+    assert_eq!(positives(&a), positives(&n));
     assert!(
-        positives(&a) < positives(&n),
+        positives(&g) < positives(&n),
         "perturbed labels {} vs nominal {}",
-        positives(&a),
+        positives(&g),
         positives(&n)
     );
     let config = std::fs::read_to_string(a.join("config.toml")).expect("config.toml");

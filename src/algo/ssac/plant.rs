@@ -279,8 +279,9 @@ pub struct TrainPerturb {
     /// U(0, level), so training sees the whole range up to it.
     pub draw: PerturbDraw,
     /// Label the gate's LQR rollouts under the same perturbation, each rollout's levels drawn
-    /// as an episode's (the gate then learns how likely the LQR balances despite it).
-    /// `false`: nominal labels.
+    /// as an episode's (the gate then learns how likely the LQR balances despite it). Off by
+    /// default: on the DFKI robots such labels kept G below the hand-over threshold everywhere
+    /// and the LQR never took over (docs/systems.md#perturbed-training).
     pub gate: bool,
 }
 
@@ -302,7 +303,7 @@ impl Default for TrainPerturb {
             motor: 0.0,
             delay: 0.0,
             draw: PerturbDraw::Fixed,
-            gate: true,
+            gate: false,
         }
     }
 }
@@ -888,7 +889,7 @@ mod tests {
 
     /// Gate labels under the training perturbation: reproducible, and velocity noise the LQR
     /// cannot hold through makes fewer states balance than nominal labels; `gate = false`
-    /// keeps the nominal labels.
+    /// (the default) keeps the nominal labels.
     #[test]
     fn perturbed_gate_labels_are_harder_and_reproducible() {
         let sys = Arc::new(crate::env::system::builtin("cartpole").expect("built-in"));
@@ -902,6 +903,7 @@ mod tests {
         let base = nominal.label_states(&states);
         let p = TrainPerturb {
             velocity_noise: 0.2,
+            gate: true,
             ..TrainPerturb::default()
         };
         let noisy = ChainPlant::new(sys.clone())
