@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-pert|-pertg|-pertv05][-wide]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
@@ -11,7 +11,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-pert|-pertg|-pertv05)?(-wide)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -29,9 +29,9 @@ def main(root: Path) -> None:
     rows = {}
     for d in sorted(root.iterdir()):
         m = PAT.match(d.name)
-        if not m or not (d / FILES[m.group(9)]).exists():
+        if not m or not (d / FILES[m.group(10)]).exists():
             continue
-        robot, algo, rm, lqr_r, pert, wide, seed, roa, protocol = m.groups()
+        robot, algo, rm, lqr_r, pert, wide, mrand, seed, roa, protocol = m.groups()
         v = json.loads((d / FILES[protocol]).read_text())
         # -rmNN: trained with ssac_chain.randomize_masses = 0.NN.
         # -sel: nominal training, the policy selection with masses ±20% (configs/chain-select.toml,
@@ -55,6 +55,9 @@ def main(root: Path) -> None:
         # -wide: env.reset = {kind = "wide"} (every angle uniform on the circle, at rest).
         if wide:
             training += ", wide reset in training"
+        # -mrandNN: with ssac_chain.randomize_masses = 0.NN as well.
+        if mrand:
+            training += f", masses ±{int(mrand[6:])}% in training"
         if pert == "-pertg":
             training += ", gate labels under it too"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
