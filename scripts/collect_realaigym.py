@@ -29,9 +29,11 @@ def main(root: Path) -> None:
     rows = {}
     for d in sorted(root.iterdir()):
         m = PAT.match(d.name)
-        if not m or not (d / FILES[m.group(10)]).exists():
+        if not m:
             continue
         robot, algo, rm, lqr_r, pert, wide, mrand, seed, roa, protocol = m.groups()
+        if not (d / FILES[protocol]).exists():
+            continue
         v = json.loads((d / FILES[protocol]).read_text())
         # -rmNN: trained with ssac_chain.randomize_masses = 0.NN.
         # -sel: nominal training, the policy selection with masses ±20% (configs/chain-select.toml,

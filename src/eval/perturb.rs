@@ -19,8 +19,9 @@ use serde::{Deserialize, Serialize};
 use super::criterion::Criterion;
 use super::linspace;
 use crate::control::Policy;
-use crate::env::Command;
 use crate::env::acrobot::{AcrobotConfig, observe, substep};
+use crate::env::chain::MAX_STATE;
+use crate::env::{Command, Input, System};
 use crate::eval::chain::ChainPolicy;
 use crate::rng::{self, Rng};
 
@@ -354,7 +355,7 @@ pub fn level_rng(seed: u64, family: &str, level: usize) -> Rng {
 /// (and the cart's mass), and the noise, motor, delay and pulse families of the acrobot, with
 /// torque noise and pulses as fractions of the system's input limit `u_max`. Run from the
 /// balance map's grid (the LQR cannot swing up, so its success from hanging down is 0).
-pub fn chain_families(sys: &crate::env::System) -> Vec<Family> {
+pub fn chain_families(sys: &System) -> Vec<Family> {
     let links = sys.chain().links;
     let mut params: Vec<String> = Vec::new();
     for i in 1..=links {
@@ -398,10 +399,7 @@ pub fn chain_families(sys: &crate::env::System) -> Vec<Family> {
 
 /// A chain system's plant under a model mismatch `(parameter, factor)` (`m2`, `lc1`,
 /// `m_cart`, ...).
-fn chain_plant(
-    sys: &crate::env::System,
-    model: &Option<(String, f64)>,
-) -> Result<crate::env::System, String> {
+fn chain_plant(sys: &System, model: &Option<(String, f64)>) -> Result<System, String> {
     let Some((param, factor)) = model else {
         return Ok(sys.clone());
     };
@@ -427,7 +425,7 @@ fn chain_plant(
         return Err(format!("model:{param}: not a parameter of {}", sys.name()));
     };
     *field *= factor;
-    crate::env::System::new(spec)
+    System::new(spec)
 }
 
 /// A chain system under one [`Perturbation`], stepped one agent step at a time: the loop of
@@ -438,7 +436,7 @@ fn chain_plant(
 /// torque noise and the episode's one pulse added.
 #[derive(Clone, Debug)]
 pub struct PerturbedChain {
-    plant: crate::env::System,
+    plant: System,
     p: Perturbation,
     /// The nominal system's input limit.
     limit: f64,
@@ -448,8 +446,8 @@ pub struct PerturbedChain {
     /// Motor: the applied input moves this fraction of the way to the command per substep.
     motor: f64,
     pulse_len: usize,
-    state: [f64; crate::env::chain::MAX_STATE],
-    history: std::collections::VecDeque<[f64; crate::env::chain::MAX_STATE]>,
+    state: [f64; MAX_STATE],
+    history: std::collections::VecDeque<[f64; MAX_STATE]>,
     applied: f64,
     pulse_start: usize,
     pulse: f64,
@@ -459,14 +457,13 @@ pub struct PerturbedChain {
 
 impl PerturbedChain {
     /// The nominal system `sys` under `p` (its model mismatch applied to the plant).
-    pub fn new(sys: &crate::env::System, p: &Perturbation) -> Result<Self, String> {
+    pub fn new(sys: &System, p: &Perturbation) -> Result<Self, String> {
         let plant = chain_plant(sys, &p.model)?;
         let dt = plant.dt();
         let total = plant.episode_steps() * plant.substeps();
         let limit = sys.u_max();
         let noise =
             |sd: f64| Normal::new(0.0, sd.max(f64::MIN_POSITIVE)).map_err(|e| e.to_string());
-        let dim = plant.state_dim();
         Ok(PerturbedChain {
             pos_noise: noise(p.position_noise)?,
             vel_noise: noise(p.velocity_noise)?,
@@ -477,24 +474,20 @@ impl PerturbedChain {
                 1.0
             },
             pulse_len: ((PULSE_DURATION / dt).round() as usize).clamp(1, total.max(1)),
-            state: [0.0; crate::env::chain::MAX_STATE],
-            history: std::iter::repeat_n([0.0; crate::env::chain::MAX_STATE], p.delay + 1)
-                .collect(),
+            state: [0.0; MAX_STATE],
+            history: std::iter::repeat_n([0.0; MAX_STATE], p.delay + 1).collect(),
             applied: 0.0,
             pulse_start: 0,
             pulse: 0.0,
             t: 0,
             limit,
             p: p.clone(),
-            plant: {
-                debug_assert_eq!(dim, sys.state_dim());
-                plant
-            },
+            plant,
         })
     }
 
     /// The (perturbed) plant.
-    pub fn plant(&self) -> &crate::env::System {
+    pub fn plant(&self) -> &System {
         &self.plant
     }
 
@@ -502,7 +495,7 @@ impl PerturbedChain {
     /// sign of the episode's pulse (two draws from `rng`).
     pub fn reset(&mut self, init: &[f64], rng: &mut Rng) {
         let dim = self.plant.state_dim();
-        self.state = [0.0; crate::env::chain::MAX_STATE];
+        self.state = [0.0; MAX_STATE];
         self.state[..dim].copy_from_slice(&init[..dim]);
         for h in self.history.iter_mut() {
             *h = self.state;
@@ -516,7 +509,7 @@ impl PerturbedChain {
 
     /// The measured observation: the delayed state plus noise (one draw per component whose
     /// noise is on, positions first).
-    pub fn measure(&self, rng: &mut Rng) -> [f64; crate::env::chain::MAX_STATE] {
+    pub fn measure(&self, rng: &mut Rng) -> [f64; MAX_STATE] {
         let dim = self.plant.state_dim();
         let coords = dim / 2;
         let mut m = self.history[0];
@@ -530,7 +523,7 @@ impl PerturbedChain {
                 *x += sd.sample(rng);
             }
         }
-        let mut obs = [0.0; crate::env::chain::MAX_STATE];
+        let mut obs = [0.0; MAX_STATE];
         self.plant.observe(&m, &mut obs);
         obs
     }
@@ -538,13 +531,7 @@ impl PerturbedChain {
     /// One agent step under `input`, chosen on the measurement `first`; a feedback law is
     /// re-evaluated on a fresh measurement at every later substep. Returns the mean commanded
     /// (clipped) input.
-    pub fn step(
-        &mut self,
-        input: crate::env::Input,
-        first: &[f64; crate::env::chain::MAX_STATE],
-        rng: &mut Rng,
-    ) -> f64 {
-        use crate::env::Input;
+    pub fn step(&mut self, input: Input, first: &[f64; MAX_STATE], rng: &mut Rng) -> f64 {
         let dim = self.plant.state_dim();
         let substeps = self.plant.substeps();
         let mut sum = 0.0;
@@ -577,14 +564,19 @@ impl PerturbedChain {
         sum / substeps as f64
     }
 
+    /// Agent steps since the reset.
+    pub fn steps(&self) -> usize {
+        self.t / self.plant.substeps()
+    }
+
     /// The true (never-wrapped) state.
     pub fn state(&self) -> &[f64] {
         &self.state[..self.plant.state_dim()]
     }
 
     /// The true observation.
-    pub fn obs(&self) -> [f64; crate::env::chain::MAX_STATE] {
-        let mut o = [0.0; crate::env::chain::MAX_STATE];
+    pub fn obs(&self) -> [f64; MAX_STATE] {
+        let mut o = [0.0; MAX_STATE];
         self.plant.observe(&self.state, &mut o);
         o
     }
@@ -601,13 +593,12 @@ impl PerturbedChain {
 /// fresh measurement at every substep, as in training. A cart that leaves its rail ends its
 /// episode as a failure.
 pub fn run_perturbed_chain(
-    sys: &crate::env::System,
+    sys: &System,
     policy: &mut dyn ChainPolicy,
     inits: &[Vec<f64>],
     p: &Perturbation,
     rng: &mut Rng,
 ) -> Result<(Vec<bool>, Vec<f64>), String> {
-    use crate::env::Input;
     let mut world = PerturbedChain::new(sys, p)?;
     let (dim, steps) = (sys.state_dim(), world.plant().episode_steps());
     let mut flags = Vec::with_capacity(inits.len());
@@ -773,8 +764,6 @@ mod tests {
     /// same returns to rounding, on the cart-pole and the DFKI acrobot.
     #[test]
     fn a_switching_chain_policy_runs_as_in_the_evaluation() {
-        use crate::env::Input;
-        use crate::env::chain::MAX_STATE;
         use crate::env::system::builtin;
         use crate::eval::chain::{ChainPolicy, LqrOnly, run_episodes};
         struct Switching {

@@ -284,6 +284,8 @@ pub struct SsacOutcome {
 struct EpisodeRecord<O> {
     obs: Vec<O>,
     next_obs: Vec<O>,
+    /// The true post-step observations, which T(s) judges.
+    truth: Vec<O>,
     actions: Vec<f32>,
     rewards: Vec<f64>,
     on: Vec<bool>,
@@ -439,6 +441,7 @@ fn train_on<P: Plant>(
     let mut ep = EpisodeRecord {
         obs: Vec::with_capacity(steps_per_episode),
         next_obs: Vec::with_capacity(steps_per_episode),
+        truth: Vec::with_capacity(steps_per_episode),
         actions: Vec::with_capacity(steps_per_episode),
         rewards: Vec::with_capacity(steps_per_episode),
         on: Vec::with_capacity(steps_per_episode),
@@ -451,6 +454,7 @@ fn train_on<P: Plant>(
         let mut active = false;
         ep.obs.clear();
         ep.next_obs.clear();
+        ep.truth.clear();
         ep.actions.clear();
         ep.rewards.clear();
         ep.on.clear();
@@ -476,6 +480,7 @@ fn train_on<P: Plant>(
             };
             ep.obs.push(obs);
             ep.next_obs.push(r.obs);
+            ep.truth.push(r.truth);
             ep.actions.push(action);
             ep.rewards.push(r.reward);
             ep.on.push(active);
@@ -491,7 +496,7 @@ fn train_on<P: Plant>(
                 break;
             }
         }
-        let balanced = !ep.terminated && plant.is_balanced(&ep.next_obs);
+        let balanced = !ep.terminated && plant.is_balanced(&ep.truth);
         store_episode(&mut st, &ep, balanced, cfg.store_balance_steps);
         add_gate_labels(
             &mut st.gate_data,

@@ -29,7 +29,11 @@ use crate::rng::Rng;
 /// One switched agent step of a [`Plant`].
 #[derive(Clone, Copy, Debug)]
 pub struct PlantStep<O> {
+    /// What the agent observes next.
     pub obs: O,
+    /// The true post-step observation, which T(s) judges: `obs` itself unless the plant's
+    /// measurements are perturbed (`ssac_chain.perturb`).
+    pub truth: O,
     pub reward: f64,
     /// The input applied (under the LQR its mean over the substeps).
     pub input: f64,
@@ -51,7 +55,7 @@ pub trait Plant {
     fn reset(&mut self, rng: &mut Rng) -> Self::Obs;
     /// One agent step: the LQR at every substep while `balancing`, else `limit * swingup` held.
     fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<Self::Obs>;
-    /// T(s) of training over an episode's post-step observations.
+    /// T(s) of training over an episode's true post-step observations ([`PlantStep::truth`]).
     fn is_balanced(&self, observations: &[Self::Obs]) -> bool;
     /// `n` initial states from the gate's pre-training distribution, each labelled by T of a
     /// whole LQR episode from it.
@@ -125,6 +129,7 @@ impl Plant for AcrobotPlant {
         let r = self.env.step(self.switch.command(balancing, swingup));
         PlantStep {
             obs: r.obs,
+            truth: r.obs,
             reward: r.reward,
             input: r.torque,
             truncated: r.truncated,
@@ -356,9 +361,6 @@ struct Perturbed {
     rng: Rng,
     /// What the controller sees next.
     measured: [f64; MAX_STATE],
-    /// The episode's true observations, for T(s).
-    truth: Vec<ChainObs>,
-    steps: usize,
 }
 
 /// A chain system (`--env NAME` or a TOML file), balanced by its LQR at every substep.
@@ -508,7 +510,7 @@ impl ChainPlant {
             return states
                 .par_iter()
                 .map(|state| {
-                    let mut rng = crate::rng::seeded(content_seed(std::slice::from_ref(state)));
+                    let mut rng = crate::rng::seeded(content_seed(state));
                     let p = self.draw_perturbation(&mut rng);
                     let mut lqr = LqrOnly(self.gain);
                     run_perturbed_chain(
@@ -569,8 +571,6 @@ impl Plant for ChainPlant {
             world,
             rng: episode_rng,
             measured,
-            truth: Vec::with_capacity(self.sys.episode_steps()),
-            steps: 0,
         });
         ChainObs::new(measured, self.sys.state_dim())
     }
@@ -584,32 +584,28 @@ impl Plant for ChainPlant {
         if let Some(e) = self.perturbed.as_mut() {
             let mean = e.world.step(input, &e.measured, &mut e.rng);
             e.measured = e.world.measure(&mut e.rng);
-            e.truth.push(ChainObs::new(e.world.obs(), dim));
-            e.steps += 1;
             return PlantStep {
                 obs: ChainObs::new(e.measured, dim),
+                truth: ChainObs::new(e.world.obs(), dim),
                 reward: e.world.plant().reward(e.world.state()),
                 input: mean,
-                truncated: e.steps >= self.sys.episode_steps(),
+                truncated: e.world.steps() >= self.sys.episode_steps(),
                 terminated: e.world.failed(),
             };
         }
         let r = self.env.step(input);
+        let obs = ChainObs::new(r.obs, dim);
         PlantStep {
-            obs: ChainObs::new(r.obs, self.sys.state_dim()),
+            obs,
+            truth: obs,
             reward: r.reward,
             input: r.input,
             truncated: r.truncated,
             terminated: r.terminated,
         }
     }
-    /// T(s); under perturbed training, of the episode's true observations (the ones given
-    /// are the measured ones).
     fn is_balanced(&self, observations: &[ChainObs]) -> bool {
-        match &self.perturbed {
-            Some(e) => self.sys.is_balanced(&e.truth),
-            None => self.sys.is_balanced(observations),
-        }
+        self.sys.is_balanced(observations)
     }
     fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData {
         let states = self.sample_states(n, rng);
@@ -676,10 +672,10 @@ impl Plant for ChainPlant {
     }
 }
 
-/// A seed from the bits of some states (FNV-1a).
-fn content_seed(states: &[Vec<f64>]) -> u64 {
+/// A seed from the bits of a state (FNV-1a).
+fn content_seed(state: &[f64]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for x in states.iter().flatten() {
+    for x in state {
         for b in x.to_bits().to_le_bytes() {
             h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
         }
@@ -843,21 +839,20 @@ mod tests {
             let r = plant.step(false, push);
             // The measurement after step k is the true state after step k - 1.
             assert_eq!(r.obs.as_ref(), truth[k].as_ref(), "step {k}");
-            let truth_now = plant.perturbed.as_ref().expect("perturbed").truth[k];
-            truth.push(truth_now);
             let world = &plant.perturbed.as_ref().expect("perturbed").world;
+            assert_eq!(
+                r.truth.as_ref(),
+                &world.obs()[..sys.state_dim()],
+                "step {k}"
+            );
             assert_eq!(
                 r.reward,
                 sys.reward(world.state()),
                 "the true state's reward"
             );
+            assert_eq!((world.steps(), r.truncated), (k + 1, false));
+            truth.push(r.truth);
         }
-        // T(s) is judged on the true observations, whatever is passed.
-        let far = vec![ChainObs::new([0.0; MAX_STATE], sys.state_dim()); 200];
-        assert!(
-            !plant.is_balanced(&far),
-            "the pendubot is not up after 20 pushes"
-        );
 
         let noisy = TrainPerturb {
             velocity_noise: 0.1,
@@ -873,8 +868,7 @@ mod tests {
             let mut out = Vec::new();
             for _ in 0..10 {
                 let r = p.step(true, 0.0);
-                let t = p.perturbed.as_ref().unwrap().truth.last().copied().unwrap();
-                out.push((r.obs.as_ref().to_vec(), t.as_ref().to_vec()));
+                out.push((r.obs.as_ref().to_vec(), r.truth.as_ref().to_vec()));
             }
             out
         };

@@ -324,7 +324,8 @@ fn evaluate<P: Plant>(
     let dim = plant.obs_dim();
     let mut o32 = vec![0.0f32; dim];
     let (mut g, mut a) = ([0.0f32], [0.0f32]);
-    let mut next_obs = Vec::with_capacity(plant.episode_steps());
+    // The true post-step observations, which T(s) judges.
+    let mut truth = Vec::with_capacity(plant.episode_steps());
     let (mut balanced, mut total) = (0, 0.0);
     let (on, off) = if cfg.select.deployed_hysteresis {
         cfg.deployed_hysteresis()
@@ -335,7 +336,7 @@ fn evaluate<P: Plant>(
         let mut obs = plant.reset(&mut rng);
         let mut active = false;
         let mut terminated = false;
-        next_obs.clear();
+        truth.clear();
         loop {
             write_obs(obs.as_ref(), &mut o32);
             gate.probabilities(&o32, &mut g);
@@ -346,7 +347,7 @@ fn evaluate<P: Plant>(
             }
             let r = plant.step(active, a[0]);
             total += r.reward;
-            next_obs.push(r.obs);
+            truth.push(r.truth);
             obs = r.obs;
             if r.terminated {
                 terminated = true;
@@ -356,7 +357,7 @@ fn evaluate<P: Plant>(
                 break;
             }
         }
-        balanced += (!terminated && plant.is_balanced(&next_obs)) as usize;
+        balanced += (!terminated && plant.is_balanced(&truth)) as usize;
     }
     (balanced, total)
 }
