@@ -273,10 +273,74 @@ fn perturbed_chain_training_is_reproducible_and_recorded() {
     }
 }
 
+/// `[ssac_chain.cost]`: the costs lower the training returns of the very same episodes (the
+/// exploration phase draws the same actions), are reproducible and recorded in config.toml.
+#[test]
+fn reward_costs_lower_the_training_returns_and_are_recorded() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let costed: Vec<&str> = SSAC_CHAIN_SMALL
+        .iter()
+        .copied()
+        .chain([
+            "--set",
+            "ssac_chain.cost.torque=0.5",
+            "--set",
+            "ssac_chain.cost.velocity=0.01",
+        ])
+        .collect();
+    let (a, b, n) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("n"),
+    );
+    train(&a, "2", &costed);
+    train(&b, "2", &costed);
+    train(&n, "2", SSAC_CHAIN_SMALL);
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    let first_return = |d: &Path| -> f64 {
+        let text = std::fs::read_to_string(d.join("metrics.csv")).expect("metrics.csv");
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+        let col = header
+            .iter()
+            .position(|h| *h == "episode_return")
+            .expect("episode_return column");
+        lines
+            .next()
+            .expect("a first episode")
+            .split(',')
+            .nth(col)
+            .expect("value")
+            .parse()
+            .expect("a number")
+    };
+    let (costed_return, plain_return) = (first_return(&a), first_return(&n));
+    assert!(
+        costed_return < plain_return - 1.0,
+        "costed {costed_return} vs plain {plain_return}"
+    );
+    let config = std::fs::read_to_string(a.join("config.toml")).expect("config.toml");
+    let section = config
+        .split("[ssac_chain.cost]")
+        .nth(1)
+        .expect("[ssac_chain.cost] in config.toml");
+    for line in ["torque = 0.5", "velocity = 0.01"] {
+        assert!(section.contains(line), "{line} not in {section}");
+    }
+}
+
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 6] = [
+    let cases: [(Vec<&str>, &str); 8] = [
+        (
+            vec!["--env", "cartpole", "--set", "ssac_chain.cost.rate=-1"],
+            "ssac_chain.cost.rate = -1",
+        ),
+        (
+            vec!["--env", "cartpole", "--set", "env.hold_lowpass=-0.1"],
+            "hold_lowpass = -0.1",
+        ),
         (vec!["--env", "nosuch"], "--env nosuch"),
         (
             vec!["--set", "ssac.perturb.delay=0.01"],

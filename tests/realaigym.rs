@@ -193,6 +193,56 @@ fn performance_protocol_writes_a_scorable_trajectory() {
     }
 }
 
+/// `--smooth TAU`: the controller's torque through a first-order low-pass (smoother than the
+/// same controller's without it), recorded in config.json; a negative time constant is refused.
+#[test]
+fn smooth_filters_the_controller_torque_and_is_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "realaigym",
+            "performance",
+            "--controller",
+            "energy",
+            "--system",
+            "acrobot",
+            "--out",
+            common::path(&out),
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&common::ok(&args)).unwrap()
+    };
+    let (plain, smooth) = (run("plain", &[]), run("smooth", &["--smooth", "0.01"]));
+    let s = |v: &serde_json::Value| v["torque_smoothness"].as_f64().unwrap();
+    assert!(s(&smooth) < s(&plain), "{} vs {}", s(&smooth), s(&plain));
+    let config: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("smooth/config.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(config["smooth"], 0.01);
+    assert!(
+        config["controller"]
+            .as_str()
+            .unwrap()
+            .contains("low-pass 0.01 s")
+    );
+    let bad = common::ssac(&[
+        "realaigym",
+        "performance",
+        "--controller",
+        "energy",
+        "--system",
+        "acrobot",
+        "--smooth=-1",
+        "--out",
+        common::path(&dir.path().join("bad")),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--smooth -1"));
+}
+
 #[test]
 fn robustness_protocol_runs_722_runs_with_the_contract_keys() {
     let dir = tempfile::tempdir().unwrap();

@@ -730,3 +730,101 @@ fn damped_linearisations_match_the_numerical_jacobian() {
     assert!(lqr.closed_loop_eigenvalues.iter().all(|z| z.0 < 0.0));
     assert!(lqr.spectral_radius(&s, true) < 1.0);
 }
+
+/// `env.hold_lowpass`: a held input reaches the plant through `y += k (u − y)` per substep
+/// (`k = 1 − e^{−dt/τ}`, `y = 0` at a reset), a feedback input passes as it is and sets `y`;
+/// the batched environment, the perturbed loop at zero perturbation and a restored checkpoint
+/// apply the same inputs; off, a held input is applied as it is.
+#[test]
+fn hold_lowpass_filters_held_inputs_and_passes_feedback() {
+    use ssac::env::Env as _;
+    use ssac::eval::perturb::{Perturbation, PerturbedChain};
+    let base = system("acrobot-realaigym");
+    let sys = Arc::new(
+        base.with_overrides(&["env.hold_lowpass=0.05".into()])
+            .expect("hold_lowpass is a field"),
+    );
+    let k = 1.0 - (-sys.dt() / 0.05f64).exp();
+    let init = sys.hanging();
+    let gain = Gain::new(&[-2.0, 1.0, -0.5, 0.3]);
+    let inputs = [
+        Input::Hold(3.0),
+        Input::Hold(-9.0),
+        Input::Feedback(gain),
+        Input::Hold(1.0),
+    ];
+    let trace = |sys: &Arc<System>| {
+        let mut env = ChainEnv::new(sys.clone());
+        env.reset_to(&init);
+        let mut applied = Vec::new();
+        for &input in &inputs {
+            env.step_recorded(input, |_, u| applied.push(u));
+        }
+        (applied, env.state().to_vec())
+    };
+    let (applied, end) = trace(&sys);
+    let n = sys.substeps();
+    let mut y = 0.0;
+    for (j, &u) in applied.iter().enumerate() {
+        let want = match inputs[j / n] {
+            // Held inputs are clipped to ±u_max before the filter.
+            Input::Hold(h) => y + k * (h.clamp(-6.0, 6.0) - y),
+            Input::Feedback(_) => u,
+        };
+        assert!((u - want).abs() < 1e-12, "substep {j}: {u} vs {want}");
+        y = u;
+    }
+    assert!(applied[0] > 0.0 && applied[0] < 0.1 * 3.0, "{}", applied[0]);
+    // Off: the held input as it is.
+    let (plain, _) = trace(&base);
+    assert!(plain[..n].iter().all(|&u| u == 3.0));
+    assert!(plain[n..2 * n].iter().all(|&u| u == -6.0));
+
+    // The batch, two copies with the same inputs.
+    let mut batch = ChainBatch::new(sys.clone());
+    batch.reset_to(&[init.clone(), init.clone()]);
+    let mut out = [ChainStep::default(); 2];
+    for &input in &inputs {
+        batch.step(&[input, input], &mut out);
+    }
+    for j in 0..2 {
+        let s = batch.state(j);
+        for i in 0..4 {
+            assert!(
+                (s[i] - end[i]).abs() < 1e-9,
+                "batch lane {j}: {s:?} vs {end:?}"
+            );
+        }
+    }
+
+    // The perturbed loop with nothing perturbed.
+    let mut world = PerturbedChain::new(&sys, &Perturbation::default()).expect("loop");
+    let mut rng = seeded(1);
+    world.reset(&init, &mut rng);
+    for &input in &inputs {
+        let first = world.measure(&mut rng);
+        world.step(input, &first, &mut rng);
+    }
+    for i in 0..4 {
+        assert!(
+            (world.state()[i] - end[i]).abs() < 1e-12,
+            "{:?} vs {end:?}",
+            world.state()
+        );
+    }
+
+    // A checkpoint mid-episode carries the filter: the next step is the same.
+    let mut a = ChainEnv::new(sys.clone());
+    a.reset_to(&init);
+    a.step(Input::Hold(3.0));
+    let saved = a.save_state().expect("state");
+    assert_eq!(saved.len(), 4 + 2, "state, steps and the filter");
+    let mut b = ChainEnv::new(sys.clone());
+    assert!(b.load_state(&saved));
+    assert_eq!(a.step(Input::Hold(3.0)), b.step(Input::Hold(3.0)));
+
+    let bad = base
+        .with_overrides(&["env.hold_lowpass=-1".into()])
+        .unwrap_err();
+    assert!(bad.contains("hold_lowpass = -1"), "{bad}");
+}

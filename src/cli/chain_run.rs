@@ -13,9 +13,9 @@ use crate::algo::run::RunInfo;
 use crate::algo::task::EnvKind;
 use crate::algo::{ChainActorPolicy, ssac};
 use crate::config::Config;
-use crate::env::Input;
 use crate::env::chain::MAX_STATE;
 use crate::env::system::{self, System};
+use crate::env::{HoldFilter, Input};
 use crate::eval::EvalConfig;
 use crate::eval::chain::ChainPolicy;
 use crate::eval::protocol::RunFacts;
@@ -276,16 +276,20 @@ pub struct GateEveryCall {
     step: usize,
     held: f64,
     active: bool,
+    /// The system's low-pass on the held swing-up torque (`hold_lowpass`), as in training.
+    filter: HoldFilter,
 }
 
 impl GateEveryCall {
     pub fn new(policy: ssac::ChainSwitchedPolicy, view: DfkiView) -> Self {
+        let filter = view.system.hold_filter();
         Self {
             policy,
             view,
             step: 0,
             held: 0.0,
             active: false,
+            filter,
         }
     }
 }
@@ -298,6 +302,7 @@ impl crate::realaigym::Controller for GateEveryCall {
         self.step = 0;
         self.held = 0.0;
         self.active = false;
+        self.filter.set(0.0);
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
         let obs = self.view.observe(x);
@@ -309,15 +314,17 @@ impl crate::realaigym::Controller for GateEveryCall {
         let p = &mut self.policy;
         let was = self.active;
         self.active = ssac::hysteresis(self.active, g[0] as f64, p.on, p.off);
+        let limit = self.view.limit;
         let u = if self.active {
-            p.gain.input(&obs[..dim])
+            self.filter
+                .feedback(p.gain.input(&obs[..dim]).clamp(-limit, limit))
         } else {
             if self.step.is_multiple_of(self.view.hold()) || was {
                 let mut a = [0.0f32];
                 p.swingup.actions(&o32[..dim], &mut a);
                 self.held = p.limit * a[0] as f64;
             }
-            self.held
+            self.filter.hold(self.held.clamp(-limit, limit))
         };
         self.step += 1;
         self.view.torque(u)
@@ -334,15 +341,19 @@ pub struct ChainAdapter {
     view: DfkiView,
     step: usize,
     input: Input,
+    /// The system's low-pass on a held input (`hold_lowpass`), as in training.
+    filter: HoldFilter,
 }
 
 impl ChainAdapter {
     pub fn new(policy: Box<dyn ChainPolicy + Send>, view: DfkiView) -> Self {
+        let filter = view.system.hold_filter();
         Self {
             policy,
             view,
             step: 0,
             input: Input::Hold(0.0),
+            filter,
         }
     }
 }
@@ -355,6 +366,7 @@ impl crate::realaigym::Controller for ChainAdapter {
         self.policy.reset(1);
         self.step = 0;
         self.input = Input::Hold(0.0);
+        self.filter.set(0.0);
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
         let obs = self.view.observe(x);
@@ -364,9 +376,13 @@ impl crate::realaigym::Controller for ChainAdapter {
             self.input = input[0];
         }
         self.step += 1;
+        let limit = self.view.limit;
         self.view.torque(match self.input {
-            Input::Hold(u) => u,
-            Input::Feedback(g) => g.input(&obs[..self.view.system.state_dim()]),
+            Input::Hold(u) => self.filter.hold(u.clamp(-limit, limit)),
+            Input::Feedback(g) => self.filter.feedback(
+                g.input(&obs[..self.view.system.state_dim()])
+                    .clamp(-limit, limit),
+            ),
         })
     }
 }
@@ -376,6 +392,45 @@ mod tests {
     use super::*;
     use crate::eval::chain::ZeroInput;
     use crate::realaigym::Controller as _;
+
+    /// With the system's `hold_lowpass` the leaderboard controller filters the held torque at
+    /// every 2 ms call, as training's environment does per substep; from 0 at every reset.
+    #[test]
+    fn the_adapter_filters_a_held_torque_like_training() {
+        struct Constant;
+        impl ChainPolicy for Constant {
+            fn name(&self) -> String {
+                "constant".into()
+            }
+            fn reset(&mut self, _n: usize) {}
+            fn act(&mut self, _obs: &[[f64; MAX_STATE]], inputs: &mut [Input]) {
+                inputs.fill(Input::Hold(3.0));
+            }
+        }
+        let sys = crate::env::system::builtin("acrobot-realaigym").expect("built-in");
+        let sys = Arc::new(
+            sys.with_overrides(&["env.hold_lowpass=0.05".into()])
+                .expect("override"),
+        );
+        let view = DfkiView {
+            system: sys.clone(),
+            dfki: crate::realaigym::System::Acrobot,
+            limit: 6.0,
+        };
+        let mut env = crate::env::ChainEnv::new(sys.clone());
+        env.reset_to(&sys.hanging());
+        let mut trained = Vec::new();
+        env.step_recorded(Input::Hold(3.0), |_, u| trained.push(u));
+        let mut c = ChainAdapter::new(Box::new(Constant), view);
+        for _ in 0..2 {
+            c.reset();
+            for (n, want) in trained.iter().enumerate() {
+                let tau = c.control(&[0.0; 4], 0.002 * n as f64);
+                assert_eq!(tau, [0.0, *want], "call {n}");
+            }
+        }
+        assert!(trained[0] < 0.2 && trained[24] > 1.0, "{trained:?}");
+    }
 
     /// `--switch roa`: the LQR takes over where x'Px < factor * rho and keeps the robot from
     /// then on, whatever the state; a new episode starts with the swing-up again.

@@ -14,7 +14,7 @@ use std::sync::Arc;
 
 use super::chain_run::{self, ChainAdapter};
 use crate::realaigym::control::{
-    DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, RoaSwitch, SpongAdapter, Zero, spong_model,
+    DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, RoaSwitch, Smoothed, SpongAdapter, Zero, spong_model,
 };
 use crate::realaigym::protocol::{self, CATEGORY_NAMES, Categories, Factory};
 use crate::realaigym::{Controller, DfkiParams, ScoreReport, System, Trajectory, leaderboard};
@@ -107,6 +107,11 @@ pub struct ProtocolArgs {
     /// The factor of `--switch roa`'s test (DFKI's 1.5).
     #[arg(long, default_value_t = 1.5)]
     pub roa_factor: f64,
+    /// Pass the controller's torque through a first-order low-pass filter with this time
+    /// constant (s), inside the controller; 0 (the default): none. Train with
+    /// `ssac_chain.perturb.motor` at the same value (docs/realaigym.md#smoothing).
+    #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+    pub smooth: f64,
 }
 
 /// Who hands a trained run's swing-up over to the LQR in the leaderboard protocols.
@@ -209,6 +214,23 @@ pub fn factory(
 const ROA_SAMPLES: usize = 20_000;
 
 fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
+    if !(a.smooth.is_finite() && a.smooth >= 0.0) {
+        bail!("--smooth {}: expected a time constant >= 0 (s)", a.smooth);
+    }
+    let (name, f) = build_controller(a)?;
+    if a.smooth == 0.0 {
+        return Ok((name, f));
+    }
+    let tau = a.smooth;
+    Ok((
+        format!("{name}, torque low-pass {tau} s"),
+        Box::new(move || {
+            Ok(Box::new(Smoothed::new(f()?, tau, protocol::DT)) as Box<dyn Controller>)
+        }),
+    ))
+}
+
+fn build_controller(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
     if a.switch != SwitchKind::Gate && a.run.is_none() {
         bail!("--switch gate-2ms|roa switches a trained run's swing-up policy: give --run RUN_DIR");
     }
@@ -323,6 +345,9 @@ struct ProtocolConfig<'a> {
     switch: Option<SwitchKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
     roa_factor: Option<f64>,
+    /// `--smooth`: the low-pass filter's time constant (s), when on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    smooth: Option<f64>,
     dt: f64,
     plant: DfkiParams,
 }
@@ -342,6 +367,7 @@ fn prepare(a: &ProtocolArgs, protocol: &str, name: &str) -> Result<()> {
             seeds: a.seeds,
             switch: a.run.is_some().then_some(a.switch),
             roa_factor: (a.run.is_some() && a.switch == SwitchKind::Roa).then_some(a.roa_factor),
+            smooth: (a.smooth > 0.0).then_some(a.smooth),
             dt: protocol::DT,
             plant: DfkiParams::leaderboard(a.system),
         },

@@ -10,7 +10,7 @@ use wide::f64x8;
 
 use super::acrobot::wrap_lanes;
 use super::chain::MAX_STATE;
-use super::system::System;
+use super::system::{HoldFilter, System};
 use super::{Env, Transition, write_obs};
 use crate::rng::Rng;
 
@@ -82,6 +82,8 @@ pub struct ChainEnv {
     system: Arc<System>,
     state: [f64; MAX_STATE],
     steps: usize,
+    /// The held input's low-pass (`hold_lowpass`; off by default).
+    filter: HoldFilter,
 }
 
 impl ChainEnv {
@@ -89,10 +91,12 @@ impl ChainEnv {
         let mut state = [0.0; MAX_STATE];
         let h = system.hanging();
         state[..h.len()].copy_from_slice(&h);
+        let filter = system.hold_filter();
         ChainEnv {
             system,
             state,
             steps: 0,
+            filter,
         }
     }
 
@@ -106,12 +110,14 @@ impl ChainEnv {
         self.state = [0.0; MAX_STATE];
         self.state[..dim].copy_from_slice(&state[..dim]);
         self.steps = 0;
+        self.filter.set(0.0);
     }
 
     /// Starts an episode from the system's reset distribution.
     pub fn reset_random(&mut self, rng: &mut Rng) {
         self.state = self.system.sample_reset(rng);
         self.steps = 0;
+        self.filter.set(0.0);
     }
 
     /// The internal, never-wrapped state.
@@ -145,10 +151,11 @@ impl ChainEnv {
         let mut obs = [0.0; MAX_STATE];
         for _ in 0..sys.substeps() {
             let u = match input {
-                Input::Hold(u) => u.clamp(-limit, limit),
+                Input::Hold(u) => self.filter.hold(u.clamp(-limit, limit)),
                 Input::Feedback(gain) => {
                     sys.observe(&self.state, &mut obs);
-                    gain.input(&obs[..dim]).clamp(-limit, limit)
+                    self.filter
+                        .feedback(gain.input(&obs[..dim]).clamp(-limit, limit))
                 }
             };
             chain.substep(sys.integrator(), sys.dt(), &mut self.state, u);
@@ -161,8 +168,8 @@ impl ChainEnv {
             obs,
             reward: sys.reward(&self.state),
             input: match input {
-                Input::Hold(u) => u.clamp(-limit, limit),
-                Input::Feedback(_) => sum / sys.substeps() as f64,
+                Input::Hold(u) if self.filter.gain().is_none() => u.clamp(-limit, limit),
+                _ => sum / sys.substeps() as f64,
             },
             terminated: sys.off_rail(&self.state),
             truncated: self.steps >= sys.episode_steps(),
@@ -201,26 +208,31 @@ impl Env for ChainEnv {
             .collect();
         Some(self.system.is_balanced(&obs))
     }
+    /// The state, the step count and, with `hold_lowpass`, the filter's applied input.
     fn save_state(&self) -> Option<Vec<f64>> {
         let mut v = self.state().to_vec();
         v.push(self.steps as f64);
+        if self.filter.gain().is_some() {
+            v.push(self.filter.value());
+        }
         Some(v)
     }
     fn load_state(&mut self, state: &[f64]) -> bool {
         let dim = self.system.state_dim();
-        match state.split_last() {
-            Some((&steps, s))
-                if s.len() == dim
-                    && steps >= 0.0
-                    && steps.fract() == 0.0
-                    && s.iter().all(|x| x.is_finite()) =>
-            {
-                self.reset_to(s);
-                self.steps = steps as usize;
-                true
-            }
-            _ => false,
+        let filtered = self.filter.gain().is_some();
+        if state.len() != dim + 1 + filtered as usize || !state.iter().all(|x| x.is_finite()) {
+            return false;
         }
+        let steps = state[dim];
+        if steps < 0.0 || steps.fract() != 0.0 {
+            return false;
+        }
+        self.reset_to(&state[..dim]);
+        self.steps = steps as usize;
+        if filtered {
+            self.filter.set(state[dim + 1]);
+        }
+        true
     }
 }
 
@@ -232,6 +244,8 @@ pub struct ChainBatch {
     n: usize,
     /// `states[k][i]`: component `i` of environments `8k .. 8k + 8`.
     states: Vec<[Simd; MAX_STATE]>,
+    /// The held input's low-pass per environment (`hold_lowpass`): the input applied last.
+    applied: Vec<Simd>,
     steps: usize,
 }
 
@@ -241,6 +255,7 @@ impl ChainBatch {
             system,
             n: 0,
             states: Vec::new(),
+            applied: Vec::new(),
             steps: 0,
         }
     }
@@ -276,6 +291,7 @@ impl ChainBatch {
             }
             self.states.push(chunk);
         }
+        self.applied = vec![Simd::splat(0.0); self.states.len()];
         self.steps = 0;
     }
 
@@ -304,7 +320,8 @@ impl ChainBatch {
         let (integrator, dt, substeps) = (sys.integrator(), sys.dt(), sys.substeps());
         let angle: [bool; MAX_STATE] = std::array::from_fn(|i| sys.is_angle(i));
         let record = std::mem::size_of_val(&on_substep) > 0;
-        for (k, s) in self.states.iter_mut().enumerate() {
+        let lowpass = sys.hold_filter().gain().map(Simd::splat);
+        for (k, (s, y)) in self.states.iter_mut().zip(&mut self.applied).enumerate() {
             let lanes = (self.n - LANES * k).min(LANES);
             let mut held = [0.0; LANES];
             let mut feedback = [false; LANES];
@@ -327,6 +344,11 @@ impl ChainBatch {
             let gain = gain.map(Simd::new);
             let mut sum = Simd::splat(0.0);
             for _ in 0..substeps {
+                // The held input through the low-pass, where `hold_lowpass` is on.
+                let held = match lowpass {
+                    Some(g) => *y + g * (held - *y),
+                    None => held,
+                };
                 let u = if any_feedback {
                     let mut fb = Simd::splat(0.0);
                     for i in 0..dim {
@@ -342,6 +364,7 @@ impl ChainBatch {
                 } else {
                     held
                 };
+                *y = u;
                 chain.substep(integrator, dt, s, u);
                 sum += u;
                 if record {
@@ -353,9 +376,11 @@ impl ChainBatch {
                     }
                 }
             }
-            let mean = mask
-                .select(sum / Simd::splat(substeps as f64), held)
-                .to_array();
+            let mean = match lowpass {
+                Some(_) => sum / Simd::splat(substeps as f64),
+                None => mask.select(sum / Simd::splat(substeps as f64), held),
+            }
+            .to_array();
             let comps = s.map(|x| x.to_array());
             for j in 0..lanes {
                 let st: [f64; MAX_STATE] = std::array::from_fn(|i| comps[i][j]);

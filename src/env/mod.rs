@@ -15,7 +15,7 @@ pub use acrobot::{Acrobot, AcrobotBatch, AcrobotConfig, GOAL, Integrator, StepRe
 pub use chain_env::{ChainBatch, ChainEnv, ChainStep, Gain, Input};
 pub use command::{Command, LinearFeedback};
 pub use pendulum::{Pendulum, PendulumConfig};
-pub use system::System;
+pub use system::{HoldFilter, System};
 
 use crate::rng::Rng;
 

@@ -125,12 +125,71 @@ pub struct SystemSpec {
     pub substeps: usize,
     /// Agent steps per episode.
     pub episode_steps: usize,
+    /// Time constant (s) of a first-order low-pass between a held agent input and the plant
+    /// (docs/systems.md#hold-lowpass): per substep `y += k (u − y)`, `k = 1 − exp(−dt/τ)`, `y = 0`
+    /// at a reset. A feedback law (the LQR) passes unfiltered and sets `y`, so the swing-up
+    /// resumes from the torque the LQR left. Part of the controller, not of the robot: the
+    /// swing-up's torque stays smooth. Absent or 0: the input is held as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_lowpass: Option<f64>,
     #[serde(default)]
     pub reset: Reset,
     #[serde(default)]
     pub criterion: Success,
     #[serde(default)]
     pub lqr: LqrWeights,
+}
+
+/// The low-pass between a held agent input and the plant ([`SystemSpec::hold_lowpass`]), one
+/// per environment. Off (`k = None`), every input passes as it is, bit for bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HoldFilter {
+    k: Option<f64>,
+    y: f64,
+}
+
+impl HoldFilter {
+    /// Time constant `tau` (s; 0 = off) at substep `dt`.
+    pub fn new(tau: f64, dt: f64) -> HoldFilter {
+        HoldFilter {
+            k: (tau > 0.0).then(|| 1.0 - (-dt / tau).exp()),
+            y: 0.0,
+        }
+    }
+
+    /// The filter's gain per substep, if on.
+    pub fn gain(&self) -> Option<f64> {
+        self.k
+    }
+
+    /// The input it applies now.
+    pub fn value(&self) -> f64 {
+        self.y
+    }
+
+    /// Sets the applied input (a reset: 0; a restored checkpoint).
+    pub fn set(&mut self, y: f64) {
+        self.y = y;
+    }
+
+    /// One substep of a held input `u`: the input applied.
+    #[inline]
+    pub fn hold(&mut self, u: f64) -> f64 {
+        match self.k {
+            Some(k) => {
+                self.y += k * (u - self.y);
+                self.y
+            }
+            None => u,
+        }
+    }
+
+    /// One substep of a feedback input `u`: applied as it is, and remembered.
+    #[inline]
+    pub fn feedback(&mut self, u: f64) -> f64 {
+        self.y = u;
+        u
+    }
 }
 
 /// A validated system: its spec and the folded chain constants.
@@ -235,6 +294,13 @@ impl System {
                 spec.substeps, spec.episode_steps
             )));
         }
+        if let Some(tau) = spec.hold_lowpass
+            && !(tau.is_finite() && tau >= 0.0)
+        {
+            return Err(field(&format!(
+                "hold_lowpass = {tau}, expected a time constant >= 0 (s)"
+            )));
+        }
         if let Reset::Narrow { spread } = spec.reset
             && !(spread.is_finite() && (0.0..=PI).contains(&spread))
         {
@@ -337,7 +403,13 @@ impl System {
         let Some(table) = spec.as_table_mut() else {
             return Err(format!("the description of {name} is not a table"));
         };
-        let fields = table.keys().cloned().collect::<Vec<_>>().join(", ");
+        // Optional fields a description may leave out can be set too.
+        const OPTIONAL: [&str; 2] = ["hold_lowpass", "joint_damping"];
+        let mut known: Vec<String> = table.keys().cloned().collect();
+        known.extend(OPTIONAL.iter().map(|f| f.to_string()));
+        known.sort();
+        known.dedup();
+        let fields = known.join(", ");
         for kv in sets {
             let Some((key, value)) = kv.split_once('=') else {
                 return Err(format!("--set {kv}: expected KEY=VALUE"));
@@ -346,7 +418,10 @@ impl System {
             if key.starts_with("eval.") {
                 continue;
             }
-            let Some(field) = key.strip_prefix("env.").filter(|f| table.contains_key(*f)) else {
+            let Some(field) = key
+                .strip_prefix("env.")
+                .filter(|f| known.iter().any(|k| k == f))
+            else {
                 return Err(format!(
                     "--set {key}: with --env {name} only eval.* and env.FIELD keys apply, FIELD \
                      one of the system's: {fields}"
@@ -361,6 +436,11 @@ impl System {
             .try_into()
             .map_err(|e| format!("--set on --env {name}: {e}"))?;
         System::new(spec).map_err(|e| format!("--set on --env {name}: {e}"))
+    }
+
+    /// The held input's low-pass (`hold_lowpass`), fresh at a reset.
+    pub fn hold_filter(&self) -> HoldFilter {
+        HoldFilter::new(self.spec.hold_lowpass.unwrap_or(0.0), self.spec.dt)
     }
 
     pub fn spec(&self) -> &SystemSpec {
@@ -652,6 +732,7 @@ fn dfki(name: &str, actuated_joint: usize) -> SystemSpec {
         dt: 0.002,
         substeps: 25,
         episode_steps: 200,
+        hold_lowpass: None,
         reset: Reset::default(),
         criterion: Success::default(),
         lqr: LqrWeights::default(),
@@ -682,6 +763,7 @@ fn cartpole() -> SystemSpec {
         dt: 0.01,
         substeps: 5,
         episode_steps: 200,
+        hold_lowpass: None,
         reset: Reset::default(),
         criterion: Success::default(),
         lqr: LqrWeights::default(),
@@ -713,6 +795,7 @@ fn cart_chain(name: &str, links: usize) -> SystemSpec {
         dt: 0.01,
         substeps: 5,
         episode_steps: 200,
+        hold_lowpass: None,
         reset: Reset::default(),
         criterion: Success::default(),
         lqr: LqrWeights::default(),
@@ -742,6 +825,7 @@ fn paper_chain() -> SystemSpec {
         dt: 0.01,
         substeps: 20,
         episode_steps: 50,
+        hold_lowpass: None,
         reset: Reset::Wide,
         criterion: Success {
             threshold: 0.1,

@@ -21,7 +21,7 @@ use super::linspace;
 use crate::control::Policy;
 use crate::env::acrobot::{AcrobotConfig, observe, substep};
 use crate::env::chain::MAX_STATE;
-use crate::env::{Command, Input, System};
+use crate::env::{Command, HoldFilter, Input, System};
 use crate::eval::chain::ChainPolicy;
 use crate::rng::{self, Rng};
 
@@ -448,6 +448,8 @@ pub struct PerturbedChain {
     pulse_len: usize,
     state: [f64; MAX_STATE],
     history: std::collections::VecDeque<[f64; MAX_STATE]>,
+    /// The controller's low-pass on a held input (`hold_lowpass`), before the motor.
+    filter: HoldFilter,
     applied: f64,
     pulse_start: usize,
     pulse: f64,
@@ -476,6 +478,7 @@ impl PerturbedChain {
             pulse_len: ((PULSE_DURATION / dt).round() as usize).clamp(1, total.max(1)),
             state: [0.0; MAX_STATE],
             history: std::iter::repeat_n([0.0; MAX_STATE], p.delay + 1).collect(),
+            filter: sys.hold_filter(),
             applied: 0.0,
             pulse_start: 0,
             pulse: 0.0,
@@ -503,6 +506,7 @@ impl PerturbedChain {
         let total = self.plant.episode_steps() * self.plant.substeps();
         self.pulse_start = rng.random_range(0..=total - self.pulse_len);
         self.pulse = if rng.random_bool(0.5) { 1.0 } else { -1.0 } * self.p.pulse * self.limit;
+        self.filter.set(0.0);
         self.applied = 0.0;
         self.t = 0;
     }
@@ -536,12 +540,17 @@ impl PerturbedChain {
         let substeps = self.plant.substeps();
         let mut sum = 0.0;
         for k in 0..substeps {
+            let lim = self.limit;
             let commanded = match input {
-                Input::Hold(u) => u,
-                Input::Feedback(g) if k == 0 => g.input(&first[..dim]),
-                Input::Feedback(g) => g.input(&self.measure(rng)[..dim]),
-            }
-            .clamp(-self.limit, self.limit);
+                Input::Hold(u) => self.filter.hold(u.clamp(-lim, lim)),
+                Input::Feedback(g) if k == 0 => self
+                    .filter
+                    .feedback(g.input(&first[..dim]).clamp(-lim, lim)),
+                Input::Feedback(g) => {
+                    let u = g.input(&self.measure(rng)[..dim]).clamp(-lim, lim);
+                    self.filter.feedback(u)
+                }
+            };
             sum += commanded;
             self.applied += self.motor * (commanded - self.applied);
             let mut u = self.applied;

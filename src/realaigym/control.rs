@@ -294,6 +294,45 @@ impl<L: BalanceLaw> Controller for RoaSwitch<L> {
     }
 }
 
+/// A controller whose torque passes through a first-order low-pass filter of time constant
+/// `tau` before it leaves the controller (`ssac realaigym … --smooth TAU`): per 2 ms call,
+/// `y += k (u − y)` with `k = 1 − exp(−dt/tau)`, `y = 0` at the reset. It is the same filter
+/// as the first-order motor of perturbed training (`ssac_chain.perturb.motor`), so a policy
+/// trained with `motor = tau` (draw fixed) sees in the leaderboard's loop the closed loop it
+/// was trained in (docs/realaigym.md#smoothing).
+pub struct Smoothed {
+    inner: Box<dyn Controller>,
+    k: f64,
+    y: [f64; 2],
+}
+
+impl Smoothed {
+    pub fn new(inner: Box<dyn Controller>, tau: f64, dt: f64) -> Self {
+        Self {
+            inner,
+            k: 1.0 - (-dt / tau).exp(),
+            y: [0.0; 2],
+        }
+    }
+}
+
+impl Controller for Smoothed {
+    fn name(&self) -> String {
+        format!("{}, smoothed", self.inner.name())
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.y = [0.0; 2];
+    }
+    fn control(&mut self, x: &[f64; 4], t: f64) -> [f64; 2] {
+        let u = self.inner.control(x, t);
+        for (y, u) in self.y.iter_mut().zip(u) {
+            *y += self.k * (u - *y);
+        }
+        self.y
+    }
+}
+
 /// Zero torque.
 pub struct Zero;
 
@@ -311,6 +350,36 @@ impl Controller for Zero {
 mod tests {
     use super::*;
     use crate::env::acrobot::derivative;
+
+    /// A constant command through `--smooth`: `y_n = u (1 − e^{−n dt/τ})`, from 0 again after
+    /// a reset.
+    #[test]
+    fn smoothed_torque_is_a_first_order_lag() {
+        struct Constant;
+        impl Controller for Constant {
+            fn name(&self) -> String {
+                "constant".into()
+            }
+            fn reset(&mut self) {}
+            fn control(&mut self, _x: &[f64; 4], _t: f64) -> [f64; 2] {
+                [0.0, 3.0]
+            }
+        }
+        let (tau, dt) = (0.05, 0.002);
+        let mut c = Smoothed::new(Box::new(Constant), tau, dt);
+        for round in 0..2 {
+            c.reset();
+            for n in 1..=100 {
+                let y = c.control(&[0.0; 4], 0.0);
+                let want = 3.0 * (1.0 - (-(n as f64) * dt / tau).exp());
+                assert_eq!(y[0], 0.0);
+                assert!(
+                    (y[1] - want).abs() < 1e-12,
+                    "round {round}, call {n}: {y:?}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn spong_model_is_the_dfki_plant() {

@@ -100,6 +100,75 @@ pub struct SsacConfig {
     /// noise, motor lag, delay; docs/systems.md#perturbed-training). Off by default; refused on
     /// the paper acrobot.
     pub perturb: TrainPerturb,
+    /// Costs subtracted from every training reward (`[ssac.cost]`, `[ssac_chain.cost]`): on the
+    /// action, its change and the rates (docs/systems.md#reward-cost). All 0 by default.
+    pub cost: RewardCost,
+}
+
+/// Costs on the input and the motion, subtracted from the training reward of every agent step
+/// (docs/systems.md#reward-cost): `torque · a² + rate · (a − a_prev)² + velocity · Σ ω²`, with
+/// `a` the step's action scaled to [-1, 1] (under the LQR its mean input over the step),
+/// `a_prev` the previous step's (0 at the reset) and `ω` the rates of the true post-step
+/// observation (its second half), in rad/s or m/s. The evaluation's reward is unchanged.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardCost {
+    pub torque: f64,
+    pub rate: f64,
+    pub velocity: f64,
+    /// `[]` (the default): the full cost from the start. `[from, to]`: no cost until a
+    /// fraction `from` of the SSAC phase, then rising linearly to the full cost at `to`, so the
+    /// swing-up is found before it is made cheap.
+    pub ramp: Vec<f64>,
+}
+
+impl RewardCost {
+    fn terms(&self) -> [(&'static str, f64); 3] {
+        [
+            ("torque", self.torque),
+            ("rate", self.rate),
+            ("velocity", self.velocity),
+        ]
+    }
+
+    pub fn is_active(&self) -> bool {
+        self.terms().iter().any(|&(_, v)| v > 0.0)
+    }
+
+    pub fn validate(&self, section: &str) -> Result<(), String> {
+        for (name, v) in self.terms() {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "{section}.cost.{name} = {v}, expected a finite weight >= 0"
+                ));
+            }
+        }
+        match self.ramp[..] {
+            [] => Ok(()),
+            [from, to] if 0.0 <= from && from < to && to <= 1.0 => Ok(()),
+            _ => Err(format!(
+                "{section}.cost.ramp = {:?}: expected [] (the full cost throughout) or \
+                 [from, to] with 0 <= from < to <= 1",
+                self.ramp
+            )),
+        }
+    }
+
+    /// The fraction of the full cost after a fraction `progress` of the SSAC phase (`ramp`).
+    pub fn scale(&self, progress: f64) -> f64 {
+        match self.ramp[..] {
+            [from, to] => ((progress - from) / (to - from)).clamp(0.0, 1.0),
+            _ => 1.0,
+        }
+    }
+
+    /// The full cost of one step: action `a`, the previous step's `a_prev`, true post-step
+    /// observation `truth` (positions, then rates).
+    pub fn of(&self, a: f64, a_prev: f64, truth: &[f64]) -> f64 {
+        let rates = &truth[truth.len() / 2..];
+        let v2: f64 = rates.iter().map(|w| w * w).sum();
+        self.torque * a * a + self.rate * (a - a_prev).powi(2) + self.velocity * v2
+    }
 }
 
 impl Default for SsacConfig {
@@ -156,6 +225,7 @@ impl SsacConfig {
             },
             lr_anneal: Vec::new(),
             perturb: TrainPerturb::default(),
+            cost: RewardCost::default(),
         }
     }
 
@@ -243,6 +313,7 @@ impl SsacConfig {
             ));
         }
         self.perturb.validate(section)?;
+        self.cost.validate(section)?;
         self.sac.validate(&format!("{section}.sac"))?;
         self.select.validate(&format!("{section}.select"))?;
         self.gate.validate(&format!("{section}.gate"))
@@ -460,6 +531,13 @@ fn train_on<P: Plant>(
         ep.on.clear();
         ep.terminated = false;
         let exploring = st.ssac_steps < cfg.sac.learning_starts;
+        let cost_scale = if cfg.cost.is_active() {
+            let phase = opts.total_steps.saturating_sub(st.report.data_steps).max(1) as f64;
+            let progress = st.env_steps.saturating_sub(st.report.data_steps) as f64 / phase;
+            cfg.cost.scale(progress)
+        } else {
+            0.0
+        };
         loop {
             write_obs(obs.as_ref(), &mut o32);
             st.gate.probabilities(&o32, &mut g);
@@ -481,8 +559,10 @@ fn train_on<P: Plant>(
             ep.obs.push(obs);
             ep.next_obs.push(r.obs);
             ep.truth.push(r.truth);
+            let prev = ep.actions.last().map_or(0.0, |&p| p as f64);
             ep.actions.push(action);
-            ep.rewards.push(r.reward);
+            ep.rewards
+                .push(r.reward - cost_scale * cfg.cost.of(action as f64, prev, r.truth.as_ref()));
             ep.on.push(active);
             st.env_steps += 1;
             st.ssac_steps += 1;
@@ -979,6 +1059,46 @@ mod tests {
     use super::plant::randomized_plant;
     use super::*;
     use crate::env::AcrobotConfig;
+
+    #[test]
+    fn reward_cost_weighs_the_action_its_change_and_the_rates() {
+        let c = RewardCost {
+            torque: 0.5,
+            rate: 0.25,
+            velocity: 0.01,
+            ramp: Vec::new(),
+        };
+        // Positions [1, 2] are not costed; rates [3, -4] give 25 (rad/s)^2.
+        let want = 0.5 * 0.36 + 0.25 * 1.0 + 0.01 * 25.0;
+        assert!((c.of(0.6, -0.4, &[1.0, 2.0, 3.0, -4.0]) - want).abs() < 1e-15);
+        assert_eq!(
+            RewardCost::default().of(1.0, -1.0, &[1.0, 2.0, 3.0, -4.0]),
+            0.0
+        );
+        assert!(!RewardCost::default().is_active() && c.is_active());
+        let ramped = RewardCost {
+            ramp: vec![0.25, 0.75],
+            ..c.clone()
+        };
+        assert_eq!(
+            [0.0, 0.25, 0.5, 0.75, 1.0].map(|p| ramped.scale(p)),
+            [0.0, 0.0, 0.5, 1.0, 1.0]
+        );
+        assert_eq!(c.scale(0.0), 1.0);
+        let e = RewardCost {
+            ramp: vec![0.6, 0.2],
+            ..c.clone()
+        }
+        .validate("ssac_chain")
+        .unwrap_err();
+        assert!(e.contains("cost.ramp = [0.6, 0.2]"), "{e}");
+        let bad = RewardCost {
+            rate: -1.0,
+            ..RewardCost::default()
+        };
+        let e = bad.validate("ssac_chain").unwrap_err();
+        assert!(e.contains("ssac_chain.cost.rate = -1"), "{e}");
+    }
 
     #[test]
     fn randomized_plants_stay_in_range_and_default_to_nominal() {
