@@ -2,7 +2,8 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-cost|-costramp][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK
+[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
@@ -11,7 +12,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost|-costramp)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -31,7 +32,7 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        robot, algo, rm, lqr_r, pert, wide, mrand, seed, roa, protocol = m.groups()
+        robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, seed, roa, protocol = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
         v = json.loads((d / FILES[protocol]).read_text())
@@ -47,6 +48,14 @@ def main(root: Path) -> None:
         # -lqrrN: the LQR designed with R = N (env.lqr = {r = N}) instead of 1.
         if lqr_r:
             training += f", LQR R = {lqr_r[5:]}"
+        # -cost: ssac_chain.cost = {torque = 0.1, rate = 0.2, velocity = 0.001}; -costramp: the
+        # same with ramp = [0.3, 0.6].
+        if cost:
+            training += ", reward costs (torque 0.1, rate 0.2, velocity 0.001"
+            training += ", ramped over 30-60%)" if cost == "-costramp" else ")"
+        # -holdNN: env.hold_lowpass = 0.NN s.
+        if hold:
+            training += f", held torque low-pass 0.{hold[5:]} s"
         # -pert: ssac_chain.perturb with delay = 0.04, velocity_noise = 0.02, draw = "uniform",
         # gate = false (nominal gate labels); -pertg: the same with gate = true.
         # -pertv05: as -pert with velocity_noise = 0.05.
