@@ -517,6 +517,17 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
     assert!(v["score"].as_f64().is_some(), "{v}");
     let config: Value = common::read_json(&fast.join("config.json"));
     assert_eq!(config["switch"].as_str(), Some("gate-2ms"));
+    // The run's own resolved settings sit next to its scores.
+    for (copy, original) in [
+        ("run_config.toml", "config.toml"),
+        ("run_system.toml", "system.toml"),
+    ] {
+        assert_eq!(
+            std::fs::read(fast.join(copy)).expect("copied"),
+            std::fs::read(run.join(original)).expect("original"),
+            "{copy}"
+        );
+    }
     common::fails_with(
         &[
             "realaigym",

@@ -77,7 +77,8 @@ pub struct ProtocolArgs {
         conflicts_with = "run"
     )]
     pub controller: Option<DfkiControllerKind>,
-    /// A trained agent's run directory (needs an agent trained for the DFKI plant).
+    /// A trained agent's run directory (needs an agent trained for the DFKI plant); its
+    /// config.toml and system.toml are copied into --out as run_config.toml, run_system.toml.
     #[arg(long, value_name = "RUN_DIR")]
     pub run: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = System::Acrobot)]
@@ -371,7 +372,23 @@ fn prepare(a: &ProtocolArgs, protocol: &str, name: &str) -> Result<()> {
             dt: protocol::DT,
             plant: DfkiParams::leaderboard(a.system),
         },
-    )
+    )?;
+    // A trained controller's own resolved settings next to its scores: the run's config.toml
+    // (learner, training options) and system.toml (the model it trained on, its LQR, filter).
+    if let Some(run) = &a.run {
+        for (from, to) in [
+            ("config.toml", "run_config.toml"),
+            ("system.toml", "run_system.toml"),
+        ] {
+            let src = run.join(from);
+            if src.is_file() {
+                std::fs::copy(&src, a.out.join(to)).with_context(|| {
+                    format!("copying {} to {}", src.display(), a.out.join(to).display())
+                })?;
+            }
+        }
+    }
+    Ok(())
 }
 
 fn write_scores_csv(path: &Path, r: &ScoreReport) -> Result<()> {
