@@ -2,17 +2,18 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-cost|-costramp][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK
 [-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
+import tomllib
 import re
 import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost|-costramp)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -48,11 +49,22 @@ def main(root: Path) -> None:
         # -lqrrN: the LQR designed with R = N (env.lqr = {r = N}) instead of 1.
         if lqr_r:
             training += f", LQR R = {lqr_r[5:]}"
-        # -cost: ssac_chain.cost = {torque = 0.1, rate = 0.2, velocity = 0.001}; -costramp: the
-        # same with ramp = [0.3, 0.6].
+        # -costTAG: costs in the training reward, labelled from the run's own config
+        # (run_config.toml, written next to the scores since 2026-12-20) where it is there;
+        # otherwise -cost is {torque = 0.1, rate = 0.2, velocity = 0.001} and -costramp the same
+        # with ramp = [0.3, 0.6].
         if cost:
-            training += ", reward costs (torque 0.1, rate 0.2, velocity 0.001"
-            training += ", ramped over 30-60%)" if cost == "-costramp" else ")"
+            run_config = d / "run_config.toml"
+            if run_config.exists():
+                c = tomllib.loads(run_config.read_text()).get("ssac_chain", {}).get("cost", {})
+                w = (c.get("torque", 0.0), c.get("rate", 0.0), c.get("velocity", 0.0))
+                ramp = c.get("ramp", [])
+            else:
+                w, ramp = (0.1, 0.2, 0.001), ([0.3, 0.6] if cost == "-costramp" else [])
+            training += f", reward costs (torque {w[0]:g}, rate {w[1]:g}, velocity {w[2]:g}"
+            if ramp:
+                training += f", ramped over {100 * ramp[0]:g}-{100 * ramp[1]:g}%"
+            training += ")"
         # -holdNN: env.hold_lowpass = 0.NN s.
         if hold:
             training += f", held torque low-pass 0.{hold[5:]} s"

@@ -700,3 +700,25 @@ fn export_refuses_what_it_cannot_do() {
         "not a run directory",
     );
 }
+
+/// A run whose system low-passes its held input cannot be exported: the exported controller
+/// holds its output and has no filter state, so it would not be the trained controller.
+#[test]
+fn export_refuses_a_run_with_a_held_input_filter() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let run = tmp.path().join("run");
+    let mut args = vec!["train", "--seed", "1", "--out", path(&run)];
+    args.extend_from_slice(common::SSAC_CHAIN_SMALL);
+    args.extend_from_slice(&["--set", "env.hold_lowpass=0.05"]);
+    ok(&args);
+    common::fails_with(
+        &[
+            "export",
+            "--run",
+            path(&run),
+            "--out",
+            path(&tmp.path().join("x")),
+        ],
+        "hold_lowpass = 0.05",
+    );
+}

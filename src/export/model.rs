@@ -163,6 +163,15 @@ impl Model {
         if (env == EnvKind::Chain) != system.is_some() {
             bail!("a chain-system run needs its system, and only it has one");
         }
+        if let Some(tau) = system.and_then(|s| s.spec().hold_lowpass)
+            && tau > 0.0
+        {
+            // The exported step function holds its output; it has no filter state.
+            bail!(
+                "the run's system filters its held input (hold_lowpass = {tau} s), which the \
+                 exported controller does not: export a run without hold_lowpass"
+            );
+        }
         if let Some(stored) = store.metadata("algo")
             && stored != algo.name()
         {
