@@ -120,7 +120,14 @@ pub struct RewardCost {
     /// fraction `from` of the SSAC phase, then rising linearly to the full cost at `to`, so the
     /// swing-up is found before it is made cheap.
     pub ramp: Vec<f64>,
+    /// `[]` (the default): off. `[lo, hi]`: the cost is further scaled by how often the last
+    /// [`COST_WINDOW`] training episodes balanced, 0 at a fraction `lo` or below and full at
+    /// `hi`, so a run whose swing-up the cost breaks gets it back.
+    pub success: Vec<f64>,
 }
+
+/// Episodes behind `cost.success`'s balanced fraction.
+pub const COST_WINDOW: usize = 100;
 
 impl RewardCost {
     fn terms(&self) -> [(&'static str, f64); 3] {
@@ -143,23 +150,33 @@ impl RewardCost {
                 ));
             }
         }
-        match self.ramp[..] {
-            [] => Ok(()),
-            [from, to] if 0.0 <= from && from < to && to <= 1.0 => Ok(()),
-            _ => Err(format!(
-                "{section}.cost.ramp = {:?}: expected [] (the full cost throughout) or \
-                 [from, to] with 0 <= from < to <= 1",
-                self.ramp
-            )),
+        for (name, v) in [("ramp", &self.ramp), ("success", &self.success)] {
+            match v[..] {
+                [] => {}
+                [a, b] if 0.0 <= a && a < b && b <= 1.0 => {}
+                _ => {
+                    return Err(format!(
+                        "{section}.cost.{name} = {v:?}: expected [] (off) or [a, b] with \
+                         0 <= a < b <= 1"
+                    ));
+                }
+            }
         }
+        Ok(())
     }
 
-    /// The fraction of the full cost after a fraction `progress` of the SSAC phase (`ramp`).
-    pub fn scale(&self, progress: f64) -> f64 {
-        match self.ramp[..] {
+    /// The fraction of the full cost after a fraction `progress` of the SSAC phase (`ramp`)
+    /// when a fraction `balanced` of the recent episodes balanced (`success`).
+    pub fn scale(&self, progress: f64, balanced: f64) -> f64 {
+        let ramp = match self.ramp[..] {
             [from, to] => ((progress - from) / (to - from)).clamp(0.0, 1.0),
             _ => 1.0,
-        }
+        };
+        let success = match self.success[..] {
+            [lo, hi] => ((balanced - lo) / (hi - lo)).clamp(0.0, 1.0),
+            _ => 1.0,
+        };
+        ramp * success
     }
 
     /// The full cost of one step: action `a`, the previous step's `a_prev`, true post-step
@@ -534,7 +551,12 @@ fn train_on<P: Plant>(
         let cost_scale = if cfg.cost.is_active() {
             let phase = opts.total_steps.saturating_sub(st.report.data_steps).max(1) as f64;
             let progress = st.env_steps.saturating_sub(st.report.data_steps) as f64 / phase;
-            cfg.cost.scale(progress)
+            let balanced = if cfg.cost.success.is_empty() {
+                1.0
+            } else {
+                recent_balanced(&st.metrics, COST_WINDOW)
+            };
+            cfg.cost.scale(progress, balanced)
         } else {
             0.0
         };
@@ -792,6 +814,19 @@ fn pretrain<P: Plant>(
         selection: Selection::new(&cfg.select, data_steps, opts.total_steps),
         wall_before: generation_seconds + pretrain_seconds,
     })
+}
+
+/// The fraction of the last `n` training episodes (fewer at the start; 0 before any) that
+/// balanced, from the metrics (which every checkpoint keeps).
+fn recent_balanced(metrics: &Metrics, n: usize) -> f64 {
+    let Some(col) = metrics.columns.iter().position(|c| c == "balanced") else {
+        return 0.0;
+    };
+    let rows = &metrics.rows[metrics.rows.len().saturating_sub(n)..];
+    if rows.is_empty() {
+        return 0.0;
+    }
+    rows.iter().map(|r| r[col]).sum::<f64>() / rows.len() as f64
 }
 
 fn store_episode<O: AsRef<[f64]>>(
@@ -1067,6 +1102,7 @@ mod tests {
             rate: 0.25,
             velocity: 0.01,
             ramp: Vec::new(),
+            success: Vec::new(),
         };
         // Positions [1, 2] are not costed; rates [3, -4] give 25 (rad/s)^2.
         let want = 0.5 * 0.36 + 0.25 * 1.0 + 0.01 * 25.0;
@@ -1081,10 +1117,26 @@ mod tests {
             ..c.clone()
         };
         assert_eq!(
-            [0.0, 0.25, 0.5, 0.75, 1.0].map(|p| ramped.scale(p)),
+            [0.0, 0.25, 0.5, 0.75, 1.0].map(|p| ramped.scale(p, 0.0)),
             [0.0, 0.0, 0.5, 1.0, 1.0]
         );
-        assert_eq!(c.scale(0.0), 1.0);
+        assert_eq!(c.scale(0.0, 0.0), 1.0);
+        let gated = RewardCost {
+            success: vec![0.25, 0.75],
+            ..ramped.clone()
+        };
+        assert_eq!(
+            [0.0, 0.25, 0.5, 0.75, 1.0].map(|f| gated.scale(1.0, f)),
+            [0.0, 0.0, 0.5, 1.0, 1.0]
+        );
+        assert_eq!(gated.scale(0.5, 0.5), 0.25, "ramp times success");
+        let mut m = Metrics::new(&["env_steps", "balanced"]);
+        assert_eq!(recent_balanced(&m, 4), 0.0);
+        for b in [1.0, 0.0, 0.0, 1.0, 1.0] {
+            m.push(vec![0.0, b]);
+        }
+        assert_eq!(recent_balanced(&m, 4), 0.5);
+        assert_eq!(recent_balanced(&m, 100), 0.6);
         let e = RewardCost {
             ramp: vec![0.6, 0.2],
             ..c.clone()
@@ -1092,6 +1144,13 @@ mod tests {
         .validate("ssac_chain")
         .unwrap_err();
         assert!(e.contains("cost.ramp = [0.6, 0.2]"), "{e}");
+        let e = RewardCost {
+            success: vec![0.5],
+            ..c.clone()
+        }
+        .validate("ssac_chain")
+        .unwrap_err();
+        assert!(e.contains("cost.success = [0.5]"), "{e}");
         let bad = RewardCost {
             rate: -1.0,
             ..RewardCost::default()
