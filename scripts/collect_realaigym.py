@@ -58,12 +58,15 @@ def main(root: Path) -> None:
             if run_config.exists():
                 c = tomllib.loads(run_config.read_text()).get("ssac_chain", {}).get("cost", {})
                 w = (c.get("torque", 0.0), c.get("rate", 0.0), c.get("velocity", 0.0))
-                ramp = c.get("ramp", [])
+                ramp, success = c.get("ramp", []), c.get("success", [])
             else:
                 w, ramp = (0.1, 0.2, 0.001), ([0.3, 0.6] if cost == "-costramp" else [])
+                success = []
             training += f", reward costs (torque {w[0]:g}, rate {w[1]:g}, velocity {w[2]:g}"
             if ramp:
                 training += f", ramped over {100 * ramp[0]:g}-{100 * ramp[1]:g}%"
+            if success:
+                training += f", scaled by recent success from {success[0]:g} to {success[1]:g}"
             training += ")"
         # -holdNN: env.hold_lowpass = 0.NN s.
         if hold:
