@@ -364,7 +364,9 @@ impl ChainBatch {
                 } else {
                     held
                 };
-                *y = u;
+                if lowpass.is_some() {
+                    *y = u;
+                }
                 chain.substep(integrator, dt, s, u);
                 sum += u;
                 if record {

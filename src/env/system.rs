@@ -148,11 +148,18 @@ pub struct HoldFilter {
     y: f64,
 }
 
+/// The gain per step `dt` of a first-order lag with time constant `tau` (s), the exact
+/// discretisation `1 − exp(−dt/τ)`; `None` for `tau <= 0` (no lag). The held-input low-pass,
+/// the perturbed loops' motor and `ssac realaigym --smooth` all use it.
+pub fn first_order_gain(tau: f64, dt: f64) -> Option<f64> {
+    (tau > 0.0).then(|| 1.0 - (-dt / tau).exp())
+}
+
 impl HoldFilter {
     /// Time constant `tau` (s; 0 = off) at substep `dt`.
     pub fn new(tau: f64, dt: f64) -> HoldFilter {
         HoldFilter {
-            k: (tau > 0.0).then(|| 1.0 - (-dt / tau).exp()),
+            k: first_order_gain(tau, dt),
             y: 0.0,
         }
     }
@@ -190,6 +197,19 @@ impl HoldFilter {
         self.y = u;
         u
     }
+}
+
+impl SystemSpec {
+    /// The fields that are left out of a description (and of its TOML) when unset; `--set
+    /// env.FIELD` accepts them as well as the ones a system writes.
+    pub const OPTIONAL: [&'static str; 6] = [
+        "actuated_joint",
+        "joint_damping",
+        "m_cart",
+        "cart_friction",
+        "x_max",
+        "hold_lowpass",
+    ];
 }
 
 /// A validated system: its spec and the folded chain constants.
@@ -403,10 +423,9 @@ impl System {
         let Some(table) = spec.as_table_mut() else {
             return Err(format!("the description of {name} is not a table"));
         };
-        // Optional fields a description may leave out can be set too.
-        const OPTIONAL: [&str; 2] = ["hold_lowpass", "joint_damping"];
+        // The fields a description may leave out can be set too.
         let mut known: Vec<String> = table.keys().cloned().collect();
-        known.extend(OPTIONAL.iter().map(|f| f.to_string()));
+        known.extend(SystemSpec::OPTIONAL.iter().map(|f| f.to_string()));
         known.sort();
         known.dedup();
         let fields = known.join(", ");
@@ -858,6 +877,43 @@ mod tests {
             .map(|n| builtin(n).map_or(0, |s| s.state_dim()))
             .collect();
         assert_eq!(dims, [4, 4, 4, 6, 8]);
+    }
+
+    /// `SystemSpec::OPTIONAL` names exactly the fields a description may leave out: each is
+    /// written when set, and a spec with none of them set writes every other field.
+    #[test]
+    fn optional_fields_are_the_ones_left_out() {
+        let keys = |spec: &SystemSpec| -> Vec<String> {
+            let v = toml::Value::try_from(spec).expect("serialises");
+            v.as_table().expect("table").keys().cloned().collect()
+        };
+        let mut all = dfki("x", 2);
+        all.actuated_joint = Some(2);
+        all.joint_damping = Some(vec![0.0; 2]);
+        all.m_cart = Some(1.0);
+        all.cart_friction = Some(0.0);
+        all.x_max = Some(1.0);
+        all.hold_lowpass = Some(0.05);
+        let mut none = all.clone();
+        none.actuated_joint = None;
+        none.joint_damping = None;
+        none.m_cart = None;
+        none.cart_friction = None;
+        none.x_max = None;
+        none.hold_lowpass = None;
+        let (all, none) = (keys(&all), keys(&none));
+        let left_out: Vec<&String> = all.iter().filter(|k| !none.contains(k)).collect();
+        let mut want: Vec<&str> = SystemSpec::OPTIONAL.to_vec();
+        want.sort();
+        let mut got: Vec<&str> = left_out.iter().map(|k| k.as_str()).collect();
+        got.sort();
+        assert_eq!(got, want);
+        // And `--set` reaches one that a built-in leaves out.
+        let sys = builtin("cartpole").expect("built-in");
+        let set = sys
+            .with_overrides(&["env.joint_damping=[0.01]".into()])
+            .expect("joint_damping can be set");
+        assert_eq!(set.spec().joint_damping, Some(vec![0.01]));
     }
 
     #[test]

@@ -21,6 +21,7 @@ use super::linspace;
 use crate::control::Policy;
 use crate::env::acrobot::{AcrobotConfig, observe, substep};
 use crate::env::chain::MAX_STATE;
+use crate::env::system::first_order_gain;
 use crate::env::{Command, HoldFilter, Input, System};
 use crate::eval::chain::ChainPolicy;
 use crate::rng::{self, Rng};
@@ -244,11 +245,7 @@ pub fn run_perturbed(
         noise(p.velocity_noise)?,
         noise(p.torque_noise)?,
     );
-    let motor = if p.motor_tau > 0.0 {
-        1.0 - (-dt / p.motor_tau).exp()
-    } else {
-        1.0
-    };
+    let motor = first_order_gain(p.motor_tau, dt).unwrap_or(1.0);
     // Per environment: state, past states (for the delay), applied torque, pulse.
     let mut states: Vec<[f64; 4]> = inits.to_vec();
     let mut history: Vec<std::collections::VecDeque<[f64; 4]>> = inits
@@ -470,11 +467,7 @@ impl PerturbedChain {
             pos_noise: noise(p.position_noise)?,
             vel_noise: noise(p.velocity_noise)?,
             u_noise: noise(p.torque_noise * limit)?,
-            motor: if p.motor_tau > 0.0 {
-                1.0 - (-dt / p.motor_tau).exp()
-            } else {
-                1.0
-            },
+            motor: first_order_gain(p.motor_tau, dt).unwrap_or(1.0),
             pulse_len: ((PULSE_DURATION / dt).round() as usize).clamp(1, total.max(1)),
             state: [0.0; MAX_STATE],
             history: std::iter::repeat_n([0.0; MAX_STATE], p.delay + 1).collect(),
@@ -538,17 +531,15 @@ impl PerturbedChain {
     pub fn step(&mut self, input: Input, first: &[f64; MAX_STATE], rng: &mut Rng) -> f64 {
         let dim = self.plant.state_dim();
         let substeps = self.plant.substeps();
+        let lim = self.limit;
         let mut sum = 0.0;
         for k in 0..substeps {
-            let lim = self.limit;
             let commanded = match input {
                 Input::Hold(u) => self.filter.hold(u.clamp(-lim, lim)),
-                Input::Feedback(g) if k == 0 => self
-                    .filter
-                    .feedback(g.input(&first[..dim]).clamp(-lim, lim)),
                 Input::Feedback(g) => {
-                    let u = g.input(&self.measure(rng)[..dim]).clamp(-lim, lim);
-                    self.filter.feedback(u)
+                    // The first substep's measurement is the one the input was chosen on.
+                    let m = if k == 0 { *first } else { self.measure(rng) };
+                    self.filter.feedback(g.input(&m[..dim]).clamp(-lim, lim))
                 }
             };
             sum += commanded;

@@ -19,8 +19,8 @@ use super::plant::{DfkiParams, GOAL, Plant, System};
 use super::sim::Controller;
 use crate::control::Policy;
 use crate::control::lqr::{check_controllable, solve_care};
-use crate::env::Command;
 use crate::env::acrobot::{AcrobotConfig, Integrator, wrap};
+use crate::env::{Command, HoldFilter};
 
 /// DFKI's LQR weights (the SAC-LQR controller of the v1 robustness board):
 /// Q = diag(0.97, 0.93, 0.39, 0.26), R = 0.11.
@@ -295,23 +295,22 @@ impl<L: BalanceLaw> Controller for RoaSwitch<L> {
 }
 
 /// A controller whose torque passes through a first-order low-pass filter of time constant
-/// `tau` before it leaves the controller (`ssac realaigym … --smooth TAU`): per 2 ms call,
-/// `y += k (u − y)` with `k = 1 − exp(−dt/tau)`, `y = 0` at the reset. It is the same filter
-/// as the first-order motor of perturbed training (`ssac_chain.perturb.motor`), so a policy
-/// trained with `motor = tau` (draw fixed) sees in the leaderboard's loop the closed loop it
-/// was trained in (docs/realaigym.md#smoothing).
+/// `tau` before it leaves the controller (`ssac realaigym … --smooth TAU`): per 2 ms call and
+/// joint, the held-input filter of the chain systems ([`HoldFilter`]: `y += k (u − y)`,
+/// `k = 1 − exp(−dt/tau)`, `y = 0` at the reset) on every torque. Its gain is the first-order
+/// motor's of perturbed training (`ssac_chain.perturb.motor`), so a policy trained with
+/// `motor = tau` (draw fixed) sees in the leaderboard's loop the closed loop it was trained in
+/// (docs/realaigym.md#smoothing).
 pub struct Smoothed {
     inner: Box<dyn Controller>,
-    k: f64,
-    y: [f64; 2],
+    filters: [HoldFilter; 2],
 }
 
 impl Smoothed {
     pub fn new(inner: Box<dyn Controller>, tau: f64, dt: f64) -> Self {
         Self {
             inner,
-            k: 1.0 - (-dt / tau).exp(),
-            y: [0.0; 2],
+            filters: [HoldFilter::new(tau, dt); 2],
         }
     }
 }
@@ -322,14 +321,11 @@ impl Controller for Smoothed {
     }
     fn reset(&mut self) {
         self.inner.reset();
-        self.y = [0.0; 2];
+        self.filters.iter_mut().for_each(|f| f.set(0.0));
     }
     fn control(&mut self, x: &[f64; 4], t: f64) -> [f64; 2] {
         let u = self.inner.control(x, t);
-        for (y, u) in self.y.iter_mut().zip(u) {
-            *y += self.k * (u - *y);
-        }
-        self.y
+        [self.filters[0].hold(u[0]), self.filters[1].hold(u[1])]
     }
 }
 

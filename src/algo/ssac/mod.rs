@@ -129,6 +129,20 @@ pub struct RewardCost {
 /// Episodes behind `cost.success`'s balanced fraction.
 pub const COST_WINDOW: usize = 100;
 
+/// The fraction of the SSAC phase done after `env_steps` of a run of `total_steps` whose first
+/// `data_steps` were the gate's pre-training rollouts (`lr_anneal`, `cost.ramp`).
+fn ssac_progress(env_steps: usize, data_steps: usize, total_steps: usize) -> f64 {
+    let phase = total_steps.saturating_sub(data_steps).max(1) as f64;
+    env_steps.saturating_sub(data_steps) as f64 / phase
+}
+
+/// The balanced fraction of the last `n` episodes of `balanced` (1 or 0 per episode); 0 before
+/// any.
+fn recent_success(balanced: &[f64], n: usize) -> f64 {
+    let m = recent_mean(balanced, n);
+    if m.is_nan() { 0.0 } else { m }
+}
+
 impl RewardCost {
     fn terms(&self) -> [(&'static str, f64); 3] {
         [
@@ -257,9 +271,7 @@ impl SsacConfig {
     /// The swing-up's learning rate after `env_steps` of a run of `total_steps` whose first
     /// `data_steps` were the gate's pre-training rollouts (`lr_anneal` over the SSAC phase).
     pub fn sac_lr_at(&self, env_steps: usize, data_steps: usize, total_steps: usize) -> f64 {
-        let phase = total_steps.saturating_sub(data_steps).max(1) as f64;
-        let progress = env_steps.saturating_sub(data_steps) as f64 / phase;
-        self.sac.lr * self.lr_factor(progress)
+        self.sac.lr * self.lr_factor(ssac_progress(env_steps, data_steps, total_steps))
     }
 
     /// The factor of `sac.lr` after a fraction `progress` of the SSAC phase (`lr_anneal`).
@@ -524,6 +536,9 @@ fn train_on<P: Plant>(
     let mut o32 = vec![0.0f32; dim];
     let mut a = [0.0f32];
     let mut returns = st.metrics.column("episode_return").unwrap_or_default();
+    // Every episode's T(s), 1 or 0 (`cost.success`); like the returns, restored from the
+    // metrics on resume.
+    let mut balanced_history = st.metrics.column("balanced").unwrap_or_default();
     let mut next_checkpoint = (st.env_steps / opts.checkpoint_every + 1) * opts.checkpoint_every;
     let steps_per_episode = plant.episode_steps();
     let mut ep = EpisodeRecord {
@@ -548,15 +563,11 @@ fn train_on<P: Plant>(
         ep.on.clear();
         ep.terminated = false;
         let exploring = st.ssac_steps < cfg.sac.learning_starts;
+        // The cost's weight for this episode (0: off, or not yet ramped in).
         let cost_scale = if cfg.cost.is_active() {
-            let phase = opts.total_steps.saturating_sub(st.report.data_steps).max(1) as f64;
-            let progress = st.env_steps.saturating_sub(st.report.data_steps) as f64 / phase;
-            let balanced = if cfg.cost.success.is_empty() {
-                1.0
-            } else {
-                recent_balanced(&st.metrics, COST_WINDOW)
-            };
-            cfg.cost.scale(progress, balanced)
+            let progress = ssac_progress(st.env_steps, st.report.data_steps, opts.total_steps);
+            cfg.cost
+                .scale(progress, recent_success(&balanced_history, COST_WINDOW))
         } else {
             0.0
         };
@@ -581,10 +592,13 @@ fn train_on<P: Plant>(
             ep.obs.push(obs);
             ep.next_obs.push(r.obs);
             ep.truth.push(r.truth);
-            let prev = ep.actions.last().map_or(0.0, |&p| p as f64);
+            let mut reward = r.reward;
+            if cost_scale > 0.0 {
+                let prev = ep.actions.last().map_or(0.0, |&p| p as f64);
+                reward -= cost_scale * cfg.cost.of(action as f64, prev, r.truth.as_ref());
+            }
             ep.actions.push(action);
-            ep.rewards
-                .push(r.reward - cost_scale * cfg.cost.of(action as f64, prev, r.truth.as_ref()));
+            ep.rewards.push(reward);
             ep.on.push(active);
             st.env_steps += 1;
             st.ssac_steps += 1;
@@ -689,6 +703,7 @@ fn train_on<P: Plant>(
             progress.elapsed(),
         ]);
         returns.push(ep_return);
+        balanced_history.push(balanced as u8 as f64);
         progress.update(
             st.env_steps,
             &format!(
@@ -814,19 +829,6 @@ fn pretrain<P: Plant>(
         selection: Selection::new(&cfg.select, data_steps, opts.total_steps),
         wall_before: generation_seconds + pretrain_seconds,
     })
-}
-
-/// The fraction of the last `n` training episodes (fewer at the start; 0 before any) that
-/// balanced, from the metrics (which every checkpoint keeps).
-fn recent_balanced(metrics: &Metrics, n: usize) -> f64 {
-    let Some(col) = metrics.columns.iter().position(|c| c == "balanced") else {
-        return 0.0;
-    };
-    let rows = &metrics.rows[metrics.rows.len().saturating_sub(n)..];
-    if rows.is_empty() {
-        return 0.0;
-    }
-    rows.iter().map(|r| r[col]).sum::<f64>() / rows.len() as f64
 }
 
 fn store_episode<O: AsRef<[f64]>>(
@@ -1130,13 +1132,10 @@ mod tests {
             [0.0, 0.0, 0.5, 1.0, 1.0]
         );
         assert_eq!(gated.scale(0.5, 0.5), 0.25, "ramp times success");
-        let mut m = Metrics::new(&["env_steps", "balanced"]);
-        assert_eq!(recent_balanced(&m, 4), 0.0);
-        for b in [1.0, 0.0, 0.0, 1.0, 1.0] {
-            m.push(vec![0.0, b]);
-        }
-        assert_eq!(recent_balanced(&m, 4), 0.5);
-        assert_eq!(recent_balanced(&m, 100), 0.6);
+        assert_eq!(recent_success(&[], 4), 0.0);
+        let history = [1.0, 0.0, 0.0, 1.0, 1.0];
+        assert_eq!(recent_success(&history, 4), 0.5);
+        assert_eq!(recent_success(&history, 100), 0.6);
         let e = RewardCost {
             ramp: vec![0.6, 0.2],
             ..c.clone()
