@@ -3,7 +3,7 @@
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
 SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK
-[-roa|-g2ms]-PROTOCOL). Prints a Markdown table.
+[-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
 import json
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
-                 r"(-roa|-g2ms)?-(performance|robustness|global)$")
+                 r"(-roa|-g2ms)?(-vel)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
 
@@ -33,7 +33,7 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, seed, roa, protocol = m.groups()
+        robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, seed, roa, vel, protocol = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
         v = json.loads((d / FILES[protocol]).read_text())
@@ -87,7 +87,11 @@ def main(root: Path) -> None:
         if pert == "-pertg":
             training += ", gate labels under it too"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
-        r = rows.setdefault((robot, algo, training, switch), {})
+        # -vel: the protocols run with --velocity positions (velocities differentiated from the
+        # measured positions inside the controller); checked against the scores' config.json.
+        if vel and json.loads((d / "config.json").read_text()).get("velocity") != "positions":
+            sys.exit(f"{d}: named -vel, but its config.json has no velocity = positions")
+        r = rows.setdefault((robot, algo, training, switch, bool(vel)), {})
         # With --seeds N the protocols' score is the first seed's; score_mean the mean.
         r.setdefault(protocol, []).append(v.get("score_mean", v["score"]))
         if protocol == "robustness":
@@ -98,12 +102,14 @@ def main(root: Path) -> None:
     print("| robot | swing-up | training plant | switch | seeds | performance v2 | robustness v2 | "
           "global | robustness categories (mean %: " + " / ".join(CATS) + ") |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for (robot, algo, training, switch), r in sorted(rows.items()):
+    for (robot, algo, training, switch, vel), r in sorted(rows.items()):
         cats = " / ".join(f"{100 * statistics.mean(r[c]):.0f}" for c in CATS if c in r)
         who = "SSAC" if algo == "ssac" else "SAC alone"
         how = {"gate": "learned gate + hysteresis (every 50 ms)",
                "gate-2ms": "learned gate + hysteresis every 2 ms",
                "roa": "x'Px < 1.5 rho, never back"}[switch]
+        if vel:
+            how += ", velocities from positions"
         print(f"| {robot} | {who} | {training} | {how} | {','.join(map(str, sorted(r['seeds'])))} | "
               f"{stat(r.get('performance', []))} | {stat(r.get('robustness', []))} | "
               f"{stat(r.get('global', []))} | {cats} |")

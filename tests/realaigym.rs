@@ -285,6 +285,40 @@ fn robustness_protocol_runs_722_runs_with_the_contract_keys() {
         21
     );
     assert!(out.join("sim_swingup.csv").is_file() && out.join("table.md").is_file());
+
+    // `--velocity positions`: the controller differentiates the exact positions, so the
+    // velocity-noise category (noise on the measured velocities only) no longer reaches it:
+    // every level passes where the measured velocities fail most of them; recorded in
+    // config.json.
+    let vel_out = dir.path().join("rob-vel");
+    let printed = common::ok(&[
+        "realaigym",
+        "robustness",
+        "--controller",
+        "energy",
+        "--velocity",
+        "positions",
+        "--out",
+        common::path(&vel_out),
+        "--json",
+    ]);
+    let w: serde_json::Value = serde_json::from_str(&printed).unwrap();
+    let noise = |v: &serde_json::Value| v["categories"]["velocity_noise"].as_f64().unwrap();
+    assert!(noise(&v) < 0.5, "measured velocities: {}", noise(&v));
+    assert_eq!(noise(&w), 1.0);
+    let config = common::read_json(&vel_out.join("config.json"));
+    assert_eq!(config["velocity"], "positions");
+    assert!(
+        config["controller"]
+            .as_str()
+            .unwrap()
+            .contains("velocities from positions")
+    );
+    assert!(
+        common::read_json(&out.join("config.json"))
+            .get("velocity")
+            .is_none()
+    );
 }
 
 #[test]

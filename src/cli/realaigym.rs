@@ -14,7 +14,8 @@ use std::sync::Arc;
 
 use super::chain_run::{self, ChainAdapter};
 use crate::realaigym::control::{
-    DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, RoaSwitch, Smoothed, SpongAdapter, Zero, spong_model,
+    DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, PositionVelocity, RoaSwitch, Smoothed, SpongAdapter,
+    VelocitySource, Zero, spong_model,
 };
 use crate::realaigym::protocol::{self, CATEGORY_NAMES, Categories, Factory};
 use crate::realaigym::{Controller, DfkiParams, ScoreReport, System, Trajectory, leaderboard};
@@ -113,6 +114,11 @@ pub struct ProtocolArgs {
     /// `ssac_chain.perturb.motor` at the same value (docs/realaigym.md#smoothing).
     #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
     pub smooth: f64,
+    /// Where the controller's velocities come from: `measured` (the default) or `positions`
+    /// (differentiated from the measured positions inside the controller, ignoring the
+    /// measured velocities; docs/realaigym.md#velocity).
+    #[arg(long, value_enum, default_value_t = VelocitySource::Measured)]
+    pub velocity: VelocitySource,
 }
 
 /// Who hands a trained run's swing-up over to the LQR in the leaderboard protocols.
@@ -218,17 +224,22 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
     if !(a.smooth.is_finite() && a.smooth >= 0.0) {
         bail!("--smooth {}: expected a time constant >= 0 (s)", a.smooth);
     }
-    let (name, f) = build_controller(a)?;
-    if a.smooth == 0.0 {
-        return Ok((name, f));
+    let (mut name, mut f) = build_controller(a)?;
+    if a.velocity == VelocitySource::Positions {
+        let inner = f;
+        name = format!("{name}, velocities from positions");
+        f = Box::new(move || {
+            Ok(Box::new(PositionVelocity::new(inner()?, protocol::DT)) as Box<dyn Controller>)
+        });
     }
-    let tau = a.smooth;
-    Ok((
-        format!("{name}, torque low-pass {tau} s"),
-        Box::new(move || {
-            Ok(Box::new(Smoothed::new(f()?, tau, protocol::DT)) as Box<dyn Controller>)
-        }),
-    ))
+    if a.smooth > 0.0 {
+        let (inner, tau) = (f, a.smooth);
+        name = format!("{name}, torque low-pass {tau} s");
+        f = Box::new(move || {
+            Ok(Box::new(Smoothed::new(inner()?, tau, protocol::DT)) as Box<dyn Controller>)
+        });
+    }
+    Ok((name, f))
 }
 
 fn build_controller(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
@@ -349,6 +360,9 @@ struct ProtocolConfig<'a> {
     /// `--smooth`: the low-pass filter's time constant (s), when on.
     #[serde(skip_serializing_if = "Option::is_none")]
     smooth: Option<f64>,
+    /// `--velocity`: where the controller's velocities come from, when not `measured`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    velocity: Option<VelocitySource>,
     dt: f64,
     plant: DfkiParams,
 }
@@ -369,6 +383,7 @@ fn prepare(a: &ProtocolArgs, protocol: &str, name: &str) -> Result<()> {
             switch: a.run.is_some().then_some(a.switch),
             roa_factor: (a.run.is_some() && a.switch == SwitchKind::Roa).then_some(a.roa_factor),
             smooth: (a.smooth > 0.0).then_some(a.smooth),
+            velocity: (a.velocity != VelocitySource::Measured).then_some(a.velocity),
             dt: protocol::DT,
             plant: DfkiParams::leaderboard(a.system),
         },

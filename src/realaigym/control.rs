@@ -329,6 +329,77 @@ impl Controller for Smoothed {
     }
 }
 
+/// Where a controller's velocities come from (`ssac realaigym … --velocity`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VelocitySource {
+    /// The measured velocities, as the protocol delivers them (the default).
+    #[default]
+    Measured,
+    /// Differentiated from the measured positions ([`PositionVelocity`]).
+    Positions,
+}
+
+/// A controller that ignores the measured velocities and differentiates the measured positions
+/// instead (`ssac realaigym … --velocity positions`, docs/realaigym.md#velocity): per 2 ms
+/// call and joint, the three-point backward difference `(3 q_k − 4 q_{k−1} + q_{k−2}) / (2 dt)`
+/// (exact to O(dt²) at t_k, no lag of its own), the two-point `(q_k − q_{k−1}) / dt` while only
+/// one earlier call is at hand, and the measured velocity on the first call and after any gap
+/// (a call more than dt after the last one, as after the global test's resets, which do not
+/// call the controller). Angle differences are wrapped, so wrapped measurements are fine too.
+/// Real encoders give velocities this way; in the leaderboard's protocol the positions carry no
+/// noise, so the velocity-noise category no longer reaches the controller.
+pub struct PositionVelocity {
+    inner: Box<dyn Controller>,
+    dt: f64,
+    /// The positions of the last two calls and their times, newest first.
+    history: [Option<(f64, [f64; 2])>; 2],
+}
+
+impl PositionVelocity {
+    pub fn new(inner: Box<dyn Controller>, dt: f64) -> Self {
+        Self {
+            inner,
+            dt,
+            history: [None; 2],
+        }
+    }
+
+    /// Whether `later` follows `earlier` by one step.
+    fn one_step(&self, earlier: f64, later: f64) -> bool {
+        ((later - earlier) - self.dt).abs() <= 1e-6 * self.dt
+    }
+
+    fn velocity(&self, x: &[f64; 4], t: f64) -> [f64; 2] {
+        let d = |a: f64, b: f64| wrap(a - b, -PI, PI);
+        match self.history {
+            [Some((t1, q1)), Some((t2, q2))] if self.one_step(t1, t) && self.one_step(t2, t1) => {
+                let f = |j: usize| (3.0 * d(x[j], q1[j]) - d(q1[j], q2[j])) / (2.0 * self.dt);
+                [f(0), f(1)]
+            }
+            [Some((t1, q1)), _] if self.one_step(t1, t) => {
+                [d(x[0], q1[0]) / self.dt, d(x[1], q1[1]) / self.dt]
+            }
+            _ => [x[2], x[3]],
+        }
+    }
+}
+
+impl Controller for PositionVelocity {
+    fn name(&self) -> String {
+        format!("{}, velocities from positions", self.inner.name())
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.history = [None; 2];
+    }
+    fn control(&mut self, x: &[f64; 4], t: f64) -> [f64; 2] {
+        let v = self.velocity(x, t);
+        self.history = [Some((t, [x[0], x[1]])), self.history[0]];
+        self.inner.control(&[x[0], x[1], v[0], v[1]], t)
+    }
+}
+
 /// Zero torque.
 pub struct Zero;
 
@@ -373,6 +444,68 @@ mod tests {
                     (y[1] - want).abs() < 1e-12,
                     "round {round}, call {n}: {y:?}"
                 );
+            }
+        }
+    }
+
+    /// `--velocity positions`: the measured velocity on the first call and after a gap, the
+    /// two-point difference on the next, then the three-point one, accurate to O(dt²) also
+    /// when the positions arrive wrapped; the measured velocities never reach the controller
+    /// otherwise.
+    #[test]
+    fn velocities_from_positions() {
+        use std::sync::{Arc, Mutex};
+        struct Recorder(Arc<Mutex<Vec<[f64; 4]>>>);
+        impl Controller for Recorder {
+            fn name(&self) -> String {
+                "recorder".into()
+            }
+            fn reset(&mut self) {}
+            fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
+                self.0.lock().unwrap().push(*x);
+                [0.0; 2]
+            }
+        }
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let dt = 0.002;
+        let mut c = PositionVelocity::new(Box::new(Recorder(seen.clone())), dt);
+        // q1 winds through ±π (delivered wrapped), q2 oscillates; the measured velocities are
+        // junk (99) so any use of them shows.
+        let q = |t: f64| [3.0 + 20.0 * t, (7.0 * t).sin()];
+        let v = |t: f64| [20.0, 7.0 * (7.0 * t).cos()];
+        let at = |k: usize| {
+            let t = k as f64 * dt;
+            let p = q(t);
+            ([wrap(p[0], -PI, PI), p[1], 99.0, 99.0], t)
+        };
+        for round in 0..2 {
+            c.reset();
+            seen.lock().unwrap().clear();
+            // Steps 0..50, a gap (the global test's reset), steps 150..200.
+            let steps: Vec<usize> = (0..50).chain(150..200).collect();
+            for &k in &steps {
+                let (x, t) = at(k);
+                c.control(&x, t);
+            }
+            let seen = seen.lock().unwrap();
+            for (i, &k) in steps.iter().enumerate() {
+                let (x, t) = at(k);
+                let got = seen[i];
+                assert_eq!([got[0], got[1]], [x[0], x[1]], "positions pass through");
+                let fresh = i % 50;
+                if fresh == 0 {
+                    assert_eq!([got[2], got[3]], [99.0, 99.0], "round {round}, step {k}");
+                    continue;
+                }
+                let tol = if fresh == 1 { 49.0 * dt } else { 1e-3 };
+                for j in 0..2 {
+                    assert!(
+                        (got[2 + j] - v(t)[j]).abs() < tol,
+                        "round {round}, step {k}, joint {j}: {} vs {}",
+                        got[2 + j],
+                        v(t)[j]
+                    );
+                }
             }
         }
     }
