@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN][-modelrandNN]-seedK
 [-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
@@ -13,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?(-modelrand\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?(-vel)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -33,7 +33,7 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, seed, roa, vel, protocol = m.groups()
+        robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, modelrand, seed, roa, vel, protocol = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
         v = json.loads((d / FILES[protocol]).read_text())
@@ -84,6 +84,14 @@ def main(root: Path) -> None:
         # -mrandNN: with ssac_chain.randomize_masses = 0.NN as well.
         if mrand:
             training += f", masses ±{int(mrand[6:])}% in training"
+        # -modelrandNN: ssac_chain.randomize_model (and randomize_masses), read from the run's
+        # run_config.toml.
+        if modelrand:
+            c = tomllib.loads((d / "run_config.toml").read_text())["ssac_chain"]
+            r = c["randomize_model"]
+            training += (f", masses ±{100 * c['randomize_masses']:g}%, centres of mass "
+                         f"±{100 * r['lc']:g}%, inertias ±{100 * r['inertia']:g}%, damping + "
+                         f"U({r['damping'][0]:g}, {r['damping'][1]:g}) N m s in training")
         if pert == "-pertg":
             training += ", gate labels under it too"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")

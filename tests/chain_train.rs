@@ -332,7 +332,20 @@ fn reward_costs_lower_the_training_returns_and_are_recorded() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 8] = [
+    let cases: [(Vec<&str>, &str); 10] = [
+        (
+            vec!["--set", "ssac.randomize_model.lc=0.1"],
+            "ssac.randomize_model is for chain systems",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.randomize_model.damping=[0.1,0]",
+            ],
+            "ssac_chain.randomize_model.damping = [0.1, 0.0]",
+        ),
         (
             vec!["--env", "cartpole", "--set", "ssac_chain.cost.rate=-1"],
             "ssac_chain.cost.rate = -1",

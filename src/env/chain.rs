@@ -56,8 +56,8 @@ pub struct ChainParams {
     pub lc: Vec<f64>,
     /// Moment of inertia of each link about its centre of mass (kg m²).
     pub inertia: Vec<f64>,
-    /// Viscous damping of each joint (N m s/rad); for a cart chain joint 1 joins the cart and
-    /// link 1.
+    /// Viscous damping of each joint (N m s/rad; negative feeds energy in); for a cart chain
+    /// joint 1 joins the cart and link 1.
     pub joint_damping: Vec<f64>,
     /// Gravity (m/s²).
     pub g: f64,
@@ -102,7 +102,6 @@ impl ChainParams {
                 ("l", self.l[i], true),
                 ("lc", self.lc[i], false),
                 ("inertia", self.inertia[i], false),
-                ("joint_damping", self.joint_damping[i], false),
             ] {
                 let ok = v.is_finite() && if strict { v > 0.0 } else { v >= 0.0 };
                 if !ok {
@@ -112,6 +111,15 @@ impl ChainParams {
                     ));
                 }
             }
+        }
+        // Damping may be negative (energy fed in, as in the RealAIGym model grid), not infinite.
+        if let Some((i, v)) = self
+            .joint_damping
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite())
+        {
+            return Err(format!("joint_damping[{i}] = {v}, expected a finite value"));
         }
         if !(self.g.is_finite() && self.g >= 0.0) {
             return Err(format!("g = {}, expected a finite value >= 0", self.g));

@@ -101,7 +101,7 @@ pub struct SystemSpec {
     pub lc: Vec<f64>,
     /// Moment of inertia of each link about its centre of mass (kg m²).
     pub inertia: Vec<f64>,
-    /// Viscous joint damping (N m s/rad); zeros when absent.
+    /// Viscous joint damping (N m s/rad; may be negative); zeros when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_damping: Option<Vec<f64>>,
     /// Gravity (m/s²).

@@ -103,6 +103,51 @@ pub struct SsacConfig {
     /// Costs subtracted from every training reward (`[ssac.cost]`, `[ssac_chain.cost]`): on the
     /// action, its change and the rates (docs/systems.md#reward-cost). All 0 by default.
     pub cost: RewardCost,
+    /// Domain randomisation of the rest of a chain system's model (`[ssac_chain.randomize_model]`,
+    /// docs/systems.md#randomize-model): centres of mass, inertias and joint damping of every
+    /// training episode's plant. All 0 by default; refused on the paper acrobot.
+    pub randomize_model: ModelRandomization,
+}
+
+/// Per-episode model randomisation of a chain system's training plant, beside
+/// `randomize_masses`: each link's `lc` and `inertia` times U(1 − w, 1 + w) (relative
+/// half-widths `lc`, `inertia` in [0, 1)) and each joint's damping plus U(lo, hi) (`damping =
+/// [lo, hi]`, N m s/rad; `[]`: unchanged). One draw per link and quantity, after the masses'.
+/// Negative damping feeds energy in: on a passive joint a 10 s episode can then grow without
+/// bound (the DFKI acrobot's first link with −0.1 N m s does), which stops training with a NaN
+/// loss, so `lo` stays at 0 or close to it. The LQR, the gate's labels, the policy selection
+/// and the evaluation stay nominal.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelRandomization {
+    pub lc: f64,
+    pub inertia: f64,
+    pub damping: Vec<f64>,
+}
+
+impl ModelRandomization {
+    pub fn is_active(&self) -> bool {
+        self.lc > 0.0 || self.inertia > 0.0 || !self.damping.is_empty()
+    }
+
+    fn validate(&self, section: &str) -> Result<(), String> {
+        for (key, v) in [("lc", self.lc), ("inertia", self.inertia)] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(format!(
+                    "{section}.randomize_model.{key} = {v}, expected a relative half-width in [0, 1)"
+                ));
+            }
+        }
+        match self.damping[..] {
+            [] => Ok(()),
+            [lo, hi] if lo.is_finite() && hi.is_finite() && lo <= hi => Ok(()),
+            _ => Err(format!(
+                "{section}.randomize_model.damping = {:?}, expected [] or [lo, hi] with finite \
+                 lo <= hi (N m s/rad)",
+                self.damping
+            )),
+        }
+    }
 }
 
 /// Costs on the input and the motion, subtracted from the training reward of every agent step
@@ -257,6 +302,7 @@ impl SsacConfig {
             lr_anneal: Vec::new(),
             perturb: TrainPerturb::default(),
             cost: RewardCost::default(),
+            randomize_model: ModelRandomization::default(),
         }
     }
 
@@ -325,6 +371,7 @@ impl SsacConfig {
         self.train_criterion
             .validate()
             .map_err(|e| format!("{section}.train_{e}"))?;
+        self.randomize_model.validate(section)?;
         if !(0.0..1.0).contains(&self.randomize_masses) {
             return Err(format!(
                 "{section}.randomize_masses = {}, expected a relative half-width in [0, 1)",
@@ -454,7 +501,9 @@ pub fn train(
                     .with_mass_corners(cfg.select.mass_corners),
             };
             train_on(
-                &mut plant(cfg.randomize_masses)?.with_perturbation(cfg.perturb.clone()),
+                &mut plant(cfg.randomize_masses)?
+                    .with_randomized_model(cfg.randomize_model.clone())
+                    .with_perturbation(cfg.perturb.clone()),
                 &mut select,
                 cfg,
                 opts,
@@ -462,6 +511,12 @@ pub fn train(
             )
         }
         None => {
+            if cfg.randomize_model.is_active() {
+                anyhow::bail!(
+                    "ssac.randomize_model is for chain systems (--env NAME other than acrobot); \
+                     on the paper acrobot use ssac.randomize_masses"
+                );
+            }
             if cfg.perturb.is_active() {
                 anyhow::bail!(
                     "ssac.perturb is for chain systems (--env NAME other than acrobot); on the \

@@ -13,9 +13,9 @@ use rand::Rng as _;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::SsacConfig;
 use super::gate::{self, Gate, GateData, RoaFloor};
 use super::switch::Switch;
+use super::{ModelRandomization, SsacConfig};
 use crate::control::{Lqr, LqrError, SystemLqr};
 use crate::env::chain::MAX_STATE;
 use crate::env::{Acrobot, AcrobotConfig, ChainEnv, Gain, Input, System};
@@ -375,6 +375,8 @@ pub struct ChainPlant {
     randomize_masses: f64,
     /// The randomised masses at the corners of their box (each factor 1 - w or 1 + w).
     mass_corners: bool,
+    /// Randomised centres of mass, inertias and damping (`ssac_chain.randomize_model`).
+    randomize_model: ModelRandomization,
     /// Perturbed training (`ssac_chain.perturb`), and the episode's loop when it is on.
     perturb: TrainPerturb,
     perturbed: Option<Perturbed>,
@@ -390,6 +392,7 @@ impl ChainPlant {
             boxes: ChainGateBoxes::default(),
             randomize_masses: 0.0,
             mass_corners: false,
+            randomize_model: ModelRandomization::default(),
             perturb: TrainPerturb::default(),
             perturbed: None,
         })
@@ -423,12 +426,39 @@ impl ChainPlant {
         self
     }
 
-    /// The plant of one randomised episode: masses times U(1 - w, 1 + w), one draw each.
+    /// With per-episode randomisation of the centres of mass, inertias and damping.
+    pub fn with_randomized_model(mut self, r: ModelRandomization) -> Self {
+        self.randomize_model = r;
+        self
+    }
+
+    /// The plant of one randomised episode: masses times U(1 - w, 1 + w), one draw each, then
+    /// (`randomize_model`) each link's lc, inertia and damping, one draw each where on.
     fn randomized(&self, rng: &mut Rng) -> Result<System, String> {
-        let w = self.randomize_masses;
         let mut spec = self.sys.spec().clone();
-        for m in spec.m.iter_mut().chain(spec.m_cart.as_mut()) {
-            *m *= mass_factor(w, self.mass_corners, rng);
+        let w = self.randomize_masses;
+        if w > 0.0 {
+            for m in spec.m.iter_mut().chain(spec.m_cart.as_mut()) {
+                *m *= mass_factor(w, self.mass_corners, rng);
+            }
+        }
+        let r = &self.randomize_model;
+        let n = spec.m.len();
+        for (w, v) in [(r.lc, &mut spec.lc), (r.inertia, &mut spec.inertia)] {
+            if w > 0.0 {
+                v.iter_mut()
+                    .for_each(|x| *x *= 1.0 + rng.random_range(-w..w));
+            }
+        }
+        if let [lo, hi] = r.damping[..] {
+            let d = spec.joint_damping.get_or_insert_with(|| vec![0.0; n]);
+            d.iter_mut().for_each(|x| {
+                *x += if lo < hi {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo
+                }
+            });
         }
         System::new(spec)
     }
@@ -550,8 +580,9 @@ impl Plant for ChainPlant {
         self.sys.episode_steps()
     }
     fn reset(&mut self, rng: &mut Rng) -> ChainObs {
-        if self.randomize_masses > 0.0 {
-            // Masses within ±w < 100% of a valid system stay valid (positive).
+        if self.randomize_masses > 0.0 || self.randomize_model.is_active() {
+            // Factors within ±w < 100% keep a valid system's masses, lc and inertias positive
+            // (or zero where they were), and damping may be negative, so every draw is valid.
             let plant = self.randomized(rng).unwrap_or_else(|_| (*self.sys).clone());
             self.env = ChainEnv::new(Arc::new(plant));
         }
@@ -815,6 +846,94 @@ mod tests {
             env.state(),
             "w = 0 draws nothing extra"
         );
+    }
+
+    /// `randomize_model` on the DFKI acrobot: each link's lc and inertia within ±w of
+    /// nominal, each joint's damping within [lo, hi] of nominal (here ±0.1, so sometimes
+    /// negative), the masses
+    /// untouched without `randomize_masses`; with masses on too, the masses draw exactly as
+    /// without the model's randomisation (so earlier runs reproduce).
+    #[test]
+    fn randomized_models_vary_lc_inertia_and_damping() {
+        let sys = Arc::new(crate::env::system::builtin("acrobot-realaigym").expect("built-in"));
+        let r = ModelRandomization {
+            lc: 0.25,
+            inertia: 0.2,
+            damping: vec![-0.1, 0.1],
+        };
+        let plant = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_randomized_model(r.clone());
+        let nominal = sys.spec();
+        let nominal_d = [0.0; 2];
+        let mut rng = crate::rng::seeded(11);
+        let (mut negative, mut lc_spread) = (0, (f64::MAX, f64::MIN));
+        for _ in 0..200 {
+            let p = plant.randomized(&mut rng).expect("valid");
+            let spec = p.spec();
+            assert_eq!(spec.m, nominal.m);
+            for i in 0..2 {
+                let f = spec.lc[i] / nominal.lc[i];
+                assert!((f - 1.0).abs() <= 0.25, "lc factor {f}");
+                let g = spec.inertia[i] / nominal.inertia[i];
+                assert!((g - 1.0).abs() <= 0.2, "inertia factor {g}");
+                let d = spec.joint_damping.as_ref().expect("drawn")[i] - nominal_d[i];
+                assert!(d.abs() <= 0.1, "damping {d}");
+                negative += usize::from(d < 0.0);
+            }
+            lc_spread = (lc_spread.0.min(spec.lc[0]), lc_spread.1.max(spec.lc[0]));
+        }
+        assert!(
+            negative > 100 && negative < 300,
+            "{negative} negative of 400"
+        );
+        assert!(
+            lc_spread.1 - lc_spread.0 > 0.3 * nominal.lc[0],
+            "{lc_spread:?}"
+        );
+        // The masses' draws come first and are unchanged by the model's.
+        let masses = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_randomized_masses(0.2);
+        let both = ChainPlant::new(sys.clone())
+            .expect("LQR")
+            .with_randomized_masses(0.2)
+            .with_randomized_model(r.clone());
+        let (mut a, mut b) = (crate::rng::seeded(3), crate::rng::seeded(3));
+        assert_eq!(
+            masses.randomized(&mut a).expect("valid").spec().m,
+            both.randomized(&mut b).expect("valid").spec().m
+        );
+        // Bad half-widths are refused with the key's name.
+        for bad in [
+            ModelRandomization {
+                lc: 1.0,
+                ..r.clone()
+            },
+            ModelRandomization {
+                inertia: -0.1,
+                ..r.clone()
+            },
+            ModelRandomization {
+                damping: vec![0.1, -0.1],
+                ..r.clone()
+            },
+            ModelRandomization {
+                damping: vec![f64::NAN, 0.1],
+                ..r.clone()
+            },
+            ModelRandomization {
+                damping: vec![0.1],
+                ..r.clone()
+            },
+        ] {
+            let cfg = SsacConfig {
+                randomize_model: bad,
+                ..SsacConfig::default()
+            };
+            let e = cfg.validate("ssac_chain").expect_err("refused");
+            assert!(e.contains("ssac_chain.randomize_model."), "{e}");
+        }
     }
 
     /// Perturbed training with a delay of one agent step and no noise: the policy sees the
