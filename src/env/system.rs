@@ -20,9 +20,18 @@ pub enum Reset {
     /// Hanging plus an independent `U(−spread, spread)` on every state coordinate (the
     /// swing-up task of DFKI, PILCO and the Control Suite; spread 0.05 by default).
     Narrow { spread: f64 },
-    /// Every angle coordinate uniform on the circle (hanging + `U(−π, π)`), cart at 0, all at
-    /// rest (the paper's style of reset).
-    Wide,
+    /// Every angle coordinate uniform on the circle (hanging + `U(−π, π)`), cart at 0, at rest
+    /// (the paper's style of reset); with `velocity = v > 0` every angular rate `U(−v, v)`
+    /// rad/s too, drawn after the angles (like a robot handed back spinning, as after the
+    /// global-policy test's resets).
+    Wide {
+        #[serde(default, skip_serializing_if = "is_zero")]
+        velocity: f64,
+    },
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl Default for Reset {
@@ -328,6 +337,13 @@ impl System {
                 "reset.spread = {spread}, expected a value in [0, pi]"
             )));
         }
+        if let Reset::Wide { velocity } = spec.reset
+            && !(velocity.is_finite() && velocity >= 0.0)
+        {
+            return Err(field(&format!(
+                "reset.velocity = {velocity}, expected a finite half-width >= 0 (rad/s)"
+            )));
+        }
         let c = &spec.criterion;
         if !(c.threshold.is_finite() && c.threshold > 0.0) {
             return Err(field(&format!(
@@ -613,10 +629,17 @@ impl System {
                     }
                 }
             }
-            Reset::Wide => {
+            Reset::Wide { velocity } => {
                 for i in 0..nc {
                     if self.is_angle(i) {
                         s[i] += rng.random_range(-PI..PI);
+                    }
+                }
+                if velocity > 0.0 {
+                    for i in 0..nc {
+                        if self.is_angle(i) {
+                            s[nc + i] = rng.random_range(-velocity..velocity);
+                        }
                     }
                 }
             }
@@ -845,7 +868,7 @@ fn paper_chain() -> SystemSpec {
         substeps: 20,
         episode_steps: 50,
         hold_lowpass: None,
-        reset: Reset::Wide,
+        reset: Reset::Wide { velocity: 0.0 },
         criterion: Success {
             threshold: 0.1,
             lookback: 10,
@@ -966,7 +989,7 @@ mod tests {
             }
         }
         let mut spec = s.spec().clone();
-        spec.reset = Reset::Wide;
+        spec.reset = Reset::Wide { velocity: 0.0 };
         let w = System::new(spec).unwrap();
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for _ in 0..2000 {
@@ -976,6 +999,36 @@ mod tests {
             hi = hi.max(x[1]);
         }
         assert!(lo < 0.05 && hi > 2.0 * PI - 0.05, "{lo} {hi}");
+        // With `velocity`, the angles draw exactly as without it (the same stream), then every
+        // angular rate is U(−v, v) and the cart stays at rest.
+        let mut spec = s.spec().clone();
+        spec.reset = Reset::Wide { velocity: 5.0 };
+        let v = System::new(spec).unwrap();
+        let (mut a, mut b) = (crate::rng::seeded(8), crate::rng::seeded(8));
+        let mut fastest: f64 = 0.0;
+        for _ in 0..500 {
+            let (x, y) = (w.sample_reset(&mut a), v.sample_reset(&mut b));
+            assert_eq!(x[..3], y[..3]);
+            assert_eq!(y[3], 0.0);
+            for r in &y[4..6] {
+                assert!(r.abs() <= 5.0, "{r}");
+                fastest = fastest.max(r.abs());
+            }
+            // Keep the streams aligned: the velocity draws come after the angles'.
+            a.random_range(0.0..1.0);
+            a.random_range(0.0..1.0);
+        }
+        assert!(fastest > 4.5, "{fastest}");
+        for (text, ok) in [
+            ("kind = \"wide\"", true),
+            ("kind = \"wide\"\nvelocity = 3.0", true),
+            ("kind = \"wide\"\nvelocity = -1.0", false),
+        ] {
+            let r: Reset = toml::from_str(text).expect("parses");
+            let mut spec = s.spec().clone();
+            spec.reset = r;
+            assert_eq!(System::new(spec).is_ok(), ok, "{text}");
+        }
     }
 
     #[test]
