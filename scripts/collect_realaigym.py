@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide][-mrandNN][-modelrandNN]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN]-seedK
 [-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
@@ -13,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide)?(-mrand\d+)?(-modelrand\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?(-vel)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -79,8 +79,11 @@ def main(root: Path) -> None:
         elif pert:
             training += ", delay U(0, 40 ms) + velocity noise U(0, 0.02 rad/s) in training"
         # -wide: env.reset = {kind = "wide"} (every angle uniform on the circle, at rest).
-        if wide:
+        # -widevNN: the same with every angular rate U(-NN, NN) rad/s (env.reset.velocity).
+        if wide == "-wide":
             training += ", wide reset in training"
+        elif wide:
+            training += f", wide reset with rates U(±{int(wide[6:])} rad/s) in training"
         # -mrandNN: with ssac_chain.randomize_masses = 0.NN as well.
         if mrand:
             training += f", masses ±{int(mrand[6:])}% in training"

@@ -146,12 +146,16 @@ fn train_task(
             let outcome = ssac::train(task, ssac_preset(config, env), opts, resume)?;
             let g = &outcome.gate_report;
             let _ = stdout_line(&format!(
-                "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s; \
+                "gate: {} labelled LQR rollouts ({} balanced) in {:.2} s, pre-trained in {:.2} s{}; \
                  held-out precision {:.3} recall {:.3} before, {:.3} / {:.3} after",
                 g.rollouts,
                 g.positives,
                 g.generation_seconds,
                 g.pretrain_seconds,
+                match g.pretrain_retries {
+                    0 => String::new(),
+                    n => format!(" ({n} fresh pre-trainings after a dead gate)"),
+                },
                 g.before.precision,
                 g.before.recall,
                 g.after.precision,

@@ -94,7 +94,16 @@ pub struct GateConfig {
     /// pre-training data (T of a whole LQR episode). 0: off (the paper, chain systems);
     /// 10,000 in SSAC's default ([`GateConfig::recommended`]).
     pub rollout_labels: usize,
+    /// Fresh pre-trainings tried when the first leaves a dead gate (held-out recall of
+    /// G > `hysteresis_on` below [`DEAD_GATE_RECALL`] though the held-out states have
+    /// positives): each from its own initialisation and shuffling stream (`gate-retry-K`), the
+    /// gate with the best held-out recall kept. 0: off. A run whose first gate is alive draws
+    /// exactly as without it (docs/algorithms.md#gate-retries).
+    pub pretrain_retries: usize,
 }
+
+/// A pre-trained gate with a held-out recall below this hands nothing to the LQR.
+pub const DEAD_GATE_RECALL: f64 = 0.02;
 
 impl Default for GateConfig {
     fn default() -> Self {
@@ -118,6 +127,7 @@ impl Default for GateConfig {
             roa_floor: false,
             roa_samples: 20_000,
             rollout_labels: 0,
+            pretrain_retries: 3,
         }
     }
 }

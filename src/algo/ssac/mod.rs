@@ -405,6 +405,8 @@ pub struct GateReport {
     pub generation_seconds: f64,
     pub pretrain_seconds: f64,
     pub pretrain: GateFit,
+    /// Fresh pre-trainings tried because the first gate was dead (`gate.pretrain_retries`).
+    pub pretrain_retries: usize,
     pub before: GateQuality,
     pub after: GateQuality,
     /// Labelled states in the gate dataset at the end (pre-training + online labels).
@@ -838,13 +840,28 @@ fn pretrain<P: Plant>(
     }
     let spinner = Progress::spinner(opts, &phase_label(2, 3, "gate pre-training"));
     let t = Instant::now();
-    let fit = gate.fit(
-        &data,
-        cfg.gate.pretrain_epochs,
-        cfg.gate.pretrain_lr,
-        gate::class_weight(&data, cfg.gate.positive_weight),
-        &mut rng,
-    );
+    let weight = gate::class_weight(&data, cfg.gate.positive_weight);
+    let (epochs, lr) = (cfg.gate.pretrain_epochs, cfg.gate.pretrain_lr);
+    let mut fit = gate.fit(&data, epochs, lr, weight, &mut rng);
+    let mut before = gate::quality(&mut gate, test, cfg.hysteresis_on);
+    // A dead gate (it hands nothing over, so SSAC never balances: one DFKI acrobot seed of
+    // about 350 runs) is fitted again from fresh streams, leaving the run's own untouched.
+    let mut retries = 0;
+    while before.recall < gate::DEAD_GATE_RECALL
+        && before.positives > 0
+        && data.positives() > 0
+        && retries < cfg.gate.pretrain_retries
+    {
+        retries += 1;
+        let mut r = rng::stream(opts.seed, &format!("gate-retry-{retries}"));
+        let mut g = Gate::with_inputs(&cfg.gate, dim, &mut r);
+        g.floor = floor;
+        let f = g.fit(&data, epochs, lr, weight, &mut r);
+        let q = gate::quality(&mut g, test, cfg.hysteresis_on);
+        if q.recall > before.recall {
+            (gate, fit, before) = (g, f, q);
+        }
+    }
     let pretrain_seconds = t.elapsed().as_secs_f64();
     if let Some(s) = spinner {
         s.finish_with_message(format!(
@@ -854,7 +871,6 @@ fn pretrain<P: Plant>(
             fit.loss
         ));
     }
-    let before = gate::quality(&mut gate, test, cfg.hysteresis_on);
     plant.write_gate_maps(&mut gate, &opts.out, "before")?;
     let data_steps = data.len() * episode_steps;
     let report = GateReport {
@@ -864,6 +880,7 @@ fn pretrain<P: Plant>(
         generation_seconds,
         pretrain_seconds,
         pretrain: fit,
+        pretrain_retries: retries,
         before,
         ..GateReport::default()
     };
@@ -1055,6 +1072,7 @@ fn restore_report(store: &TensorStore) -> Result<GateReport> {
             positives: pf("positives") as usize,
             pos_weight: pf("pos_weight"),
         },
+        pretrain_retries: get("pretrain_retries") as usize,
         before: quality("before")?,
         after: quality("after")?,
         final_samples: get("final_samples") as usize,
@@ -1151,6 +1169,42 @@ mod tests {
     use super::plant::randomized_plant;
     use super::*;
     use crate::env::AcrobotConfig;
+
+    /// `gate.pretrain_retries`: a gate that pre-training left dead (here: no passes, so G
+    /// stays near 0.5 below the 0.9 threshold everywhere) is fitted again from fresh streams,
+    /// up to the limit, and the count is recorded; an alive gate is not, and 0 turns it off.
+    #[test]
+    fn a_dead_gate_is_pretrained_again() {
+        let sys = Arc::new(crate::env::system::builtin("cartpole").expect("built-in"));
+        let plant = ChainPlant::new(sys).expect("LQR");
+        let dir = tempfile::tempdir().expect("tempdir");
+        let opts = RunOptions {
+            out: dir.path().to_path_buf(),
+            seed: 2,
+            total_steps: 1_000_000,
+            checkpoint_every: 1 << 40,
+            jsonl: false,
+            progress_json: false,
+            progress_bar: false,
+            tensorboard: false,
+        };
+        let run = |epochs: usize, retries: usize| {
+            let mut cfg = SsacConfig::default();
+            cfg.gate.data_steps = 300 * plant.episode_steps();
+            cfg.gate.pretrain_epochs = epochs;
+            cfg.gate.pretrain_retries = retries;
+            let test = plant.gate_data(1000, &mut rng::stream(opts.seed, "gate-test-states"));
+            assert!(test.positives() > 0);
+            pretrain(&plant, &cfg, &opts, &test, None).expect("pretrain")
+        };
+        let dead = run(0, 3);
+        assert_eq!(dead.report.pretrain_retries, 3);
+        assert!(dead.report.before.recall < gate::DEAD_GATE_RECALL);
+        assert_eq!(run(0, 0).report.pretrain_retries, 0);
+        let alive = run(200, 3);
+        assert!(alive.report.before.recall >= gate::DEAD_GATE_RECALL);
+        assert_eq!(alive.report.pretrain_retries, 0);
+    }
 
     #[test]
     fn reward_cost_weighs_the_action_its_change_and_the_rates() {
