@@ -336,7 +336,8 @@ pub enum VelocitySource {
     /// The measured velocities, as the protocol delivers them (the default).
     #[default]
     Measured,
-    /// Differentiated from the measured positions ([`PositionVelocity`]).
+    /// Differentiated from the measured positions inside the controller, the measured
+    /// velocities ignored (docs/realaigym.md#velocity).
     Positions,
 }
 
