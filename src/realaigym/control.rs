@@ -344,7 +344,7 @@ pub enum VelocitySource {
 /// A controller that ignores the measured velocities and differentiates the measured positions
 /// instead (`ssac realaigym … --velocity positions`, docs/realaigym.md#velocity): per 2 ms
 /// call and joint, the three-point backward difference `(3 q_k − 4 q_{k−1} + q_{k−2}) / (2 dt)`
-/// (exact to O(dt²) at t_k, no lag of its own), the two-point `(q_k − q_{k−1}) / dt` while only
+/// (error O(dt²) at t_k, no lag of its own), the two-point `(q_k − q_{k−1}) / dt` while only
 /// one earlier call is at hand, and the measured velocity on the first call and after any gap
 /// (a call more than dt after the last one, as after the global test's resets, which do not
 /// call the controller). Angle differences are wrapped, so wrapped measurements are fine too.

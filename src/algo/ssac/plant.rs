@@ -850,9 +850,8 @@ mod tests {
 
     /// `randomize_model` on the DFKI acrobot: each link's lc and inertia within ±w of
     /// nominal, each joint's damping within [lo, hi] of nominal (here ±0.1, so sometimes
-    /// negative), the masses
-    /// untouched without `randomize_masses`; with masses on too, the masses draw exactly as
-    /// without the model's randomisation (so earlier runs reproduce).
+    /// negative), the masses untouched without `randomize_masses`; with masses on too, the
+    /// masses draw exactly as without the model's randomisation (so earlier runs reproduce).
     #[test]
     fn randomized_models_vary_lc_inertia_and_damping() {
         let sys = Arc::new(crate::env::system::builtin("acrobot-realaigym").expect("built-in"));
