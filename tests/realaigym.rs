@@ -39,6 +39,21 @@ fn close(ours: f64, theirs: f64, what: &str) {
     );
 }
 
+/// `ssac realaigym PROTOCOL --controller energy --out OUT --json EXTRA…`, its printed JSON.
+fn energy_protocol(protocol: &str, out: &std::path::Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec![
+        "realaigym",
+        protocol,
+        "--controller",
+        "energy",
+        "--out",
+        common::path(out),
+        "--json",
+    ];
+    args.extend_from_slice(extra);
+    serde_json::from_str(&common::ok(&args)).unwrap()
+}
+
 #[test]
 fn scores_reproduce_the_leaderboard() {
     for (case, system) in CASES {
@@ -165,18 +180,7 @@ fn score_command_rejects_malformed_csv() {
 fn performance_protocol_writes_a_scorable_trajectory() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("perf");
-    let printed = common::ok(&[
-        "realaigym",
-        "performance",
-        "--controller",
-        "energy",
-        "--system",
-        "acrobot",
-        "--out",
-        common::path(&out),
-        "--json",
-    ]);
-    let v: serde_json::Value = serde_json::from_str(&printed).unwrap();
+    let v = energy_protocol("performance", &out, &["--system", "acrobot"]);
     // The energy swing-up swings the DFKI acrobot up and balances it.
     assert_eq!(v["success"], true);
     let score = v["score"].as_f64().unwrap();
@@ -198,21 +202,10 @@ fn performance_protocol_writes_a_scorable_trajectory() {
 #[test]
 fn smooth_filters_the_controller_torque_and_is_recorded() {
     let dir = tempfile::tempdir().unwrap();
-    let run = |name: &str, extra: &[&str]| -> serde_json::Value {
-        let out = dir.path().join(name);
-        let mut args = vec![
-            "realaigym",
-            "performance",
-            "--controller",
-            "energy",
-            "--system",
-            "acrobot",
-            "--out",
-            common::path(&out),
-            "--json",
-        ];
+    let run = |name: &str, extra: &[&str]| {
+        let mut args = vec!["--system", "acrobot"];
         args.extend_from_slice(extra);
-        serde_json::from_str(&common::ok(&args)).unwrap()
+        energy_protocol("performance", &dir.path().join(name), &args)
     };
     let (plain, smooth) = (run("plain", &[]), run("smooth", &["--smooth", "0.01"]));
     let s = |v: &serde_json::Value| v["torque_smoothness"].as_f64().unwrap();
@@ -247,16 +240,7 @@ fn smooth_filters_the_controller_torque_and_is_recorded() {
 fn robustness_protocol_runs_722_runs_with_the_contract_keys() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("rob");
-    let printed = common::ok(&[
-        "realaigym",
-        "robustness",
-        "--controller",
-        "energy",
-        "--out",
-        common::path(&out),
-        "--json",
-    ]);
-    let v: serde_json::Value = serde_json::from_str(&printed).unwrap();
+    let v = energy_protocol("robustness", &out, &[]);
     assert_eq!(v["runs_per_seed"], 722);
     let mut sum = 0.0;
     for key in [
@@ -291,18 +275,7 @@ fn robustness_protocol_runs_722_runs_with_the_contract_keys() {
     // every level passes where the measured velocities fail most of them; recorded in
     // config.json.
     let vel_out = dir.path().join("rob-vel");
-    let printed = common::ok(&[
-        "realaigym",
-        "robustness",
-        "--controller",
-        "energy",
-        "--velocity",
-        "positions",
-        "--out",
-        common::path(&vel_out),
-        "--json",
-    ]);
-    let w: serde_json::Value = serde_json::from_str(&printed).unwrap();
+    let w = energy_protocol("robustness", &vel_out, &["--velocity", "positions"]);
     let noise = |v: &serde_json::Value| v["categories"]["velocity_noise"].as_f64().unwrap();
     assert!(noise(&v) < 0.5, "measured velocities: {}", noise(&v));
     assert_eq!(noise(&w), 1.0);
@@ -326,19 +299,7 @@ fn global_protocol_is_seeded_and_reports_uptime() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, seed: &str| {
         let out = dir.path().join(name);
-        let printed = common::ok(&[
-            "realaigym",
-            "global",
-            "--controller",
-            "energy",
-            "--seed",
-            seed,
-            "--out",
-            common::path(&out),
-            "--json",
-        ]);
-        let v: serde_json::Value = serde_json::from_str(&printed).unwrap();
-        (v, out)
+        (energy_protocol("global", &out, &["--seed", seed]), out)
     };
     let (a, out) = run("a", "5");
     let (b, _) = run("b", "5");

@@ -841,9 +841,17 @@ fn pretrain<P: Plant>(
     let spinner = Progress::spinner(opts, &phase_label(2, 3, "gate pre-training"));
     let t = Instant::now();
     let weight = gate::class_weight(&data, cfg.gate.positive_weight);
-    let (epochs, lr) = (cfg.gate.pretrain_epochs, cfg.gate.pretrain_lr);
-    let mut fit = gate.fit(&data, epochs, lr, weight, &mut rng);
-    let mut before = gate::quality(&mut gate, test, cfg.hysteresis_on);
+    let fit_and_test = |g: &mut Gate, r: &mut Rng| {
+        let f = g.fit(
+            &data,
+            cfg.gate.pretrain_epochs,
+            cfg.gate.pretrain_lr,
+            weight,
+            r,
+        );
+        (f, gate::quality(g, test, cfg.hysteresis_on))
+    };
+    let (mut fit, mut before) = fit_and_test(&mut gate, &mut rng);
     // A dead gate (it hands nothing over, so SSAC never balances: one DFKI acrobot seed of
     // about 350 runs) is fitted again from fresh streams, leaving the run's own untouched.
     let mut retries = 0;
@@ -856,8 +864,7 @@ fn pretrain<P: Plant>(
         let mut r = rng::stream(opts.seed, &format!("gate-retry-{retries}"));
         let mut g = Gate::with_inputs(&cfg.gate, dim, &mut r);
         g.floor = floor;
-        let f = g.fit(&data, epochs, lr, weight, &mut r);
-        let q = gate::quality(&mut g, test, cfg.hysteresis_on);
+        let (f, q) = fit_and_test(&mut g, &mut r);
         if q.recall > before.recall {
             (gate, fit, before) = (g, f, q);
         }
