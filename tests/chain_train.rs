@@ -330,9 +330,54 @@ fn reward_costs_lower_the_training_returns_and_are_recorded() {
 }
 
 #[test]
+fn the_chain_selection_can_start_from_its_own_reset() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let select = [
+        "--set",
+        "ssac_chain.select.every=10000",
+        "--set",
+        "ssac_chain.select.from=0.5",
+        "--set",
+        "ssac_chain.select.episodes=50",
+    ];
+    let mut plain: Vec<&str> = SSAC_CHAIN_SMALL.to_vec();
+    plain.extend_from_slice(&select);
+    let mut spinning = plain.clone();
+    spinning.extend_from_slice(&[
+        "--set",
+        "ssac_chain.select.reset={kind=\"wide\",velocity=3.0}",
+    ]);
+    train(&a, "5", &plain);
+    train(&b, "5", &spinning);
+    // Training is the same; only the selection's episodes start elsewhere.
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    let returns = |d: &Path| -> Vec<f64> {
+        let sel: Value = common::read_json(&d.join("selection.json"));
+        sel["candidates"]
+            .as_array()
+            .expect("candidates")
+            .iter()
+            .map(|c| c["mean_return"].as_f64().expect("mean_return"))
+            .collect()
+    };
+    let (ra, rb) = (returns(&a), returns(&b));
+    assert_eq!(ra.len(), rb.len());
+    assert!(ra.len() >= 2, "{ra:?}");
+    assert!(ra.iter().zip(&rb).all(|(x, y)| x != y), "{ra:?} {rb:?}");
+    let config = std::fs::read_to_string(b.join("config.toml")).expect("config.toml");
+    let section = config
+        .split("[ssac_chain.select.reset]")
+        .nth(1)
+        .expect("[ssac_chain.select.reset] in config.toml");
+    assert!(section.contains("kind = \"wide\""), "{section}");
+    assert!(section.contains("velocity = 3.0"), "{section}");
+}
+
+#[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 10] = [
+    let cases: [(Vec<&str>, &str); 12] = [
         (
             vec!["--set", "ssac.randomize_model.lc=0.1"],
             "ssac.randomize_model is for chain systems",
@@ -376,6 +421,19 @@ fn bad_chain_training_input_is_a_clear_error() {
                 "ssac_chain.randomize_velocity=[1.0, 1.0]",
             ],
             "ssac_chain.randomize_velocity is the paper acrobot's",
+        ),
+        (
+            vec!["--set", "ssac.select.reset={kind=\"wide\",velocity=5.0}"],
+            "ssac.select.reset is for chain systems",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.select.reset={kind=\"wide\",velocity=-1.0}",
+            ],
+            "ssac_chain.select.reset: system cartpole: reset.velocity = -1",
         ),
         (
             vec!["--env", "cartpole", "--set", "env.nosuch=1"],

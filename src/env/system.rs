@@ -473,6 +473,13 @@ impl System {
         System::new(spec).map_err(|e| format!("--set on --env {name}: {e}"))
     }
 
+    /// The same system with another reset distribution, validated again.
+    pub fn with_reset(&self, reset: Reset) -> Result<System, String> {
+        let mut spec = self.spec.clone();
+        spec.reset = reset;
+        System::new(spec)
+    }
+
     /// The held input's low-pass (`hold_lowpass`), fresh at a reset.
     pub fn hold_filter(&self) -> HoldFilter {
         HoldFilter::new(self.spec.hold_lowpass.unwrap_or(0.0), self.spec.dt)
@@ -1019,6 +1026,13 @@ mod tests {
             a.random_range(0.0..1.0);
         }
         assert!(fastest > 4.5, "{fastest}");
+        // `with_reset` gives the same system with the other reset, validated again.
+        let (mut a, mut b) = (crate::rng::seeded(9), crate::rng::seeded(9));
+        let u = s.with_reset(Reset::Wide { velocity: 5.0 }).unwrap();
+        assert_eq!(u.sample_reset(&mut a), v.sample_reset(&mut b));
+        assert_eq!(u.params(), s.params());
+        let bad = s.with_reset(Reset::Wide { velocity: -1.0 }).unwrap_err();
+        assert!(bad.contains("reset.velocity = -1"), "{bad}");
         for (text, ok) in [
             ("kind = \"wide\"", true),
             ("kind = \"wide\"\nvelocity = 3.0", true),

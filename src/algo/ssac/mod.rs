@@ -496,10 +496,23 @@ pub fn train(
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
             let plant =
                 |w| Ok::<_, anyhow::Error>(ChainPlant::new(sys.clone())?.with_randomized_masses(w));
-            // The policy selection's episodes stay unperturbed (nominal, or masses only).
+            // The policy selection's episodes stay unperturbed (nominal, or masses only), from
+            // the training reset or `select.reset`.
+            let select_sys = match &cfg.select.reset {
+                Some(r) => std::sync::Arc::new(
+                    sys.with_reset(r.clone())
+                        .map_err(|e| anyhow::anyhow!("ssac_chain.select.reset: {e}"))?,
+                ),
+                None => sys.clone(),
+            };
+            let select_plant = |w| {
+                Ok::<_, anyhow::Error>(
+                    ChainPlant::new(select_sys.clone())?.with_randomized_masses(w),
+                )
+            };
             let mut select = SelectPlants {
-                nominal: plant(0.0)?,
-                perturbed: plant(cfg.select.randomize_masses)?
+                nominal: select_plant(0.0)?,
+                perturbed: select_plant(cfg.select.randomize_masses)?
                     .with_mass_corners(cfg.select.mass_corners),
             };
             train_on(
@@ -517,6 +530,12 @@ pub fn train(
                 anyhow::bail!(
                     "ssac.randomize_model is for chain systems (--env NAME other than acrobot); \
                      on the paper acrobot use ssac.randomize_masses"
+                );
+            }
+            if cfg.select.reset.is_some() {
+                anyhow::bail!(
+                    "ssac.select.reset is for chain systems (--env NAME other than acrobot); on \
+                     the paper acrobot use ssac.select.randomize_velocity"
                 );
             }
             if cfg.perturb.is_active() {

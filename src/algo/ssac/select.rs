@@ -11,6 +11,7 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
 use crate::algo::sac::SacLearner;
+use crate::env::system::Reset;
 use crate::env::write_obs;
 use crate::nn::{Mlp, TensorStore};
 use crate::rng;
@@ -50,6 +51,11 @@ pub struct SelectConfig {
     /// validation seeds, choosing at training's and deploying at G > 0.8 kept more of the
     /// mass-error maps (docs/algorithms.md#deployed-hysteresis).
     pub deployed_hysteresis: bool,
+    /// Chain systems: the selection episodes start from this reset instead of the training
+    /// reset (same TOML as `env.reset`, e.g. `{kind = "wide", velocity = 20.0}`); unset (the
+    /// default): the training reset. Refused on the paper acrobot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reset: Option<Reset>,
 }
 
 impl Default for SelectConfig {
@@ -64,6 +70,7 @@ impl Default for SelectConfig {
             tolerance: 0.0,
             perturbed: 1.0,
             deployed_hysteresis: false,
+            reset: None,
         }
     }
 }
@@ -84,6 +91,7 @@ impl SelectConfig {
             tolerance: 0.001,
             perturbed: 1.0,
             deployed_hysteresis: false,
+            reset: None,
         }
     }
 
