@@ -47,7 +47,7 @@ def lqr_weights(system: dict) -> str:
 def run_label(config: dict) -> str:
     """What of the run's `[ssac_chain]` (config.toml) sets it apart from the default: masses
     randomised in training, the policy selection ("every E from F, N episodes"), rollout
-    labels for the gate."""
+    labels for the gate, the SAC's hidden layers."""
     chain = config.get("ssac_chain", {})
     label = ""
     w = float(chain.get("randomize_masses", 0.0))
@@ -62,6 +62,9 @@ def run_label(config: dict) -> str:
     n = int(chain.get("gate", {}).get("rollout_labels", 0))
     if n:
         label += f", {n:,} rollout labels per gate update"
+    hidden = chain.get("sac", {}).get("hidden", [32, 32, 32])
+    if hidden != [32, 32, 32]:
+        label += ", networks " + "x".join(str(h) for h in hidden)
     return label
 
 
