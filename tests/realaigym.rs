@@ -315,3 +315,55 @@ fn global_protocol_is_seeded_and_reports_uptime() {
     let g = common::read_json(&out.join("global.json"));
     assert_eq!(g["results"][0]["resets"].as_array().unwrap().len(), 15);
 }
+
+/// `--energy-cap`: recorded in config.json; the energy swing-up, which the global test's
+/// resets hand back spinning, spends more of the minute up with the brake than without (seeds
+/// 0-2 of the reset schedule: 0.177 without, 0.266 with a 1 J margin, measured 2026-12-21);
+/// performance from hanging does not reach the cap and is unchanged; a bad margin is an error.
+#[test]
+fn the_energy_cap_raises_the_energy_swing_ups_global_score() {
+    let dir = tempfile::tempdir().unwrap();
+    let score = |name: &str, extra: &[&str]| {
+        let mut args = vec!["--seeds", "3"];
+        args.extend_from_slice(extra);
+        energy_protocol("global", &dir.path().join(name), &args)["score_mean"]
+            .as_f64()
+            .unwrap()
+    };
+    let (plain, capped) = (score("plain", &[]), score("capped", &["--energy-cap", "1"]));
+    assert!(capped > plain + 0.05, "{capped} vs {plain}");
+    let config = common::read_json(&dir.path().join("capped").join("config.json"));
+    assert_eq!(config["energy_cap"], 1.0);
+    assert!(
+        config["controller"]
+            .as_str()
+            .unwrap()
+            .contains("energy cap 1 J")
+    );
+    let perf = |name: &str, extra: &[&str]| {
+        energy_protocol("performance", &dir.path().join(name), extra)["score"]
+            .as_f64()
+            .unwrap()
+    };
+    assert_eq!(
+        perf("p-plain", &[]),
+        perf("p-capped", &["--energy-cap", "1"])
+    );
+    let out = common::ssac(&[
+        "realaigym",
+        "global",
+        "--controller",
+        "energy",
+        "--energy-cap",
+        "-1",
+        "--out",
+        common::path(&dir.path().join("bad")),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--energy-cap -1: expected an energy margin > 0"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}

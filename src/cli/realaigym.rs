@@ -14,8 +14,8 @@ use std::sync::Arc;
 
 use super::chain_run::{self, ChainAdapter};
 use crate::realaigym::control::{
-    DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, PositionVelocity, RoaSwitch, Smoothed, SpongAdapter,
-    VelocitySource, Zero, spong_model,
+    DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, EnergyCap, PositionVelocity, RoaSwitch, Smoothed,
+    SpongAdapter, VelocitySource, Zero, spong_model,
 };
 use crate::realaigym::protocol::{self, CATEGORY_NAMES, Categories, Factory};
 use crate::realaigym::{Controller, DfkiParams, ScoreReport, System, Trajectory, leaderboard};
@@ -119,6 +119,11 @@ pub struct ProtocolArgs {
     /// measured velocities; docs/realaigym.md#velocity).
     #[arg(long, value_enum, default_value_t = VelocitySource::Measured)]
     pub velocity: VelocitySource,
+    /// Brake with the actuated joint while the nominal model's energy at the measured state is
+    /// more than DELTA joules above the upright's, until it is below DELTA / 2 above
+    /// (docs/realaigym.md#energy-cap); off by default.
+    #[arg(long, value_name = "DELTA", allow_hyphen_values = true)]
+    pub energy_cap: Option<f64>,
 }
 
 /// Who hands a trained run's swing-up over to the LQR in the leaderboard protocols.
@@ -225,6 +230,14 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
         bail!("--smooth {}: expected a time constant >= 0 (s)", a.smooth);
     }
     let (mut name, mut f) = build_controller(a)?;
+    if let Some(delta) = a.energy_cap {
+        let (inner, system) = (f, a.system);
+        EnergyCap::new(Box::new(Zero), system, delta)?; // a bad margin fails here, once
+        name = format!("{name}, energy cap {delta} J");
+        f = Box::new(move || {
+            Ok(Box::new(EnergyCap::new(inner()?, system, delta)?) as Box<dyn Controller>)
+        });
+    }
     if a.velocity == VelocitySource::Positions {
         let inner = f;
         name = format!("{name}, velocities from positions");
@@ -363,6 +376,9 @@ struct ProtocolConfig<'a> {
     /// `--velocity`: where the controller's velocities come from, when not `measured`.
     #[serde(skip_serializing_if = "Option::is_none")]
     velocity: Option<VelocitySource>,
+    /// `--energy-cap`: the brake's energy margin above the upright's (J), when on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    energy_cap: Option<f64>,
     dt: f64,
     plant: DfkiParams,
 }
@@ -384,6 +400,7 @@ fn prepare(a: &ProtocolArgs, protocol: &str, name: &str) -> Result<()> {
             roa_factor: (a.run.is_some() && a.switch == SwitchKind::Roa).then_some(a.roa_factor),
             smooth: (a.smooth > 0.0).then_some(a.smooth),
             velocity: (a.velocity != VelocitySource::Measured).then_some(a.velocity),
+            energy_cap: a.energy_cap,
             dt: protocol::DT,
             plant: DfkiParams::leaderboard(a.system),
         },

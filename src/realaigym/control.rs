@@ -329,6 +329,76 @@ impl Controller for Smoothed {
     }
 }
 
+/// An energy cap around a controller (`ssac realaigym … --energy-cap DELTA`,
+/// docs/realaigym.md#energy-cap): while the total energy of the nominal model at the measured
+/// state is above `E(goal) + delta`, the actuated joint brakes with the full torque against its
+/// own rate, `τ = −limit · tanh(q̇ / 0.1 rad/s)`, which takes energy out at the rate `τ q̇ ≤ 0`
+/// (the only way an underactuated robot can shed it); the inner controller has the torque
+/// again once the energy is below `E(goal) + delta / 2`. The inner controller is called at
+/// every step either way, so its own state (gate, hysteresis, held action) runs on. A swing-up
+/// that arrives at the top far too fast, or a robot handed back spinning by the global test's
+/// reset, is slowed down to a state from which the swing-up can try again. It uses the
+/// controller's nominal model, as the LQR does.
+pub struct EnergyCap {
+    inner: Box<dyn Controller>,
+    plant: Plant,
+    on: f64,
+    off: f64,
+    joint: usize,
+    limit: f64,
+    braking: bool,
+}
+
+/// The rate (rad/s) below which the brake's torque fades linearly (`tanh(q̇ / BRAKE_RATE)`).
+const BRAKE_RATE: f64 = 0.1;
+
+impl EnergyCap {
+    pub fn new(inner: Box<dyn Controller>, system: System, delta: f64) -> Result<Self> {
+        if !(delta.is_finite() && delta > 0.0) {
+            anyhow::bail!("--energy-cap {delta}: expected an energy margin > 0 (J)");
+        }
+        let params = DfkiParams::leaderboard(system);
+        let joint = system.actuated();
+        let limit = params.torque_limit[joint];
+        let plant = Plant::new(params, [1.0, 1.0]);
+        let top = plant.energy(&GOAL);
+        Ok(Self {
+            inner,
+            plant,
+            on: top + delta,
+            off: top + 0.5 * delta,
+            joint,
+            limit,
+            braking: false,
+        })
+    }
+}
+
+impl Controller for EnergyCap {
+    fn name(&self) -> String {
+        format!("{}, energy cap", self.inner.name())
+    }
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.braking = false;
+    }
+    fn control(&mut self, x: &[f64; 4], t: f64) -> [f64; 2] {
+        let u = self.inner.control(x, t);
+        let e = self.plant.energy(x);
+        self.braking = if self.braking {
+            e > self.off
+        } else {
+            e > self.on
+        };
+        if !self.braking {
+            return u;
+        }
+        let mut b = [0.0; 2];
+        b[self.joint] = -self.limit * (x[2 + self.joint] / BRAKE_RATE).tanh();
+        b
+    }
+}
+
 /// Where a controller's velocities come from (`ssac realaigym … --velocity`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -446,6 +516,63 @@ mod tests {
                     "round {round}, call {n}: {y:?}"
                 );
             }
+        }
+    }
+
+    /// `--energy-cap`: the inner torque below the cap; above it the actuated joint brakes
+    /// with the full torque against its rate (power <= 0) and the passive one gets 0, until the
+    /// energy is below the lower threshold; a reset ends a braking phase; a bad margin is an
+    /// error.
+    #[test]
+    fn the_energy_cap_brakes_above_its_margin() {
+        struct Constant;
+        impl Controller for Constant {
+            fn name(&self) -> String {
+                "constant".into()
+            }
+            fn reset(&mut self) {}
+            fn control(&mut self, _x: &[f64; 4], _t: f64) -> [f64; 2] {
+                [0.5, 0.5]
+            }
+        }
+        for system in [System::Acrobot, System::Pendubot] {
+            let plant = Plant::new(DfkiParams::leaderboard(system), [1.0, 1.0]);
+            let top = plant.energy(&GOAL);
+            let mut c = EnergyCap::new(Box::new(Constant), system, 2.0).expect("cap");
+            let j = system.actuated();
+            // At the top at rest, and hanging: below the cap.
+            assert_eq!(c.control(&GOAL, 0.0), [0.5, 0.5]);
+            assert_eq!(c.control(&[0.0; 4], 0.0), [0.5, 0.5]);
+            // Upright and spinning: far above it, in both directions.
+            for w in [8.0, -8.0] {
+                let x = [PI, 0.0, w, w];
+                assert!(plant.energy(&x) > top + 2.0);
+                let u = c.control(&x, 0.0);
+                assert_eq!(u[1 - j], 0.0, "{system:?}");
+                assert!((u[j].abs() - 6.0).abs() < 1e-9, "{system:?} {u:?}");
+                assert!(
+                    u[j] * x[2 + j] < 0.0,
+                    "{system:?}: power {}",
+                    u[j] * x[2 + j]
+                );
+            }
+            // Between top + 1 and top + 2 J: still braking, and not after a reset.
+            let mut w = 0.0;
+            let mut x = [PI, 0.0, 0.0, 0.0];
+            while plant.energy(&x) < top + 1.5 {
+                w += 0.01;
+                x = [PI, 0.0, w, 0.0];
+            }
+            if j == 1 {
+                x[3] = 0.5; // the elbow moves, so the brake has a sign
+            }
+            assert!(plant.energy(&x) > top + 1.0 && plant.energy(&x) < top + 2.0);
+            assert_ne!(c.control(&x, 0.0), [0.5, 0.5], "{system:?}");
+            c.reset();
+            assert_eq!(c.control(&x, 0.0), [0.5, 0.5], "{system:?}");
+        }
+        for bad in [0.0, -1.0, f64::NAN] {
+            assert!(EnergyCap::new(Box::new(Zero), System::Acrobot, bad).is_err());
         }
     }
 
