@@ -489,22 +489,25 @@ mod tests {
     use super::*;
     use crate::env::acrobot::derivative;
 
+    /// A controller with a fixed output.
+    struct Constant([f64; 2]);
+
+    impl Controller for Constant {
+        fn name(&self) -> String {
+            "constant".into()
+        }
+        fn reset(&mut self) {}
+        fn control(&mut self, _x: &[f64; 4], _t: f64) -> [f64; 2] {
+            self.0
+        }
+    }
+
     /// A constant command through `--smooth`: `y_n = u (1 − e^{−n dt/τ})`, from 0 again after
     /// a reset.
     #[test]
     fn smoothed_torque_is_a_first_order_lag() {
-        struct Constant;
-        impl Controller for Constant {
-            fn name(&self) -> String {
-                "constant".into()
-            }
-            fn reset(&mut self) {}
-            fn control(&mut self, _x: &[f64; 4], _t: f64) -> [f64; 2] {
-                [0.0, 3.0]
-            }
-        }
         let (tau, dt) = (0.05, 0.002);
-        let mut c = Smoothed::new(Box::new(Constant), tau, dt);
+        let mut c = Smoothed::new(Box::new(Constant([0.0, 3.0])), tau, dt);
         for round in 0..2 {
             c.reset();
             for n in 1..=100 {
@@ -525,20 +528,10 @@ mod tests {
     /// error.
     #[test]
     fn the_energy_cap_brakes_above_its_margin() {
-        struct Constant;
-        impl Controller for Constant {
-            fn name(&self) -> String {
-                "constant".into()
-            }
-            fn reset(&mut self) {}
-            fn control(&mut self, _x: &[f64; 4], _t: f64) -> [f64; 2] {
-                [0.5, 0.5]
-            }
-        }
         for system in [System::Acrobot, System::Pendubot] {
             let plant = Plant::new(DfkiParams::leaderboard(system), [1.0, 1.0]);
             let top = plant.energy(&GOAL);
-            let mut c = EnergyCap::new(Box::new(Constant), system, 2.0).expect("cap");
+            let mut c = EnergyCap::new(Box::new(Constant([0.5, 0.5])), system, 2.0).expect("cap");
             let j = system.actuated();
             // At the top at rest, and hanging: below the cap.
             assert_eq!(c.control(&GOAL, 0.0), [0.5, 0.5]);
