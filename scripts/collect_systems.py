@@ -47,7 +47,7 @@ def lqr_weights(system: dict) -> str:
 def run_label(config: dict) -> str:
     """What of the run's `[ssac_chain]` (config.toml) sets it apart from the default: masses
     randomised in training, the policy selection ("every E from F, N episodes"), rollout
-    labels for the gate, the SAC's hidden layers."""
+    labels for the gate, the SAC's hidden layers, discount and gradient steps."""
     chain = config.get("ssac_chain", {})
     label = ""
     w = float(chain.get("randomize_masses", 0.0))
@@ -62,9 +62,14 @@ def run_label(config: dict) -> str:
     n = int(chain.get("gate", {}).get("rollout_labels", 0))
     if n:
         label += f", {n:,} rollout labels per gate update"
-    hidden = chain.get("sac", {}).get("hidden", [32, 32, 32])
+    sac = chain.get("sac", {})
+    hidden = sac.get("hidden", [32, 32, 32])
     if hidden != [32, 32, 32]:
         label += ", networks " + "x".join(str(h) for h in hidden)
+    if float(sac.get("gamma", 0.95)) != 0.95:
+        label += f", gamma {float(sac['gamma']):g} per 0.2 s"
+    if int(sac.get("gradient_steps", 4)) != 4:
+        label += f", {int(sac['gradient_steps'])} gradient steps per {int(sac.get('train_freq', 500))} env steps"
     return label
 
 
