@@ -203,8 +203,7 @@ fn performance_protocol_writes_a_scorable_trajectory() {
 fn smooth_filters_the_controller_torque_and_is_recorded() {
     let dir = tempfile::tempdir().unwrap();
     let run = |name: &str, extra: &[&str]| {
-        let mut args = vec!["--system", "acrobot"];
-        args.extend_from_slice(extra);
+        let args = [&["--system", "acrobot"][..], extra].concat();
         energy_protocol("performance", &dir.path().join(name), &args)
     };
     let (plain, smooth) = (run("plain", &[]), run("smooth", &["--smooth", "0.01"]));
@@ -221,19 +220,20 @@ fn smooth_filters_the_controller_torque_and_is_recorded() {
             .unwrap()
             .contains("low-pass 0.01 s")
     );
-    let bad = common::ssac(&[
-        "realaigym",
-        "performance",
-        "--controller",
-        "energy",
-        "--system",
-        "acrobot",
-        "--smooth=-1",
-        "--out",
-        common::path(&dir.path().join("bad")),
-    ]);
-    assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("--smooth -1"));
+    common::fails_with(
+        &[
+            "realaigym",
+            "performance",
+            "--controller",
+            "energy",
+            "--system",
+            "acrobot",
+            "--smooth=-1",
+            "--out",
+            common::path(&dir.path().join("bad")),
+        ],
+        "--smooth -1",
+    );
 }
 
 #[test]
@@ -324,8 +324,7 @@ fn global_protocol_is_seeded_and_reports_uptime() {
 fn the_energy_cap_raises_the_energy_swing_ups_global_score() {
     let dir = tempfile::tempdir().unwrap();
     let score = |name: &str, extra: &[&str]| {
-        let mut args = vec!["--seeds", "3"];
-        args.extend_from_slice(extra);
+        let args = [&["--seeds", "3"][..], extra].concat();
         energy_protocol("global", &dir.path().join(name), &args)["score_mean"]
             .as_f64()
             .unwrap()
@@ -349,21 +348,17 @@ fn the_energy_cap_raises_the_energy_swing_ups_global_score() {
         perf("p-plain", &[]),
         perf("p-capped", &["--energy-cap", "1"])
     );
-    let out = common::ssac(&[
-        "realaigym",
-        "global",
-        "--controller",
-        "energy",
-        "--energy-cap",
-        "-1",
-        "--out",
-        common::path(&dir.path().join("bad")),
-    ]);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success());
-    assert!(
-        err.contains("--energy-cap -1: expected an energy margin > 0"),
-        "{err}"
+    common::fails_with(
+        &[
+            "realaigym",
+            "global",
+            "--controller",
+            "energy",
+            "--energy-cap",
+            "-1",
+            "--out",
+            common::path(&dir.path().join("bad")),
+        ],
+        "--energy-cap -1: expected an energy margin > 0",
     );
-    assert!(!err.contains("panicked"), "{err}");
 }

@@ -232,7 +232,7 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
     let (mut name, mut f) = build_controller(a)?;
     if let Some(delta) = a.energy_cap {
         let (inner, system) = (f, a.system);
-        EnergyCap::new(Box::new(Zero), system, delta)?; // a bad margin fails here, once
+        EnergyCap::check_margin(delta)?;
         name = format!("{name}, energy cap {delta} J");
         f = Box::new(move || {
             Ok(Box::new(EnergyCap::new(inner()?, system, delta)?) as Box<dyn Controller>)

@@ -353,10 +353,16 @@ pub struct EnergyCap {
 const BRAKE_RATE: f64 = 0.1;
 
 impl EnergyCap {
-    pub fn new(inner: Box<dyn Controller>, system: System, delta: f64) -> Result<Self> {
+    /// Whether `delta` is a usable margin (finite, > 0 J).
+    pub fn check_margin(delta: f64) -> Result<()> {
         if !(delta.is_finite() && delta > 0.0) {
             anyhow::bail!("--energy-cap {delta}: expected an energy margin > 0 (J)");
         }
+        Ok(())
+    }
+
+    pub fn new(inner: Box<dyn Controller>, system: System, delta: f64) -> Result<Self> {
+        Self::check_margin(delta)?;
         let params = DfkiParams::leaderboard(system);
         let joint = system.actuated();
         let limit = params.torque_limit[joint];

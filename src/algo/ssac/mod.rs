@@ -494,29 +494,25 @@ pub fn train(
     match &task.system {
         Some(sys) => {
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
-            let plant =
-                |w| Ok::<_, anyhow::Error>(ChainPlant::new(sys.clone())?.with_randomized_masses(w));
+            let plant = |s: &Arc<System>, w| {
+                Ok::<_, anyhow::Error>(ChainPlant::new(s.clone())?.with_randomized_masses(w))
+            };
             // The policy selection's episodes stay unperturbed (nominal, or masses only), from
             // the training reset or `select.reset`.
             let select_sys = match &cfg.select.reset {
-                Some(r) => std::sync::Arc::new(
+                Some(r) => Arc::new(
                     sys.with_reset(r.clone())
                         .map_err(|e| anyhow::anyhow!("ssac_chain.select.reset: {e}"))?,
                 ),
                 None => sys.clone(),
             };
-            let select_plant = |w| {
-                Ok::<_, anyhow::Error>(
-                    ChainPlant::new(select_sys.clone())?.with_randomized_masses(w),
-                )
-            };
             let mut select = SelectPlants {
-                nominal: select_plant(0.0)?,
-                perturbed: select_plant(cfg.select.randomize_masses)?
+                nominal: plant(&select_sys, 0.0)?,
+                perturbed: plant(&select_sys, cfg.select.randomize_masses)?
                     .with_mass_corners(cfg.select.mass_corners),
             };
             train_on(
-                &mut plant(cfg.randomize_masses)?
+                &mut plant(sys, cfg.randomize_masses)?
                     .with_randomized_model(cfg.randomize_model.clone())
                     .with_perturbation(cfg.perturb.clone()),
                 &mut select,
