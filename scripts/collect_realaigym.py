@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-stepsNm]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-stepsNm][-gammaNN][-epNN]-seedK
 [-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
@@ -13,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?(-vel)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -33,8 +33,8 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        (robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, modelrand, selv, steps, seed, roa, vel,
-         protocol) = m.groups()
+        (robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, modelrand, selv, steps, gamma, ep, seed,
+         roa, vel, protocol) = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
         v = json.loads((d / FILES[protocol]).read_text())
@@ -103,6 +103,12 @@ def main(root: Path) -> None:
         # -stepsNm: N million training steps instead of 3 million.
         if steps:
             training += f", {int(steps[6:-1])}e6 steps"
+        # -gammaNN: the SAC's discount 0.NN per 0.2 s (ssac_chain.sac.gamma) instead of 0.95.
+        if gamma:
+            training += f", discount 0.{gamma[6:]} per 0.2 s"
+        # -epNN: training episodes of NN agent steps (env.episode_steps) instead of 200 (10 s).
+        if ep:
+            training += f", training episodes of {int(ep[3:])} steps ({int(ep[3:]) * 0.05:g} s)"
         if pert == "-pertg":
             training += ", gate labels under it too"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
