@@ -176,6 +176,24 @@ fn score_command_rejects_malformed_csv() {
     );
 }
 
+/// Each `<stem>.png` decodes and each `<stem>.svg` is an SVG naming `text` (docs/realaigym.md#figures).
+fn assert_figures(dir: &std::path::Path, stems: &[&str], text: &str) {
+    for stem in stems {
+        let png = dir.join(format!("{stem}.png"));
+        let bytes = std::fs::read(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}", png.display());
+        image::load_from_memory(&bytes).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        let svg = dir.join(format!("{stem}.svg"));
+        let svg_text =
+            std::fs::read_to_string(&svg).unwrap_or_else(|e| panic!("{}: {e}", svg.display()));
+        assert!(
+            svg_text.contains("<svg") && svg_text.contains(text),
+            "{} lacks {text:?}",
+            svg.display()
+        );
+    }
+}
+
 #[test]
 fn performance_protocol_writes_a_scorable_trajectory() {
     let dir = tempfile::tempdir().unwrap();
@@ -195,6 +213,11 @@ fn performance_protocol_writes_a_scorable_trajectory() {
     for f in ["scores.csv", "performance.json", "table.md", "config.json"] {
         assert!(out.join(f).is_file(), "{f}");
     }
+    assert_figures(
+        &out,
+        &["swingup_angles", "swingup_torque", "swingup_height"],
+        "acrobot performance run",
+    );
 }
 
 /// `--smooth TAU`: the controller's torque through a first-order low-pass (smoother than the
@@ -269,6 +292,20 @@ fn robustness_protocol_runs_722_runs_with_the_contract_keys() {
         21
     );
     assert!(out.join("sim_swingup.csv").is_file() && out.join("table.md").is_file());
+    assert_figures(
+        &out,
+        &[
+            "robustness_model_relative",
+            "robustness_model_friction",
+            "robustness_model_motor_inertia",
+            "robustness_velocity_noise",
+            "robustness_torque_noise",
+            "robustness_torque_step_response",
+            "robustness_time_delay",
+            "robustness_perturbation",
+        ],
+        "acrobot",
+    );
 
     // `--velocity positions`: the controller differentiates the exact positions, so the
     // velocity-noise category (noise on the measured velocities only) no longer reaches it:
@@ -314,6 +351,7 @@ fn global_protocol_is_seeded_and_reports_uptime() {
     assert_eq!(traj.len(), 30_000);
     let g = common::read_json(&out.join("global.json"));
     assert_eq!(g["results"][0]["resets"].as_array().unwrap().len(), 15);
+    assert_figures(&out, &["global"], "global-policy test, reset draw 5");
 }
 
 /// `--energy-cap`: recorded in config.json; the energy swing-up, which the global test's

@@ -18,7 +18,9 @@ use crate::realaigym::control::{
     SpongAdapter, VelocitySource, Zero, spong_model,
 };
 use crate::realaigym::protocol::{self, CATEGORY_NAMES, Categories, Factory};
-use crate::realaigym::{Controller, DfkiParams, ScoreReport, System, Trajectory, leaderboard};
+use crate::realaigym::{
+    Controller, DfkiParams, ScoreReport, System, Trajectory, figures, leaderboard,
+};
 
 #[derive(Args, Debug)]
 pub struct RealaigymArgs {
@@ -43,13 +45,16 @@ pub enum RealaigymCommand {
         json: bool,
     },
     /// Performance v2: one nominal 10 s run from hanging down, scored; writes sim_swingup.csv
-    /// (the leaderboard's format), scores.csv, performance.json, table.md, config.json.
+    /// (the leaderboard's format), scores.csv, performance.json, table.md, config.json and the
+    /// swingup_{angles,torque,height} figures.
     Performance(ProtocolArgs),
     /// Robustness v2 (722 runs; the v1 rule on the same runs too); writes robustness.json,
-    /// table.md, sim_swingup.csv (the nominal run), config.json.
+    /// table.md, sim_swingup.csv (the nominal run), config.json and a robustness_* figure per
+    /// category.
     Robustness(ProtocolArgs),
     /// The ICRA 2025 global-policy test: 60 s with 15 PID + gravity-compensation resets toward
-    /// random targets; writes sim_global.csv, global.json, table.md, config.json.
+    /// random targets; writes sim_global.csv, global.json, table.md, config.json and the global
+    /// figure.
     Global(ProtocolArgs),
 }
 
@@ -445,6 +450,7 @@ fn performance(a: &ProtocolArgs) -> Result<()> {
     res.trajectory.write_csv(&a.out.join("sim_swingup.csv"))?;
     write_scores_csv(&a.out.join("scores.csv"), &res.score)?;
     write_json(&a.out.join("performance.json"), &res.score)?;
+    figures::swingup(&a.out, &res.trajectory, a.system)?;
     let mut table = format!(
         "| {} performance v2 | score |\n|---|---|\n| **ssac {name}** | **{:.3}** |\n",
         a.system.name(),
@@ -531,6 +537,7 @@ fn robustness(a: &ProtocolArgs) -> Result<()> {
         results: results.clone(),
     };
     write_json(&a.out.join("robustness.json"), &report)?;
+    figures::robustness(&a.out, &results, a.system)?;
     let mut table = format!(
         "| {} robustness v2 | score | {} |\n|---|---|{}\n",
         a.system.name(),
@@ -646,6 +653,7 @@ fn global(a: &ProtocolArgs) -> Result<()> {
         results: &results,
     };
     write_json(&a.out.join("global.json"), &report)?;
+    figures::global(&a.out, first, a.system)?;
     let mut table = format!(
         "| {} global policy (ICRA 2025 sim) | score | uptime [s] | #swingups |\n|---|---|---|---|\n\
          | **ssac {name}** (seed {}) | **{:.3}** | {:.3} | {} |\n",
