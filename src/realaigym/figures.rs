@@ -223,3 +223,41 @@ pub fn global(dir: &Path, result: &GlobalResult, system: System) -> Result<()> {
         false,
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::realaigym::protocol::Categories;
+
+    fn result(seed: u64, successes: [usize; 2]) -> RobustnessResult {
+        let level = |value: f64, ok: usize| Level {
+            parameter: "torque_noise".into(),
+            value,
+            runs: 10,
+            successes_v2: ok,
+            successes_v1: 10,
+        };
+        RobustnessResult {
+            seed,
+            runs: 20,
+            score: 0.0,
+            categories: Categories::from_array([0.0; 6]),
+            score_v1: 0.0,
+            categories_v1: Categories::from_array([0.0; 6]),
+            levels: vec![(
+                "torque_noise".into(),
+                vec![level(0.0, successes[0]), level(0.5, successes[1])],
+            )],
+            delay_steps: Vec::new(),
+        }
+    }
+
+    /// A level's fraction pools the runs of every seed (the v2 rule's successes, not v1's).
+    #[test]
+    fn fractions_pool_every_seeds_runs() {
+        let f = fractions(&[result(0, [10, 2]), result(1, [8, 5])], 0);
+        assert_eq!(f.len(), 2);
+        assert_eq!((f[0].1, f[0].2), (0.0, 0.9));
+        assert_eq!((f[1].1, f[1].2), (0.5, 0.35));
+    }
+}
