@@ -7,6 +7,7 @@ pub mod chain_run;
 mod chain_views;
 mod controllers;
 mod realaigym;
+mod realaigym_figures;
 pub mod registry;
 mod reproduce;
 mod robustness;

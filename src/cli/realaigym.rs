@@ -13,14 +13,13 @@ use crate::io::{create_dir, stdout_line, write_atomic, write_json};
 use std::sync::Arc;
 
 use super::chain_run::{self, ChainAdapter};
+use super::realaigym_figures as figures;
 use crate::realaigym::control::{
     DFKI_ACROBOT_RHO, DFKI_Q, DFKI_R, DfkiLqr, EnergyCap, PositionVelocity, RoaSwitch, Smoothed,
     SpongAdapter, VelocitySource, Zero, spong_model,
 };
 use crate::realaigym::protocol::{self, CATEGORY_NAMES, Categories, Factory};
-use crate::realaigym::{
-    Controller, DfkiParams, ScoreReport, System, Trajectory, figures, leaderboard,
-};
+use crate::realaigym::{Controller, DfkiParams, ScoreReport, System, Trajectory, leaderboard};
 
 #[derive(Args, Debug)]
 pub struct RealaigymArgs {

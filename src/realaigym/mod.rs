@@ -11,10 +11,8 @@
 //!   of coordinates, DFKI's SAC-LQR switch).
 //! - [`protocol`]: performance v2, robustness v2 (and v1) and the ICRA 2025 global-policy test.
 //! - [`leaderboard`]: the published entries, printed beside ours.
-//! - [`figures`]: the protocols' figures (PNG and SVG).
 
 pub mod control;
-pub mod figures;
 pub mod leaderboard;
 pub mod plant;
 pub mod protocol;

@@ -1,4 +1,4 @@
-//! The protocols' figures (docs/realaigym.md#figures), written beside their scores as PNG and
+//! The RealAIGym protocols' figures (docs/realaigym.md#figures), written beside their scores as PNG and
 //! SVG: the swing-up of the performance protocol, success against level for every robustness
 //! category, and the tip height through the global-policy test's minute.
 
@@ -6,9 +6,9 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use super::protocol::{GlobalResult, Level, RobustnessResult};
-use super::score::{Trajectory, tip_height};
-use super::{DfkiParams, System};
+use crate::realaigym::protocol::{GlobalResult, Level, RobustnessResult};
+use crate::realaigym::score::{Trajectory, tip_height};
+use crate::realaigym::{DfkiParams, System};
 use crate::report::plots::line_plot;
 
 /// The height the leaderboards count as "up": 0.9 (l1 + l2).
