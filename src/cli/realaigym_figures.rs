@@ -6,19 +6,10 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use crate::realaigym::protocol::{GlobalResult, Level, RobustnessResult};
-use crate::realaigym::score::{Trajectory, tip_height};
+use crate::realaigym::protocol::{GlobalResult, Level, RESET_DURATION, RobustnessResult};
+use crate::realaigym::score::{Trajectory, up_height};
 use crate::realaigym::{DfkiParams, System};
 use crate::report::plots::line_plot;
-
-/// The height the leaderboards count as "up": 0.9 (l1 + l2).
-fn up_height(l: [f64; 2]) -> f64 {
-    0.9 * (l[0] + l[1])
-}
-
-fn heights(traj: &Trajectory, l: [f64; 2]) -> Vec<f64> {
-    traj.x.iter().map(|x| tip_height(l, [x[0], x[1]])).collect()
-}
 
 /// `swingup_angles`, `swingup_torque` and `swingup_height` of one trajectory (DFKI's
 /// convention: q1 from hanging down).
@@ -37,10 +28,7 @@ pub fn swingup(dir: &Path, traj: &Trajectory, system: System) -> Result<()> {
         "angle [rad] (q1 = 0 hanging)",
         false,
     )?;
-    let joint = match system {
-        System::Acrobot => 1,
-        System::Pendubot => 0,
-    };
+    let joint = system.actuated();
     line_plot(
         dir.join("swingup_torque"),
         &[(
@@ -57,7 +45,7 @@ pub fn swingup(dir: &Path, traj: &Trajectory, system: System) -> Result<()> {
     line_plot(
         dir.join("swingup_height"),
         &[
-            ("tip height".into(), t.clone(), heights(traj, l)),
+            ("tip height".into(), t.clone(), traj.tip_heights(l)),
             (format!("up ({up:.2} m)"), t.clone(), vec![up; t.len()]),
         ],
         &format!("{} performance run: tip height", system.name()),
@@ -191,23 +179,20 @@ pub fn global(dir: &Path, result: &GlobalResult, system: System) -> Result<()> {
     let t = traj.t.clone();
     let up = up_height(l);
     let top = l[0] + l[1];
-    let dt = if t.len() > 1 { t[1] - t[0] } else { 0.002 };
-    // `reset_steps` counts the steps of every reset together; each lasts the same 0.2 s.
-    let span = result.reset_steps as f64 * dt / result.resets.len().max(1) as f64;
     let resets: Vec<f64> = t
         .iter()
         .map(|&tk| {
             let resetting = result
                 .resets
                 .iter()
-                .any(|&(start, _)| tk >= start && tk < start + span);
+                .any(|&(start, _)| (start..start + RESET_DURATION).contains(&tk));
             if resetting { top * 1.05 } else { f64::NAN }
         })
         .collect();
     line_plot(
         dir.join("global"),
         &[
-            ("tip height".into(), t.clone(), heights(traj, l)),
+            ("tip height".into(), t.clone(), traj.tip_heights(l)),
             (format!("up ({up:.2} m)"), t.clone(), vec![up; t.len()]),
             ("reset PID in charge".into(), t.clone(), resets),
         ],

@@ -15,7 +15,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::plant::{DfkiParams, Plant, System};
-use super::score::{ScoreReport, Trajectory, tip_height};
+use super::score::{ScoreReport, Trajectory};
 use super::sim::{Controller, Perturbation, Run, simulate};
 use crate::env::acrobot::wrap;
 use crate::rng::{self, Rng};
@@ -583,12 +583,7 @@ pub fn global(system: System, factory: &Factory, seed: u64) -> Result<GlobalResu
     );
     let trajectory = run.to_trajectory();
     let l = DfkiParams::leaderboard(system).l;
-    let goal_height = 0.9 * (l[0] + l[1]);
-    let up: Vec<bool> = trajectory
-        .x
-        .iter()
-        .map(|x| tip_height(l, [x[0], x[1]]) > goal_height)
-        .collect();
+    let up = trajectory.up_rows(l);
     let mut uptime = 0.0;
     for k in 1..up.len() {
         if up[k] {

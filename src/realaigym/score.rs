@@ -156,6 +156,24 @@ pub fn tip_height(l: [f64; 2], q: [f64; 2]) -> f64 {
     -l[0] * q[0].cos() - l[1] * (q[0] + q[1]).cos()
 }
 
+/// The height the leaderboards count as "up": 0.9 (l1 + l2) above the shoulder.
+pub fn up_height(l: [f64; 2]) -> f64 {
+    0.9 * (l[0] + l[1])
+}
+
+impl Trajectory {
+    /// The tip height of every row ([`tip_height`]).
+    pub fn tip_heights(&self, l: [f64; 2]) -> Vec<f64> {
+        self.x.iter().map(|x| tip_height(l, [x[0], x[1]])).collect()
+    }
+
+    /// Whether each row is "up": its tip above [`up_height`].
+    pub fn up_rows(&self, l: [f64; 2]) -> Vec<bool> {
+        let goal = up_height(l);
+        self.tip_heights(l).into_iter().map(|h| h > goal).collect()
+    }
+}
+
 /// The metrics of one trajectory. v2 uses the first five after `success`; v1 all seven.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Metrics {
@@ -182,12 +200,7 @@ pub struct Metrics {
 pub fn metrics(traj: &Trajectory, l: [f64; 2]) -> Metrics {
     let n = traj.len();
     let last = n - 2;
-    let goal_height = 0.9 * (l[0] + l[1]);
-    let up: Vec<bool> = traj
-        .x
-        .iter()
-        .map(|x| tip_height(l, [x[0], x[1]]) > goal_height)
-        .collect();
+    let up = traj.up_rows(l);
     let success = up[last];
     let swingup_time = if success && traj.t[n - 1] >= 0.99 * T_FINAL {
         let mut i = last;
