@@ -377,7 +377,7 @@ fn the_chain_selection_can_start_from_its_own_reset() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 12] = [
+    let cases: [(Vec<&str>, &str); 15] = [
         (
             vec!["--set", "ssac.randomize_model.lc=0.1"],
             "ssac.randomize_model is for chain systems",
@@ -425,6 +425,30 @@ fn bad_chain_training_input_is_a_clear_error() {
         (
             vec!["--set", "ssac.select.reset={kind=\"wide\",velocity=5.0}"],
             "ssac.select.reset is for chain systems",
+        ),
+        (
+            vec!["--set", "ssac.gate_every_substep=true"],
+            "ssac.gate_every_substep is for chain systems",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.gate_every_substep=true",
+                "--set",
+                "ssac_chain.perturb.delay=0.01",
+            ],
+            "does not combine with ssac_chain.perturb",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "env.reset={kind=\"wide\",fast_fraction=0.2}",
+            ],
+            "reset.fast_fraction = 0.2 needs reset.fast_velocity > 0",
         ),
         (
             vec![
@@ -626,4 +650,50 @@ fn a_run_on_our_model_of_the_dfki_robot_is_scored_by_the_leaderboard_protocols()
     assert!(!wrong.status.success());
     let err = String::from_utf8_lossy(&wrong.stderr);
     assert!(err.contains("not on pendubot-realaigym"), "{err}");
+}
+
+#[test]
+fn the_hand_over_can_be_checked_at_every_substep() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    // From anywhere on the circle, so that hand-overs happen in so short a run.
+    let mut plain: Vec<&str> = SSAC_CHAIN_SMALL.to_vec();
+    plain.extend_from_slice(&[
+        "--set",
+        "env.reset={kind=\"wide\"}",
+        "--set",
+        "ssac_chain.hysteresis_on=0.3",
+        "--set",
+        "ssac_chain.hysteresis_off=0.2",
+    ]);
+    let mut every = plain.clone();
+    every.extend_from_slice(&["--set", "ssac_chain.gate_every_substep=true"]);
+    train(&a, "5", &plain);
+    train(&b, "5", &every);
+    // The earlier hand-overs change the episodes, so training differs.
+    let (ma, mb) = (metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    let handed = |m: &[String]| {
+        m.iter()
+            .filter(|r| r.split(',').nth(5) == Some("1"))
+            .count()
+    };
+    assert!(
+        handed(&ma) > 0 && handed(&mb) > 0,
+        "{} {}",
+        handed(&ma),
+        handed(&mb)
+    );
+    assert!(
+        ma != mb,
+        "the same training with and without the substep checks"
+    );
+    let config = std::fs::read_to_string(b.join("config.toml")).expect("config.toml");
+    let section = config
+        .split("[ssac_chain]")
+        .nth(1)
+        .expect("[ssac_chain] in config.toml");
+    assert!(section.contains("gate_every_substep = true"), "{section}");
+    // The trained run evaluates like any other.
+    let v = eval_json(&b);
+    fraction(&v, "eval_balanced_fraction");
 }

@@ -143,13 +143,49 @@ impl ChainEnv {
     pub fn step_recorded(
         &mut self,
         input: Input,
-        mut on_substep: impl FnMut(&[f64], f64),
+        on_substep: impl FnMut(&[f64], f64),
     ) -> ChainStep {
+        self.advance(input, None::<(Gain, fn(&[f64]) -> bool)>, on_substep)
+            .0
+    }
+
+    /// One agent step holding `u`, handed to the feedback `gain` from the first substep
+    /// whose observation (wrapped, `state_dim` entries) `hand_over` accepts; the step's first
+    /// observation is not asked (the caller decided on it). The swing-up's hand-over checked
+    /// every substep, as a gate evaluated every 2 ms deploys it
+    /// (docs/algorithms.md#gate-every-substep). Returns the step and whether it handed over;
+    /// a handed-over step reports its mean input.
+    pub fn step_handing_over(
+        &mut self,
+        u: f64,
+        gain: Gain,
+        hand_over: impl FnMut(&[f64]) -> bool,
+    ) -> (ChainStep, bool) {
+        self.advance(Input::Hold(u), Some((gain, hand_over)), |_, _| {})
+    }
+
+    fn advance<H: FnMut(&[f64]) -> bool>(
+        &mut self,
+        mut input: Input,
+        mut hand_over: Option<(Gain, H)>,
+        mut on_substep: impl FnMut(&[f64], f64),
+    ) -> (ChainStep, bool) {
         let sys = &*self.system;
         let (chain, limit, dim) = (sys.chain(), sys.u_max(), sys.state_dim());
         let mut sum = 0.0;
         let mut obs = [0.0; MAX_STATE];
-        for _ in 0..sys.substeps() {
+        let mut handed = false;
+        for k in 0..sys.substeps() {
+            if k > 0
+                && let Some((gain, accept)) = hand_over.as_mut()
+            {
+                sys.observe(&self.state, &mut obs);
+                if accept(&obs[..dim]) {
+                    input = Input::Feedback(*gain);
+                    handed = true;
+                    hand_over = None;
+                }
+            }
             let u = match input {
                 Input::Hold(u) => self.filter.hold(u.clamp(-limit, limit)),
                 Input::Feedback(gain) => {
@@ -164,7 +200,7 @@ impl ChainEnv {
         }
         self.steps += 1;
         sys.observe(&self.state, &mut obs);
-        ChainStep {
+        let step = ChainStep {
             obs,
             reward: sys.reward(&self.state),
             input: match input {
@@ -173,7 +209,8 @@ impl ChainEnv {
             },
             terminated: sys.off_rail(&self.state),
             truncated: self.steps >= sys.episode_steps(),
-        }
+        };
+        (step, handed)
     }
 }
 
@@ -398,5 +435,60 @@ impl ChainBatch {
         for r in out.iter_mut().take(self.n) {
             r.truncated = truncated;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::system::builtin;
+
+    /// `step_handing_over`: never accepted, the plain held step bit for bit (asked at every
+    /// substep but the first); accepted before substep 5, the held input for substeps 0–4
+    /// and the feedback law from substep 5 on, as substeps integrated by hand.
+    #[test]
+    fn a_hand_over_within_the_step_switches_at_that_substep() {
+        let sys = Arc::new(builtin("acrobot-realaigym").expect("built in"));
+        let n = sys.substeps();
+        let x0 = [0.3, -0.2, 1.0, -2.0];
+        let gain = Gain::new(&[-20.0, -8.0, -3.0, -1.5]);
+        let (mut a, mut b) = (ChainEnv::new(sys.clone()), ChainEnv::new(sys.clone()));
+        a.reset_to(&x0);
+        b.reset_to(&x0);
+        let mut asked = 0;
+        let (r, handed) = a.step_handing_over(2.0, gain, |_| {
+            asked += 1;
+            false
+        });
+        assert_eq!((handed, asked), (false, n - 1));
+        assert_eq!(r, b.step(Input::Hold(2.0)));
+
+        let mut c = ChainEnv::new(sys.clone());
+        c.reset_to(&x0);
+        let mut calls = 0;
+        let (r, handed) = c.step_handing_over(2.0, gain, |_| {
+            calls += 1;
+            calls == 5
+        });
+        assert!(handed);
+        assert_eq!(calls, 5, "not asked again once handed over");
+        let (limit, dim) = (sys.u_max(), sys.state_dim());
+        let mut s = [0.0; MAX_STATE];
+        s[..4].copy_from_slice(&x0);
+        let mut obs = [0.0; MAX_STATE];
+        let mut sum = 0.0;
+        for k in 0..n {
+            let u = if k < 5 {
+                2.0
+            } else {
+                sys.observe(&s, &mut obs);
+                gain.input(&obs[..dim]).clamp(-limit, limit)
+            };
+            sys.chain().substep(sys.integrator(), sys.dt(), &mut s, u);
+            sum += u;
+        }
+        assert_eq!(c.state(), &s[..dim]);
+        assert_eq!(r.input, sum / n as f64);
+        assert_ne!(c.state(), b.state());
     }
 }

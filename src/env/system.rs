@@ -27,11 +27,31 @@ pub enum Reset {
     Wide {
         #[serde(default, skip_serializing_if = "is_zero")]
         velocity: f64,
+        /// The fraction of resets whose rates are drawn `U(−fast_velocity, fast_velocity)`
+        /// instead (a heavier tail of spins, like the 20–60 rad/s hand-backs of the global
+        /// test's reset PID, docs/systems.md#fast-resets); 0 (the default): none, and no
+        /// extra draw.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        fast_fraction: f64,
+        /// The rates' half-width (rad/s) of the `fast_fraction` resets.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        fast_velocity: f64,
     },
 }
 
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
+}
+
+impl Reset {
+    /// The wide reset with rates `U(−velocity, velocity)` and no fast tail.
+    pub fn wide(velocity: f64) -> Reset {
+        Reset::Wide {
+            velocity,
+            fast_fraction: 0.0,
+            fast_velocity: 0.0,
+        }
+    }
 }
 
 impl Default for Reset {
@@ -337,12 +357,32 @@ impl System {
                 "reset.spread = {spread}, expected a value in [0, pi]"
             )));
         }
-        if let Reset::Wide { velocity } = spec.reset
-            && !(velocity.is_finite() && velocity >= 0.0)
+        if let Reset::Wide {
+            velocity,
+            fast_fraction,
+            fast_velocity,
+        } = spec.reset
         {
-            return Err(field(&format!(
-                "reset.velocity = {velocity}, expected a finite half-width >= 0 (rad/s)"
-            )));
+            if !(velocity.is_finite() && velocity >= 0.0) {
+                return Err(field(&format!(
+                    "reset.velocity = {velocity}, expected a finite half-width >= 0 (rad/s)"
+                )));
+            }
+            if !(0.0..=1.0).contains(&fast_fraction) {
+                return Err(field(&format!(
+                    "reset.fast_fraction = {fast_fraction}, expected a fraction in [0, 1]"
+                )));
+            }
+            if !(fast_velocity.is_finite() && fast_velocity >= 0.0) {
+                return Err(field(&format!(
+                    "reset.fast_velocity = {fast_velocity}, expected a finite half-width >= 0 (rad/s)"
+                )));
+            }
+            if fast_fraction > 0.0 && fast_velocity == 0.0 {
+                return Err(field(&format!(
+                    "reset.fast_fraction = {fast_fraction} needs reset.fast_velocity > 0 (rad/s)"
+                )));
+            }
         }
         let c = &spec.criterion;
         if !(c.threshold.is_finite() && c.threshold > 0.0) {
@@ -636,12 +676,24 @@ impl System {
                     }
                 }
             }
-            Reset::Wide { velocity } => {
+            Reset::Wide {
+                velocity,
+                fast_fraction,
+                fast_velocity,
+            } => {
                 for i in 0..nc {
                     if self.is_angle(i) {
                         s[i] += rng.random_range(-PI..PI);
                     }
                 }
+                // One more uniform only when the fast tail is on, so the streams without it
+                // are unchanged.
+                let velocity = if fast_fraction > 0.0 && rng.random_range(0.0..1.0) < fast_fraction
+                {
+                    fast_velocity
+                } else {
+                    velocity
+                };
                 if velocity > 0.0 {
                     for i in 0..nc {
                         if self.is_angle(i) {
@@ -875,7 +927,7 @@ fn paper_chain() -> SystemSpec {
         substeps: 20,
         episode_steps: 50,
         hold_lowpass: None,
-        reset: Reset::Wide { velocity: 0.0 },
+        reset: Reset::wide(0.0),
         criterion: Success {
             threshold: 0.1,
             lookback: 10,
@@ -996,7 +1048,7 @@ mod tests {
             }
         }
         let mut spec = s.spec().clone();
-        spec.reset = Reset::Wide { velocity: 0.0 };
+        spec.reset = Reset::wide(0.0);
         let w = System::new(spec).unwrap();
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for _ in 0..2000 {
@@ -1009,7 +1061,7 @@ mod tests {
         // With `velocity`, the angles draw exactly as without it (the same stream), then every
         // angular rate is U(−v, v) and the cart stays at rest.
         let mut spec = s.spec().clone();
-        spec.reset = Reset::Wide { velocity: 5.0 };
+        spec.reset = Reset::wide(5.0);
         let v = System::new(spec).unwrap();
         let (mut a, mut b) = (crate::rng::seeded(8), crate::rng::seeded(8));
         let mut fastest: f64 = 0.0;
@@ -1028,20 +1080,75 @@ mod tests {
         assert!(fastest > 4.5, "{fastest}");
         // `with_reset` gives the same system with the other reset, validated again.
         let (mut a, mut b) = (crate::rng::seeded(9), crate::rng::seeded(9));
-        let u = s.with_reset(Reset::Wide { velocity: 5.0 }).unwrap();
+        let u = s.with_reset(Reset::wide(5.0)).unwrap();
         assert_eq!(u.sample_reset(&mut a), v.sample_reset(&mut b));
         assert_eq!(u.params(), s.params());
-        let bad = s.with_reset(Reset::Wide { velocity: -1.0 }).unwrap_err();
+        let bad = s.with_reset(Reset::wide(-1.0)).unwrap_err();
         assert!(bad.contains("reset.velocity = -1"), "{bad}");
         for (text, ok) in [
             ("kind = \"wide\"", true),
             ("kind = \"wide\"\nvelocity = 3.0", true),
             ("kind = \"wide\"\nvelocity = -1.0", false),
+            (
+                "kind = \"wide\"\nvelocity = 3.0\nfast_fraction = 0.3\nfast_velocity = 40.0",
+                true,
+            ),
+            (
+                "kind = \"wide\"\nfast_fraction = 1.5\nfast_velocity = 40.0",
+                false,
+            ),
+            ("kind = \"wide\"\nfast_fraction = 0.3", false),
+            (
+                "kind = \"wide\"\nfast_fraction = 0.3\nfast_velocity = -2.0",
+                false,
+            ),
         ] {
             let r: Reset = toml::from_str(text).expect("parses");
             let mut spec = s.spec().clone();
             spec.reset = r;
             assert_eq!(System::new(spec).is_ok(), ok, "{text}");
+        }
+    }
+
+    #[test]
+    fn the_fast_tail_draws_that_fraction_of_resets_from_the_wider_rates() {
+        let s = builtin("acrobot-realaigym").unwrap();
+        let tail = s
+            .with_reset(Reset::Wide {
+                velocity: 10.0,
+                fast_fraction: 0.25,
+                fast_velocity: 40.0,
+            })
+            .unwrap();
+        let mut rng = crate::rng::seeded(11);
+        let n = 4000;
+        let (mut fast, mut fastest) = (0, 0.0f64);
+        for _ in 0..n {
+            let x = tail.sample_reset(&mut rng);
+            let v = x[2].abs().max(x[3].abs());
+            assert!(v <= 40.0, "{v}");
+            fast += (v > 10.0) as usize;
+            fastest = fastest.max(v);
+        }
+        // A fast reset exceeds 10 rad/s on one of two rates with probability 1 − (1/4)² = 15/16.
+        let expected = 0.25 * 15.0 / 16.0 * n as f64;
+        assert!(
+            (fast as f64 - expected).abs() < 60.0,
+            "{fast} vs {expected}"
+        );
+        assert!(fastest > 39.0, "{fastest}");
+        // Off, the stream is the plain wide reset's, draw for draw.
+        let off = s
+            .with_reset(Reset::Wide {
+                velocity: 10.0,
+                fast_fraction: 0.0,
+                fast_velocity: 40.0,
+            })
+            .unwrap();
+        let plain = s.with_reset(Reset::wide(10.0)).unwrap();
+        let (mut a, mut b) = (crate::rng::seeded(12), crate::rng::seeded(12));
+        for _ in 0..100 {
+            assert_eq!(off.sample_reset(&mut a), plain.sample_reset(&mut b));
         }
     }
 

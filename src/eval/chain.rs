@@ -165,7 +165,7 @@ pub fn outcome(episodes: &[ChainEpisode]) -> Outcome {
 pub fn reset_starts(sys: &System, n: usize, seed: u64, wide: bool) -> Vec<Vec<f64>> {
     let sys = if wide {
         let mut spec = sys.spec().clone();
-        spec.reset = Reset::Wide { velocity: 0.0 };
+        spec.reset = Reset::wide(0.0);
         // Only the reset changes, so the spec stays valid.
         System::new(spec).unwrap_or_else(|_| sys.clone())
     } else {

@@ -107,6 +107,11 @@ pub struct SsacConfig {
     /// docs/systems.md#randomize-model): centres of mass, inertias and joint damping of every
     /// training episode's plant. All 0 by default; refused on the paper acrobot.
     pub randomize_model: ModelRandomization,
+    /// Chain systems: the swing-up's hand-over is also checked at every substep of its
+    /// agent step, in training and in the policy selection, as `ssac realaigym --switch
+    /// gate-2ms` deploys the gate (docs/algorithms.md#gate-every-substep). Off by default (the
+    /// gate is asked once per agent step); refused on the paper acrobot and with `perturb`.
+    pub gate_every_substep: bool,
 }
 
 /// Per-episode model randomisation of a chain system's training plant, beside
@@ -303,6 +308,7 @@ impl SsacConfig {
             perturb: TrainPerturb::default(),
             cost: RewardCost::default(),
             randomize_model: ModelRandomization::default(),
+            gate_every_substep: false,
         }
     }
 
@@ -534,6 +540,12 @@ pub fn train(
                      the paper acrobot use ssac.select.randomize_velocity"
                 );
             }
+            if cfg.gate_every_substep {
+                anyhow::bail!(
+                    "ssac.gate_every_substep is for chain systems (--env NAME other than \
+                     acrobot); the paper acrobot's gate is asked once per agent step"
+                );
+            }
             if cfg.perturb.is_active() {
                 anyhow::bail!(
                     "ssac.perturb is for chain systems (--env NAME other than acrobot); on the \
@@ -654,7 +666,13 @@ fn train_on<P: Plant>(
                     st.learner.act(&o32, &mut st.rng, false, &mut a);
                 }
             }
-            let r = plant.step(active, a[0]);
+            let (r, handed) = if !active && cfg.gate_every_substep {
+                let gate = &mut st.gate;
+                let on = cfg.hysteresis_on;
+                plant.step_handing_over(a[0], &mut |o| gate_accepts(gate, o, on))
+            } else {
+                (plant.step(active, a[0]), false)
+            };
             // Under the LQR the stored action is its mean torque over the step, scaled.
             let action = if active {
                 (r.input / limit).clamp(-1.0, 1.0) as f32
@@ -672,6 +690,8 @@ fn train_on<P: Plant>(
             ep.actions.push(action);
             ep.rewards.push(reward);
             ep.on.push(active);
+            // Handed over within the step: the LQR is in charge from the next step on.
+            active |= handed;
             st.env_steps += 1;
             st.ssac_steps += 1;
             st.since_update += 1;
@@ -950,6 +970,16 @@ fn store_episode<O: AsRef<[f64]>>(
         };
         st.replay.push(&o, &a, r, &n, end, balanced);
     }
+}
+
+/// Whether the gate hands the swing-up over at observation `o` (G above `on`): the check of
+/// `gate_every_substep` between two agent steps.
+pub(crate) fn gate_accepts(gate: &mut Gate, o: &[f64], on: f64) -> bool {
+    let mut o32 = [0.0f32; crate::env::chain::MAX_STATE];
+    write_obs(o, &mut o32[..o.len()]);
+    let mut g = [0.0f32];
+    gate.probabilities(&o32[..o.len()], &mut g);
+    hysteresis(false, g[0] as f64, on, on)
 }
 
 /// docs/algorithms.md#gate-data (2): labels from an episode in which the gate handed over.

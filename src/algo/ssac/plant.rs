@@ -55,6 +55,18 @@ pub trait Plant {
     fn reset(&mut self, rng: &mut Rng) -> Self::Obs;
     /// One agent step: the LQR at every substep while `balancing`, else `limit * swingup` held.
     fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<Self::Obs>;
+    /// One swing-up step (`limit * swingup` held) handed to the LQR from the first substep
+    /// whose observation `hand_over` accepts (`gate_every_substep`); with whether it handed
+    /// over. Only chain plants without perturbations check substeps (checked before training
+    /// by [`check_chain_settings`]); the others take the plain step.
+    fn step_handing_over(
+        &mut self,
+        swingup: f32,
+        hand_over: &mut dyn FnMut(&[f64]) -> bool,
+    ) -> (PlantStep<Self::Obs>, bool) {
+        let _ = hand_over;
+        (self.step(false, swingup), false)
+    }
     /// T(s) of training over an episode's true post-step observations ([`PlantStep::truth`]).
     fn is_balanced(&self, observations: &[Self::Obs]) -> bool;
     /// `n` initial states from the gate's pre-training distribution, each labelled by T of a
@@ -635,6 +647,27 @@ impl Plant for ChainPlant {
             terminated: r.terminated,
         }
     }
+    fn step_handing_over(
+        &mut self,
+        swingup: f32,
+        hand_over: &mut dyn FnMut(&[f64]) -> bool,
+    ) -> (PlantStep<ChainObs>, bool) {
+        if self.perturbed.is_some() {
+            return (self.step(false, swingup), false);
+        }
+        let u = self.sys.u_max() * swingup as f64;
+        let (r, handed) = self.env.step_handing_over(u, self.gain, hand_over);
+        let obs = ChainObs::new(r.obs, self.sys.state_dim());
+        let step = PlantStep {
+            obs,
+            truth: obs,
+            reward: r.reward,
+            input: r.input,
+            truncated: r.truncated,
+            terminated: r.terminated,
+        };
+        (step, handed)
+    }
     fn is_balanced(&self, observations: &[ChainObs]) -> bool {
         self.sys.is_balanced(observations)
     }
@@ -760,6 +793,13 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
                 sys.name()
             ));
         }
+    }
+    if cfg.gate_every_substep && cfg.perturb.is_active() {
+        return Err(
+            "ssac_chain.gate_every_substep checks the true state at every substep; it does not \
+             combine with ssac_chain.perturb (measured states): turn one off"
+                .into(),
+        );
     }
     Ok(())
 }

@@ -353,7 +353,12 @@ fn evaluate<P: Plant>(
                 // Deterministic: the generator is not drawn from.
                 learner.act(&o32, &mut rng, true, &mut a);
             }
-            let r = plant.step(active, a[0]);
+            let (r, handed) = if !active && cfg.gate_every_substep {
+                plant.step_handing_over(a[0], &mut |o| super::gate_accepts(gate, o, on))
+            } else {
+                (plant.step(active, a[0]), false)
+            };
+            active |= handed;
             total += r.reward;
             truth.push(r.truth);
             obs = r.obs;
