@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-stepsNm][-gammaNN][-epNN]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-stepsNm][-gammaNN][-epNN][-fastPPvWW][-gsub][-hNN][-gsNN]-seedK
 [-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
@@ -13,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?(-vel)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -33,8 +33,8 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        (robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, modelrand, selv, steps, gamma, ep, seed,
-         roa, vel, protocol) = m.groups()
+        (robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, modelrand, selv, steps, gamma, ep, fast, gsub, hidden,
+         gsteps, seed, roa, vel, protocol) = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
         v = json.loads((d / FILES[protocol]).read_text())
@@ -109,6 +109,20 @@ def main(root: Path) -> None:
         # -epNN: training episodes of NN agent steps (env.episode_steps) instead of 200 (10 s).
         if ep:
             training += f", training episodes of {int(ep[3:])} steps ({int(ep[3:]) * 0.05:g} s)"
+        # -fastPPvWW: PP% of the resets with rates U(-WW, WW) rad/s instead (env.reset.fast_fraction,
+        # fast_velocity).
+        if fast:
+            pp, ww = fast[5:].split("v")
+            training += f", {int(pp)}% of the resets with rates U(±{int(ww)} rad/s)"
+        # -gsub: the hand-over checked at every substep in training (ssac_chain.gate_every_substep).
+        if gsub:
+            training += ", hand-over checked every 2 ms in training"
+        # -hNN: the swing-up's actor and critics with three hidden layers of NN instead of 32.
+        if hidden:
+            training += f", swing-up networks {int(hidden[2:])} × 3"
+        # -gsNN: NN gradient steps per update instead of 4 (ssac_chain.sac.gradient_steps).
+        if gsteps:
+            training += f", {int(gsteps[3:])} gradient steps per update"
         if pert == "-pertg":
             training += ", gate labels under it too"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
