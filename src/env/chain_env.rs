@@ -164,6 +164,8 @@ impl ChainEnv {
         self.advance(Input::Hold(u), Some((gain, hand_over)), |_, _| {})
     }
 
+    // Inlined into each caller, so the plain step compiles without the hand-over check.
+    #[inline(always)]
     fn advance<H: FnMut(&[f64]) -> bool>(
         &mut self,
         mut input: Input,
