@@ -5,8 +5,11 @@
 //! All products go through the `gemm` crate, single-threaded (`Parallelism::None`): at 32-unit
 //! layers threads cost more than they save, and seeds run in parallel processes anyway. `gemm`
 //! takes arbitrary strides, so the transposes (`x W^T`, `dy^T x`) are free.
+//! It runs its AVX2/FMA kernels on every x86-64 CPU (the crate's AVX-512 kernels are not enabled:
+//! they sum in another order, and runs then differed between machines;
+//! docs/reproducibility.md#machines).
 //!
-//! Measured alternatives (benches/nn.rs, AVX-512 machine): a hand-written 8 x 16 register-tile
+//! Measured alternatives (benches/nn.rs, on the AVX-512 machine with the AVX-512 kernels then): a hand-written 8 x 16 register-tile
 //! outer-product kernel was no faster than gemm on the 32 x 32 layers (2.8 us vs 2.6 us at
 //! batch 128) and won only on the thin input layer, so it is not kept; for batch 1 see
 //! `linear_forward`.
