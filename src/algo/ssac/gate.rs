@@ -100,6 +100,12 @@ pub struct GateConfig {
     /// gate with the best held-out recall kept. 0: off. A run whose first gate is alive draws
     /// exactly as without it (docs/algorithms.md#gate-retries).
     pub pretrain_retries: usize,
+    /// Labels robust to a mass error (the paper acrobot): a state is a positive only if the LQR
+    /// episode from it balances on the nominal plant and on the four corners of m1, m2 each
+    /// scaled by 1 - w or 1 + w, the LQR kept nominal. Every label of the gate (pre-training,
+    /// held-out, rollout labels) is made so. 0: off (the paper's labels, nominal plant only)
+    /// (docs/algorithms.md#robust-labels).
+    pub label_masses: f64,
 }
 
 /// A pre-trained gate with a held-out recall below this hands nothing to the LQR.
@@ -128,6 +134,7 @@ impl Default for GateConfig {
             roa_samples: 20_000,
             rollout_labels: 0,
             pretrain_retries: 3,
+            label_masses: 0.0,
         }
     }
 }
@@ -157,6 +164,12 @@ impl GateConfig {
         c.at_least_one("data_steps", self.data_steps)?;
         c.at_least_one("pretrain_epochs", self.pretrain_epochs)?;
         c.count("test_states", self.test_states, 10_000_000)?;
+        if !(0.0..1.0).contains(&self.label_masses) {
+            return Err(format!(
+                "{section}.label_masses = {}, expected a relative half-width in [0, 1)",
+                self.label_masses
+            ));
+        }
         for (i, &w) in self.near_top.iter().enumerate() {
             c.non_negative(&format!("near_top[{i}]"), w)?;
         }
@@ -321,6 +334,39 @@ pub fn label_states(
         .collect()
 }
 
+/// The gate's labels: [`label_states`] on the nominal plant and, with `label_masses = w > 0`,
+/// also on the four mass corners (m1, m2 each times 1 - w or 1 + w, the LQR kept nominal); a
+/// positive must balance on all five. Only the nominal positives are rolled out again.
+pub fn robust_labels(
+    cfg: &GateConfig,
+    states: &[[f64; 4]],
+    env: &AcrobotConfig,
+    lqr: LinearFeedback,
+    criterion: &Criterion,
+) -> Vec<bool> {
+    let mut labels = label_states(states, env, lqr, criterion);
+    let w = cfg.label_masses;
+    if w <= 0.0 {
+        return labels;
+    }
+    for (f1, f2) in [
+        (1.0 - w, 1.0 - w),
+        (1.0 - w, 1.0 + w),
+        (1.0 + w, 1.0 - w),
+        (1.0 + w, 1.0 + w),
+    ] {
+        let idx: Vec<usize> = (0..states.len()).filter(|&i| labels[i]).collect();
+        let pos: Vec<[f64; 4]> = idx.iter().map(|&i| states[i]).collect();
+        let mut corner = env.clone();
+        corner.m1 *= f1;
+        corner.m2 *= f2;
+        for (&i, ok) in idx.iter().zip(label_states(&pos, &corner, lqr, criterion)) {
+            labels[i] = ok;
+        }
+    }
+    labels
+}
+
 /// Labelled LQR rollouts worth `steps` environment steps (docs/algorithms.md#gate-data).
 pub fn generate(
     cfg: &GateConfig,
@@ -332,7 +378,7 @@ pub fn generate(
 ) -> GateData {
     let n = steps / env.episode_steps.max(1);
     let states = sample_states(cfg, n, rng);
-    let labels = label_states(&states, env, lqr, criterion);
+    let labels = robust_labels(cfg, &states, env, lqr, criterion);
     let mut data = GateData::default();
     for (s, &l) in states.iter().zip(&labels) {
         data.push(&crate::env::acrobot::observe(s), l);
@@ -729,6 +775,63 @@ pub fn largest_safe_level(levels: &[f64], balanced: &[bool]) -> (f64, f64) {
 mod tests {
     use super::*;
     use crate::control::{Lqr, LqrConfig};
+
+    #[test]
+    fn mass_robust_labels_are_the_nominal_positives_every_corner_balances() {
+        let (env, criterion) = (AcrobotConfig::default(), Criterion::default());
+        let lqr = Lqr::design(&env, &LqrConfig::default()).expect("LQR");
+        let mut rng = rng::stream(11, "test");
+        let cfg = GateConfig::default();
+        let states: Vec<[f64; 4]> = sample_states(&cfg, 6000, &mut rng)[..3000].to_vec();
+        let nominal = robust_labels(&cfg, &states, &env, lqr.feedback(), &criterion);
+        assert_eq!(
+            nominal,
+            label_states(&states, &env, lqr.feedback(), &criterion)
+        );
+        let w = 0.2;
+        let robust_cfg = GateConfig {
+            label_masses: w,
+            ..cfg
+        };
+        let robust = robust_labels(&robust_cfg, &states, &env, lqr.feedback(), &criterion);
+        let corners: Vec<Vec<bool>> = [
+            (1.0 - w, 1.0 - w),
+            (1.0 - w, 1.0 + w),
+            (1.0 + w, 1.0 - w),
+            (1.0 + w, 1.0 + w),
+        ]
+        .iter()
+        .map(|&(f1, f2)| {
+            let plant = AcrobotConfig {
+                m1: env.m1 * f1,
+                m2: env.m2 * f2,
+                ..env.clone()
+            };
+            label_states(&states, &plant, lqr.feedback(), &criterion)
+        })
+        .collect();
+        for i in 0..states.len() {
+            let every = nominal[i] && corners.iter().all(|c| c[i]);
+            assert_eq!(robust[i], every, "state {:?}", states[i]);
+        }
+        let count = |l: &[bool]| l.iter().filter(|&&b| b).count();
+        // Near the top, some nominal positives fail with a 20% mass error, not all of them.
+        assert!(
+            count(&robust) > 0 && count(&robust) < count(&nominal),
+            "{} of {}",
+            count(&robust),
+            count(&nominal)
+        );
+        let bad = GateConfig {
+            label_masses: 1.0,
+            ..GateConfig::default()
+        };
+        assert!(
+            bad.validate("ssac.gate")
+                .unwrap_err()
+                .contains("label_masses")
+        );
+    }
 
     #[test]
     fn roa_floor_holds_only_states_the_lqr_balances() {

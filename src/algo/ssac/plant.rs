@@ -168,7 +168,8 @@ impl Plant for AcrobotPlant {
             .chunks_exact(4)
             .map(|o| [o[0] as f64, o[1] as f64, o[2] as f64, o[3] as f64])
             .collect();
-        let labels = gate::label_states(
+        let labels = gate::robust_labels(
+            &self.cfg.gate,
             &states,
             &self.nominal,
             self.design.feedback(),
@@ -781,6 +782,7 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
             cfg.randomize_velocity.iter().any(|&w| w != 0.0),
         ),
         ("ssac_chain.gate.roa_floor", cfg.gate.roa_floor),
+        ("ssac_chain.gate.label_masses", cfg.gate.label_masses != 0.0),
         (
             "ssac_chain.select.randomize_velocity",
             cfg.select.randomize_velocity.iter().any(|&w| w != 0.0),
