@@ -377,7 +377,7 @@ fn the_chain_selection_can_start_from_its_own_reset() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 15] = [
+    let cases: [(Vec<&str>, &str); 17] = [
         (
             vec!["--set", "ssac.randomize_model.lc=0.1"],
             "ssac.randomize_model is for chain systems",
@@ -429,6 +429,19 @@ fn bad_chain_training_input_is_a_clear_error() {
         (
             vec!["--set", "ssac.gate_every_substep=true"],
             "ssac.gate_every_substep is for chain systems",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.gate.label_masses=0.1",
+            ],
+            "ssac_chain.gate.label_masses is the paper acrobot's",
+        ),
+        (
+            vec!["--set", "ssac.gate.label_masses=1.5"],
+            "ssac.gate.label_masses = 1.5, expected a relative half-width in [0, 1)",
         ),
         (
             vec![
