@@ -441,7 +441,7 @@ fn bad_chain_training_input_is_a_clear_error() {
         ),
         (
             vec!["--set", "ssac.gate.label_masses=1.5"],
-            "ssac.gate.label_masses = 1.5, expected a relative half-width in [0, 1)",
+            "ssac.gate.label_masses = 1.5, expected a value in [0, 1)",
         ),
         (
             vec![

@@ -9,10 +9,10 @@
 //! they sum in another order, and runs then differed between machines;
 //! docs/reproducibility.md#machines).
 //!
-//! Measured alternatives (benches/nn.rs, on the AVX-512 machine with the AVX-512 kernels then): a hand-written 8 x 16 register-tile
-//! outer-product kernel was no faster than gemm on the 32 x 32 layers (2.8 us vs 2.6 us at
-//! batch 128) and won only on the thin input layer, so it is not kept; for batch 1 see
-//! `linear_forward`.
+//! Measured alternatives (benches/nn.rs, on the AVX-512 machine with the AVX-512 kernels then):
+//! a hand-written 8 x 16 register-tile outer-product kernel was no faster than gemm on the
+//! 32 x 32 layers (2.8 us vs 2.6 us at batch 128) and won only on the thin input layer, so it is
+//! not kept; for batch 1 see `linear_forward`.
 
 use gemm::Parallelism;
 

@@ -103,7 +103,7 @@ pub struct GateConfig {
     /// Labels robust to a mass error (the paper acrobot): a state is a positive only if the LQR
     /// episode from it balances on the nominal plant and on the four corners of m1, m2 each
     /// scaled by 1 - w or 1 + w, the LQR kept nominal. Every label of the gate (pre-training,
-    /// held-out, rollout labels) is made so. 0: off (the paper's labels, nominal plant only)
+    /// held-out, rollout labels, the `roa_floor` samples) is made so. 0: off (the paper's labels, nominal plant only)
     /// (docs/algorithms.md#robust-labels).
     pub label_masses: f64,
 }
@@ -164,12 +164,7 @@ impl GateConfig {
         c.at_least_one("data_steps", self.data_steps)?;
         c.at_least_one("pretrain_epochs", self.pretrain_epochs)?;
         c.count("test_states", self.test_states, 10_000_000)?;
-        if !(0.0..1.0).contains(&self.label_masses) {
-            return Err(format!(
-                "{section}.label_masses = {}, expected a relative half-width in [0, 1)",
-                self.label_masses
-            ));
-        }
+        c.unit("label_masses", self.label_masses, false)?;
         for (i, &w) in self.near_top.iter().enumerate() {
             c.non_negative(&format!("near_top[{i}]"), w)?;
         }
@@ -334,9 +329,15 @@ pub fn label_states(
         .collect()
 }
 
+/// The four corners of the mass box `m1, m2 x (1 ± w)`, the plants of [`robust_labels`].
+pub fn mass_corners(w: f64) -> [(f64, f64); 4] {
+    let (lo, hi) = (1.0 - w, 1.0 + w);
+    [(lo, lo), (lo, hi), (hi, lo), (hi, hi)]
+}
+
 /// The gate's labels: [`label_states`] on the nominal plant and, with `label_masses = w > 0`,
-/// also on the four mass corners (m1, m2 each times 1 - w or 1 + w, the LQR kept nominal); a
-/// positive must balance on all five. Only the nominal positives are rolled out again.
+/// also on the [`mass_corners`] (the LQR kept nominal); a positive must balance on all five.
+/// Only the states still positive are rolled out on the next corner.
 pub fn robust_labels(
     cfg: &GateConfig,
     states: &[[f64; 4]],
@@ -345,22 +346,21 @@ pub fn robust_labels(
     criterion: &Criterion,
 ) -> Vec<bool> {
     let mut labels = label_states(states, env, lqr, criterion);
-    let w = cfg.label_masses;
-    if w <= 0.0 {
+    if cfg.label_masses <= 0.0 {
         return labels;
     }
-    for (f1, f2) in [
-        (1.0 - w, 1.0 - w),
-        (1.0 - w, 1.0 + w),
-        (1.0 + w, 1.0 - w),
-        (1.0 + w, 1.0 + w),
-    ] {
-        let idx: Vec<usize> = (0..states.len()).filter(|&i| labels[i]).collect();
-        let pos: Vec<[f64; 4]> = idx.iter().map(|&i| states[i]).collect();
-        let mut corner = env.clone();
-        corner.m1 *= f1;
-        corner.m2 *= f2;
-        for (&i, ok) in idx.iter().zip(label_states(&pos, &corner, lqr, criterion)) {
+    for (f1, f2) in mass_corners(cfg.label_masses) {
+        let positive: Vec<usize> = (0..states.len()).filter(|&i| labels[i]).collect();
+        let starts: Vec<[f64; 4]> = positive.iter().map(|&i| states[i]).collect();
+        let corner = AcrobotConfig {
+            m1: env.m1 * f1,
+            m2: env.m2 * f2,
+            ..env.clone()
+        };
+        for (&i, ok) in positive
+            .iter()
+            .zip(label_states(&starts, &corner, lqr, criterion))
+        {
             labels[i] = ok;
         }
     }
@@ -734,7 +734,8 @@ impl RoaFloor {
             .into_iter()
             .take(cfg.roa_samples)
             .collect();
-        let labels = label_states(&states, env, lqr.feedback(), criterion);
+        // The floor is a gate label too: under `label_masses` it must hold only robust positives.
+        let labels = robust_labels(cfg, &states, env, lqr.feedback(), criterion);
         let p: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| lqr.p[(i, j)]));
         let mut floor = Self {
             p,
@@ -794,22 +795,21 @@ mod tests {
             ..cfg
         };
         let robust = robust_labels(&robust_cfg, &states, &env, lqr.feedback(), &criterion);
-        let corners: Vec<Vec<bool>> = [
-            (1.0 - w, 1.0 - w),
-            (1.0 - w, 1.0 + w),
-            (1.0 + w, 1.0 - w),
-            (1.0 + w, 1.0 + w),
-        ]
-        .iter()
-        .map(|&(f1, f2)| {
-            let plant = AcrobotConfig {
-                m1: env.m1 * f1,
-                m2: env.m2 * f2,
-                ..env.clone()
-            };
-            label_states(&states, &plant, lqr.feedback(), &criterion)
-        })
-        .collect();
+        assert_eq!(
+            mass_corners(0.5),
+            [(0.5, 0.5), (0.5, 1.5), (1.5, 0.5), (1.5, 1.5)]
+        );
+        let corners: Vec<Vec<bool>> = mass_corners(w)
+            .iter()
+            .map(|&(f1, f2)| {
+                let plant = AcrobotConfig {
+                    m1: env.m1 * f1,
+                    m2: env.m2 * f2,
+                    ..env.clone()
+                };
+                label_states(&states, &plant, lqr.feedback(), &criterion)
+            })
+            .collect();
         for i in 0..states.len() {
             let every = nominal[i] && corners.iter().all(|c| c[i]);
             assert_eq!(robust[i], every, "state {:?}", states[i]);
