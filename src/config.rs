@@ -209,6 +209,16 @@ impl Config {
                 self.criterion.lookback, self.env.episode_steps
             ));
         }
+        let label_steps = self.ssac.gate.label_steps;
+        if label_steps != 0
+            && !(self.criterion.lookback..=self.env.episode_steps).contains(&label_steps)
+        {
+            return Err(format!(
+                "ssac.gate.label_steps = {label_steps}, expected 0 (one episode) or \
+                 criterion.lookback = {} to env.episode_steps = {}",
+                self.criterion.lookback, self.env.episode_steps
+            ));
+        }
         self.eval.validate()?;
         self.ssac.validate("ssac")?;
         self.ssac_chain.validate("ssac_chain")?;

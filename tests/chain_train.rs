@@ -377,7 +377,7 @@ fn the_chain_selection_can_start_from_its_own_reset() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 17] = [
+    let cases: [(Vec<&str>, &str); 19] = [
         (
             vec!["--set", "ssac.randomize_model.lc=0.1"],
             "ssac.randomize_model is for chain systems",
@@ -442,6 +442,19 @@ fn bad_chain_training_input_is_a_clear_error() {
         (
             vec!["--set", "ssac.gate.label_masses=1.5"],
             "ssac.gate.label_masses = 1.5, expected a value in [0, 1)",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.gate.label_steps=30",
+            ],
+            "ssac_chain.gate.label_steps is the paper acrobot's",
+        ),
+        (
+            vec!["--set", "ssac.gate.label_steps=5"],
+            "ssac.gate.label_steps = 5, expected 0 (one episode) or criterion.lookback = 10 to env.episode_steps = 50",
         ),
         (
             vec![

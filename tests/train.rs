@@ -179,11 +179,26 @@ fn ssac_on_a_chain_system_resumes_exactly() {
 }
 
 #[test]
+fn ssac_run_of_only_gate_data_says_it_did_not_train() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let mut args = SSAC_SMALL.to_vec();
+    let at = args.iter().position(|&a| a == "30000").expect("steps");
+    args[at] = "20000";
+    let out = train(tmp.path(), "2", &args);
+    assert!(
+        out.contains("the run's 20000 environment steps are not more than the gate's")
+            && out.contains("no training step"),
+        "{out}"
+    );
+}
+
+#[test]
 fn ssac_run_directory_has_gate_outputs_and_is_deterministic() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let out = train(&a, "2", SSAC_SMALL);
     assert!(out.contains("gate:"), "{out}");
+    assert!(!out.contains("no training step"), "{out}");
     train(&b, "2", SSAC_SMALL);
     assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
     for f in [

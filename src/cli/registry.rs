@@ -161,6 +161,20 @@ fn train_task(
                 g.after.precision,
                 g.after.recall
             ));
+            if outcome.env_steps <= g.data_steps {
+                let section = if task.system.is_some() {
+                    "ssac_chain"
+                } else {
+                    "ssac"
+                };
+                let _ = stdout_line(&format!(
+                    "note: the run's {} environment steps are not more than the gate's \
+                     pre-training rollouts ({section}.gate.data_steps = {}, counted in --steps), so SSAC \
+                     took no training step and the swing-up policy is the untrained one; give \
+                     --steps more than that or lower {section}.gate.data_steps",
+                    opts.total_steps, g.data_steps
+                ));
+            }
             if let Some(s) = &outcome.selection
                 && let Some(c) = s.chosen
             {

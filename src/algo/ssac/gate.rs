@@ -106,6 +106,13 @@ pub struct GateConfig {
     /// held-out, rollout labels, the `roa_floor` samples) is made so. 0: off (the paper's labels, nominal plant only)
     /// (docs/algorithms.md#robust-labels).
     pub label_masses: f64,
+    /// Agent steps of every labelling LQR rollout (the paper acrobot): a state is a positive
+    /// only if the LQR balances it within this many steps (T(s) judged on that rollout's last
+    /// `criterion.lookback` steps), a margin for the hand-overs that come late in an episode
+    /// and for an LQR slowed by a model error. Applies wherever [`robust_labels`] labels. 0:
+    /// off (the paper's labels, one whole episode, `env.episode_steps`)
+    /// (docs/algorithms.md#label-steps).
+    pub label_steps: usize,
 }
 
 /// A pre-trained gate with a held-out recall below this hands nothing to the LQR.
@@ -135,6 +142,7 @@ impl Default for GateConfig {
             rollout_labels: 0,
             pretrain_retries: 3,
             label_masses: 0.0,
+            label_steps: 0,
         }
     }
 }
@@ -337,7 +345,8 @@ pub fn mass_corners(w: f64) -> [(f64, f64); 4] {
 
 /// The gate's labels: [`label_states`] on the nominal plant and, with `label_masses = w > 0`,
 /// also on the [`mass_corners`] (the LQR kept nominal); a positive must balance on all five.
-/// Only the states still positive are rolled out on the next corner.
+/// Only the states still positive are rolled out on the next corner. With `label_steps > 0`
+/// every rollout lasts that many agent steps instead of one episode.
 pub fn robust_labels(
     cfg: &GateConfig,
     states: &[[f64; 4]],
@@ -345,6 +354,16 @@ pub fn robust_labels(
     lqr: LinearFeedback,
     criterion: &Criterion,
 ) -> Vec<bool> {
+    let shortened;
+    let env = if cfg.label_steps > 0 {
+        shortened = AcrobotConfig {
+            episode_steps: cfg.label_steps,
+            ..env.clone()
+        };
+        &shortened
+    } else {
+        env
+    };
     let mut labels = label_states(states, env, lqr, criterion);
     if cfg.label_masses <= 0.0 {
         return labels;
@@ -831,6 +850,58 @@ mod tests {
                 .unwrap_err()
                 .contains("label_masses")
         );
+    }
+
+    #[test]
+    fn shortened_labels_judge_a_shorter_lqr_rollout() {
+        let (env, criterion) = (AcrobotConfig::default(), Criterion::default());
+        let lqr = Lqr::design(&env, &LqrConfig::default()).expect("LQR");
+        let mut rng = rng::stream(12, "test");
+        let cfg = GateConfig::default();
+        let states: Vec<[f64; 4]> = sample_states(&cfg, 6000, &mut rng)[..3000].to_vec();
+        let whole = robust_labels(&cfg, &states, &env, lqr.feedback(), &criterion);
+        let short_cfg = GateConfig {
+            label_steps: 30,
+            ..cfg.clone()
+        };
+        let short = robust_labels(&short_cfg, &states, &env, lqr.feedback(), &criterion);
+        let thirty = AcrobotConfig {
+            episode_steps: 30,
+            ..env.clone()
+        };
+        assert_eq!(
+            short,
+            label_states(&states, &thirty, lqr.feedback(), &criterion)
+        );
+        // Near the top the LQR settles for good once it has: a state balanced within 30 steps
+        // is balanced at 50, and some take longer than 30.
+        let count = |l: &[bool]| l.iter().filter(|&&b| b).count();
+        assert!(short.iter().zip(&whole).all(|(&s, &w)| !s || w));
+        assert!(
+            count(&short) > 0 && count(&short) < count(&whole),
+            "{} of {}",
+            count(&short),
+            count(&whole)
+        );
+        // With mass-robust labels too, each corner is judged on the shorter rollout.
+        let both = GateConfig {
+            label_masses: 0.1,
+            ..short_cfg
+        };
+        let robust = robust_labels(&both, &states, &env, lqr.feedback(), &criterion);
+        let corners_ok = |i: usize| {
+            mass_corners(0.1).iter().all(|&(f1, f2)| {
+                let plant = AcrobotConfig {
+                    m1: env.m1 * f1,
+                    m2: env.m2 * f2,
+                    ..thirty.clone()
+                };
+                label_states(&states[i..i + 1], &plant, lqr.feedback(), &criterion)[0]
+            })
+        };
+        for i in (0..states.len()).filter(|&i| short[i]).take(50) {
+            assert_eq!(robust[i], corners_ok(i), "state {:?}", states[i]);
+        }
     }
 
     #[test]
