@@ -32,7 +32,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     (
         "paper",
         "[ssac]\ndeploy_hysteresis = []\nlr_anneal = []\n\n[ssac.gate]\nonline_labels = \"observed\"\n\
-         rollout_labels = 0\n\n[ssac.select]\nevery = 0\n",
+         rollout_labels = 0\nlabel_steps = 0\n\n[ssac.select]\nevery = 0\n",
     ),
     ("select", include_str!("../configs/ssac-select.toml")),
     ("authors", include_str!("../configs/ssac-authors.toml")),
@@ -159,6 +159,7 @@ impl Config {
     /// A run directory's own configuration, `DIR/config.toml` as the run wrote it. A run
     /// written before `ssac.deploy_hysteresis` existed switched at training's hysteresis once
     /// trained; it keeps doing so (the key's default would otherwise change its evaluation).
+    /// Likewise a run written before `ssac.gate.label_steps` keeps whole-episode labels.
     pub fn load_run(dir: &Path) -> Result<Self> {
         let path = dir.join("config.toml");
         let text = std::fs::read_to_string(&path)
@@ -170,6 +171,11 @@ impl Config {
             if let Some(toml::Value::Table(t)) = table.get_mut(section) {
                 t.entry("deploy_hysteresis")
                     .or_insert_with(|| toml::Value::Array(Vec::new()));
+                // Written before `label_steps` existed: labelled on whole episodes, and a
+                // resumed run keeps doing so.
+                if let Some(toml::Value::Table(gate)) = t.get_mut("gate") {
+                    gate.entry("label_steps").or_insert(toml::Value::Integer(0));
+                }
             }
         }
         Self::from_tables(toml::Table::new(), table, &path.display().to_string())
@@ -376,19 +382,28 @@ mod tests {
         let run = Config::load_run(dir.path()).expect("loads");
         assert_eq!(run, Config::default());
         assert_eq!(run.ssac.deployed_hysteresis(), (0.8, 0.5));
-        // A run written before `deploy_hysteresis` existed keeps training's hysteresis.
+        // A run written before a key existed: its config.toml without the key's lines.
         let path = dir.path().join("config.toml");
-        let text = std::fs::read_to_string(&path).expect("reads");
-        let legacy: String = text
-            .lines()
-            .filter(|l| !l.starts_with("deploy_hysteresis"))
-            .map(|l| format!("{l}\n"))
-            .collect();
-        assert_ne!(legacy, text);
-        std::fs::write(&path, legacy).expect("writes");
-        let run = Config::load_run(dir.path()).expect("loads");
+        let drop_key = |key: &str| {
+            let text = std::fs::read_to_string(&path).expect("reads");
+            let legacy: String = text
+                .lines()
+                .filter(|l| !l.starts_with(key))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            assert_ne!(legacy, text, "{key} was written");
+            std::fs::write(&path, legacy).expect("writes");
+            Config::load_run(dir.path()).expect("loads")
+        };
+        // Before `deploy_hysteresis`: training's hysteresis.
+        let run = drop_key("deploy_hysteresis");
         assert_eq!(run.ssac.deployed_hysteresis(), (0.9, 0.5));
         assert_eq!(run.ssac_chain.deployed_hysteresis(), (0.9, 0.5));
+        // Before `label_steps`: whole-episode labels, not today's default of 30.
+        assert_eq!(Config::default().ssac.gate.label_steps, 30);
+        let run = drop_key("label_steps");
+        assert_eq!(run.ssac.gate.label_steps, 0);
+        assert_eq!(run.ssac_chain.gate.label_steps, 0);
         // A missing file names itself.
         let err = Config::load_run(&dir.path().join("nope")).unwrap_err();
         assert!(format!("{err:#}").contains("nope"), "{err:#}");

@@ -110,8 +110,8 @@ pub struct GateConfig {
     /// only if the LQR balances it within this many steps (T(s) judged on that rollout's last
     /// `criterion.lookback` steps), a margin for the hand-overs that come late in an episode
     /// and for an LQR slowed by a model error. Applies wherever [`robust_labels`] labels. 0:
-    /// off (the paper's labels, one whole episode, `env.episode_steps`)
-    /// (docs/algorithms.md#label-steps).
+    /// off (the paper's labels, one whole episode, `env.episode_steps`); 30 in SSAC's default
+    /// ([`GateConfig::recommended`]) (docs/algorithms.md#label-steps).
     pub label_steps: usize,
 }
 
@@ -152,11 +152,14 @@ impl GateConfig {
     /// the paper's, but learning online only from labelled LQR rollouts at visited states
     /// (`online_labels = "none"`, `rollout_labels = 10000`) rather than from the episodes'
     /// observed outcomes, which collapsed training on some seeds
-    /// (docs/algorithms.md#rollout-gate).
+    /// (docs/algorithms.md#rollout-gate), and with every label from a 30-step LQR rollout
+    /// (`label_steps = 30`, docs/algorithms.md#label-steps), so the states it trusts leave the
+    /// LQR 20 agent steps of margin.
     pub fn recommended() -> Self {
         Self {
             online_labels: OnlineLabels::None,
             rollout_labels: 10_000,
+            label_steps: 30,
             ..Self::default()
         }
     }

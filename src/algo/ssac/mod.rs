@@ -254,7 +254,7 @@ impl RewardCost {
 
 impl Default for SsacConfig {
     /// SSAC's default on the paper's acrobot (`--preset select`): the paper's appendix plus the
-    /// four additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
+    /// five additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
     fn default() -> Self {
         Self {
             deploy_hysteresis: vec![0.8, 0.5],
