@@ -454,7 +454,7 @@ fn bad_chain_training_input_is_a_clear_error() {
         ),
         (
             vec!["--set", "ssac.gate.label_steps=5"],
-            "ssac.gate.label_steps = 5, expected 0 (one episode) or criterion.lookback = 10 to env.episode_steps = 50",
+            "ssac.gate.label_steps = 5, expected 0 (whole episodes) or at least ssac.train_criterion.lookback = 10",
         ),
         (
             vec![

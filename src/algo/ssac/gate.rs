@@ -106,9 +106,10 @@ pub struct GateConfig {
     /// held-out, rollout labels, the `roa_floor` samples) is made so. 0: off (the paper's labels, nominal plant only)
     /// (docs/algorithms.md#robust-labels).
     pub label_masses: f64,
-    /// Agent steps of every labelling LQR rollout (the paper acrobot): a state is a positive
-    /// only if the LQR balances it within this many steps (T(s) judged on that rollout's last
-    /// `criterion.lookback` steps), a margin for the hand-overs that come late in an episode
+    /// Agent steps of every labelling LQR rollout (the paper acrobot; the whole episode if that
+    /// is shorter): a state is a positive only if the LQR balances it within this many steps
+    /// (the training criterion judged on that rollout's last `lookback` steps, so at least
+    /// that many), a margin for the hand-overs that come late in an episode
     /// and for an LQR slowed by a model error. Applies wherever [`robust_labels`] labels. 0:
     /// off (the paper's labels, one whole episode, `env.episode_steps`); 30 in SSAC's default
     /// ([`GateConfig::recommended`]) (docs/algorithms.md#label-steps).
@@ -349,7 +350,7 @@ pub fn mass_corners(w: f64) -> [(f64, f64); 4] {
 /// The gate's labels: [`label_states`] on the nominal plant and, with `label_masses = w > 0`,
 /// also on the [`mass_corners`] (the LQR kept nominal); a positive must balance on all five.
 /// Only the states still positive are rolled out on the next corner. With `label_steps > 0`
-/// every rollout lasts that many agent steps instead of one episode.
+/// every rollout lasts that many agent steps instead of one episode (the episode if shorter).
 pub fn robust_labels(
     cfg: &GateConfig,
     states: &[[f64; 4]],
@@ -358,7 +359,7 @@ pub fn robust_labels(
     criterion: &Criterion,
 ) -> Vec<bool> {
     let shortened;
-    let env = if cfg.label_steps > 0 {
+    let env = if cfg.label_steps > 0 && cfg.label_steps < env.episode_steps {
         shortened = AcrobotConfig {
             episode_steps: cfg.label_steps,
             ..env.clone()
@@ -889,7 +890,7 @@ mod tests {
         // With mass-robust labels too, each corner is judged on the shorter rollout.
         let both = GateConfig {
             label_masses: 0.1,
-            ..short_cfg
+            ..short_cfg.clone()
         };
         let robust = robust_labels(&both, &states, &env, lqr.feedback(), &criterion);
         let corners_ok = |i: usize| {
@@ -905,6 +906,21 @@ mod tests {
         for i in (0..states.len()).filter(|&i| short[i]).take(50) {
             assert_eq!(robust[i], corners_ok(i), "state {:?}", states[i]);
         }
+        // An episode shorter than `label_steps` is labelled whole.
+        let twelve = AcrobotConfig {
+            episode_steps: 12,
+            ..env.clone()
+        };
+        assert_eq!(
+            robust_labels(
+                &short_cfg,
+                &states[..500],
+                &twelve,
+                lqr.feedback(),
+                &criterion
+            ),
+            label_states(&states[..500], &twelve, lqr.feedback(), &criterion)
+        );
     }
 
     #[test]
