@@ -215,20 +215,6 @@ impl Config {
                 self.criterion.lookback, self.env.episode_steps
             ));
         }
-        // A labelling rollout is judged by the training criterion on its last `lookback` steps;
-        // one longer than the episode is the whole episode (so a short `env.episode_steps`
-        // works with the default).
-        let (label_steps, lookback) = (
-            self.ssac.gate.label_steps,
-            self.ssac.train_criterion.lookback,
-        );
-        if label_steps != 0 && label_steps < lookback {
-            return Err(format!(
-                "ssac.gate.label_steps = {label_steps}, expected 0 (whole episodes) or at least \
-                 ssac.train_criterion.lookback = {lookback} (each labelling rollout is judged on \
-                 its last {lookback} steps)"
-            ));
-        }
         self.eval.validate()?;
         self.ssac.validate("ssac")?;
         self.ssac_chain.validate("ssac_chain")?;

@@ -59,6 +59,14 @@ pub fn ssac_preset(config: &Config, env: EnvKind) -> &SsacConfig {
     }
 }
 
+/// The name of [`ssac_preset`]'s section, for messages that name its keys.
+pub fn ssac_section(env: EnvKind) -> &'static str {
+    match env {
+        EnvKind::Chain => "ssac_chain",
+        EnvKind::Acrobot | EnvKind::Pendulum => "ssac",
+    }
+}
+
 /// The SAC preset of an algorithm and environment.
 pub fn sac_preset(config: &Config, algo: Algo, env: EnvKind) -> Result<&SacConfig> {
     Ok(match (algo, env) {
@@ -162,11 +170,7 @@ fn train_task(
                 g.after.recall
             ));
             if outcome.env_steps <= g.data_steps {
-                let section = if task.system.is_some() {
-                    "ssac_chain"
-                } else {
-                    "ssac"
-                };
+                let section = ssac_section(env);
                 let _ = stdout_line(&format!(
                     "note: the run's {} environment steps are not more than the gate's \
                      pre-training rollouts ({section}.gate.data_steps = {}, counted in --steps), so SSAC \

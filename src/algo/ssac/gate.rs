@@ -165,6 +165,15 @@ impl GateConfig {
         }
     }
 
+    /// Agent steps of a labelling rollout on `env`: `label_steps`, or the episode when that is
+    /// 0 or shorter.
+    pub fn label_horizon(&self, env: &AcrobotConfig) -> usize {
+        match self.label_steps {
+            0 => env.episode_steps,
+            h => h.min(env.episode_steps),
+        }
+    }
+
     pub fn validate(&self, section: &str) -> Result<(), String> {
         let c = Check(section);
         c.widths("hidden", &self.hidden)?;
@@ -304,12 +313,14 @@ pub fn sample_states(cfg: &GateConfig, n: usize, rng: &mut Rng) -> Vec<[f64; 4]>
         .collect()
 }
 
-/// T(LQR episode) from each initial state, run in parallel chunks of the batched acrobot.
+/// T of an LQR rollout of `steps` agent steps from each initial state (one episode:
+/// `env.episode_steps`), run in parallel chunks of the batched acrobot.
 pub fn label_states(
     states: &[[f64; 4]],
     env: &AcrobotConfig,
     lqr: LinearFeedback,
     criterion: &Criterion,
+    steps: usize,
 ) -> Vec<bool> {
     const CHUNK: usize = 1024;
     states
@@ -328,9 +339,9 @@ pub fn label_states(
                 };
                 n
             ];
-            // The episode's observations, judged by the one T(s) (`Criterion::is_balanced`).
-            let mut observations = vec![Vec::with_capacity(env.episode_steps); n];
-            for _ in 0..env.episode_steps {
+            // The rollout's observations, judged by the one T(s) (`Criterion::is_balanced`).
+            let mut observations = vec![Vec::with_capacity(steps); n];
+            for _ in 0..steps {
                 batch.step(&commands, &mut out);
                 for (o, r) in observations.iter_mut().zip(&out) {
                     o.push(r.obs);
@@ -347,6 +358,15 @@ pub fn mass_corners(w: f64) -> [(f64, f64); 4] {
     [(lo, lo), (lo, hi), (hi, lo), (hi, hi)]
 }
 
+/// `env` at each of the [`mass_corners`]: m1 and m2 scaled by the corner's factors.
+pub fn mass_corner_plants(env: &AcrobotConfig, w: f64) -> [AcrobotConfig; 4] {
+    mass_corners(w).map(|(f1, f2)| AcrobotConfig {
+        m1: env.m1 * f1,
+        m2: env.m2 * f2,
+        ..env.clone()
+    })
+}
+
 /// The gate's labels: [`label_states`] on the nominal plant and, with `label_masses = w > 0`,
 /// also on the [`mass_corners`] (the LQR kept nominal); a positive must balance on all five.
 /// Only the states still positive are rolled out on the next corner. With `label_steps > 0`
@@ -358,31 +378,17 @@ pub fn robust_labels(
     lqr: LinearFeedback,
     criterion: &Criterion,
 ) -> Vec<bool> {
-    let shortened;
-    let env = if cfg.label_steps > 0 && cfg.label_steps < env.episode_steps {
-        shortened = AcrobotConfig {
-            episode_steps: cfg.label_steps,
-            ..env.clone()
-        };
-        &shortened
-    } else {
-        env
-    };
-    let mut labels = label_states(states, env, lqr, criterion);
+    let steps = cfg.label_horizon(env);
+    let mut labels = label_states(states, env, lqr, criterion, steps);
     if cfg.label_masses <= 0.0 {
         return labels;
     }
-    for (f1, f2) in mass_corners(cfg.label_masses) {
+    for corner in mass_corner_plants(env, cfg.label_masses) {
         let positive: Vec<usize> = (0..states.len()).filter(|&i| labels[i]).collect();
         let starts: Vec<[f64; 4]> = positive.iter().map(|&i| states[i]).collect();
-        let corner = AcrobotConfig {
-            m1: env.m1 * f1,
-            m2: env.m2 * f2,
-            ..env.clone()
-        };
         for (&i, ok) in positive
             .iter()
-            .zip(label_states(&starts, &corner, lqr, criterion))
+            .zip(label_states(&starts, &corner, lqr, criterion, steps))
         {
             labels[i] = ok;
         }
@@ -810,7 +816,7 @@ mod tests {
         let nominal = robust_labels(&cfg, &states, &env, lqr.feedback(), &criterion);
         assert_eq!(
             nominal,
-            label_states(&states, &env, lqr.feedback(), &criterion)
+            label_states(&states, &env, lqr.feedback(), &criterion, env.episode_steps)
         );
         let w = 0.2;
         let robust_cfg = GateConfig {
@@ -822,17 +828,24 @@ mod tests {
             mass_corners(0.5),
             [(0.5, 0.5), (0.5, 1.5), (1.5, 0.5), (1.5, 1.5)]
         );
-        let corners: Vec<Vec<bool>> = mass_corners(w)
+        let corners: Vec<Vec<bool>> = mass_corner_plants(&env, w)
             .iter()
-            .map(|&(f1, f2)| {
-                let plant = AcrobotConfig {
-                    m1: env.m1 * f1,
-                    m2: env.m2 * f2,
-                    ..env.clone()
-                };
-                label_states(&states, &plant, lqr.feedback(), &criterion)
+            .map(|plant| {
+                label_states(
+                    &states,
+                    plant,
+                    lqr.feedback(),
+                    &criterion,
+                    env.episode_steps,
+                )
             })
             .collect();
+        assert_eq!(corners.len(), 4);
+        assert_eq!(
+            mass_corner_plants(&env, w)[1].m2,
+            env.m2 * (1.0 + w),
+            "the second corner is (1 - w, 1 + w)"
+        );
         for i in 0..states.len() {
             let every = nominal[i] && corners.iter().all(|c| c[i]);
             assert_eq!(robust[i], every, "state {:?}", states[i]);
@@ -869,13 +882,9 @@ mod tests {
             ..cfg.clone()
         };
         let short = robust_labels(&short_cfg, &states, &env, lqr.feedback(), &criterion);
-        let thirty = AcrobotConfig {
-            episode_steps: 30,
-            ..env.clone()
-        };
         assert_eq!(
             short,
-            label_states(&states, &thirty, lqr.feedback(), &criterion)
+            label_states(&states, &env, lqr.feedback(), &criterion, 30)
         );
         // Near the top the LQR settles for good once it has: a state balanced within 30 steps
         // is balanced at 50, and some take longer than 30.
@@ -894,13 +903,8 @@ mod tests {
         };
         let robust = robust_labels(&both, &states, &env, lqr.feedback(), &criterion);
         let corners_ok = |i: usize| {
-            mass_corners(0.1).iter().all(|&(f1, f2)| {
-                let plant = AcrobotConfig {
-                    m1: env.m1 * f1,
-                    m2: env.m2 * f2,
-                    ..thirty.clone()
-                };
-                label_states(&states[i..i + 1], &plant, lqr.feedback(), &criterion)[0]
+            mass_corner_plants(&env, 0.1).iter().all(|plant| {
+                label_states(&states[i..i + 1], plant, lqr.feedback(), &criterion, 30)[0]
             })
         };
         for i in (0..states.len()).filter(|&i| short[i]).take(50) {
@@ -911,6 +915,9 @@ mod tests {
             episode_steps: 12,
             ..env.clone()
         };
+        assert_eq!(short_cfg.label_horizon(&twelve), 12);
+        assert_eq!(short_cfg.label_horizon(&env), 30);
+        assert_eq!(cfg.label_horizon(&env), 50);
         assert_eq!(
             robust_labels(
                 &short_cfg,
@@ -919,7 +926,7 @@ mod tests {
                 lqr.feedback(),
                 &criterion
             ),
-            label_states(&states[..500], &twelve, lqr.feedback(), &criterion)
+            label_states(&states[..500], &twelve, lqr.feedback(), &criterion, 12)
         );
     }
 
@@ -950,7 +957,7 @@ mod tests {
         // Independent near-top states: inside the level set, the LQR balances.
         let mut rng = rng::stream(7, "test");
         let states: Vec<[f64; 4]> = sample_states(&cfg, 8000, &mut rng)[..4000].to_vec();
-        let labels = label_states(&states, &env, lqr.feedback(), &criterion);
+        let labels = label_states(&states, &env, lqr.feedback(), &criterion, env.episode_steps);
         let (mut inside, mut ok) = (0, 0);
         for (s, &l) in states.iter().zip(&labels) {
             let o = crate::env::acrobot::observe(s).map(|x| x as f32);
@@ -1054,7 +1061,7 @@ mod training_tests {
         let criterion = Criterion::default();
         let cfg = GateConfig::default();
         let states = sample_states(&cfg, 400, &mut rng::seeded(6));
-        let labels = label_states(&states, &env, lqr, &criterion);
+        let labels = label_states(&states, &env, lqr, &criterion, env.episode_steps);
         let episodes = eval::run_episodes(&mut FeedbackOnly(lqr), &env, &states, env.episode_steps);
         let expected: Vec<bool> = episodes
             .iter()

@@ -377,6 +377,17 @@ impl SsacConfig {
         self.train_criterion
             .validate()
             .map_err(|e| format!("{section}.train_{e}"))?;
+        // A labelling rollout is judged by the training criterion on its last `lookback` steps;
+        // one longer than the episode is the whole episode (`GateConfig::label_horizon`, so a
+        // short `env.episode_steps` works with the default).
+        let (label_steps, lookback) = (self.gate.label_steps, self.train_criterion.lookback);
+        if label_steps != 0 && label_steps < lookback {
+            return Err(format!(
+                "{section}.gate.label_steps = {label_steps}, expected 0 (whole episodes) or at \
+                 least {section}.train_criterion.lookback = {lookback} (each labelling rollout is \
+                 judged on its last {lookback} steps)"
+            ));
+        }
         self.randomize_model.validate(section)?;
         if !(0.0..1.0).contains(&self.randomize_masses) {
             return Err(format!(
