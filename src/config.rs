@@ -31,7 +31,7 @@ use crate::eval::{Criterion, EvalConfig};
 pub const PRESETS: &[(&str, &str)] = &[
     (
         "paper",
-        "[ssac]\ndeploy_hysteresis = []\nlr_anneal = []\n\n[ssac.gate]\nonline_labels = \"observed\"\n\
+        "[ssac]\ndeploy_hysteresis = []\ndeploy_lqr_angle_weight = 1.0\nlr_anneal = []\n\n[ssac.gate]\nonline_labels = \"observed\"\n\
          rollout_labels = 0\nlabel_steps = 0\n\n[ssac.select]\nevery = 0\n",
     ),
     ("select", include_str!("../configs/ssac-select.toml")),
@@ -159,7 +159,8 @@ impl Config {
     /// A run directory's own configuration, `DIR/config.toml` as the run wrote it. A run
     /// written before `ssac.deploy_hysteresis` existed switched at training's hysteresis once
     /// trained; it keeps doing so (the key's default would otherwise change its evaluation).
-    /// Likewise a run written before `ssac.gate.label_steps` keeps whole-episode labels.
+    /// Likewise a run written before `ssac.gate.label_steps` keeps whole-episode labels, and
+    /// one written before `ssac.deploy_lqr_angle_weight` runs with training's LQR.
     pub fn load_run(dir: &Path) -> Result<Self> {
         let path = dir.join("config.toml");
         let text = std::fs::read_to_string(&path)
@@ -171,6 +172,9 @@ impl Config {
             if let Some(toml::Value::Table(t)) = table.get_mut(section) {
                 t.entry("deploy_hysteresis")
                     .or_insert_with(|| toml::Value::Array(Vec::new()));
+                // Written before `deploy_lqr_angle_weight` existed: deployed with training's LQR.
+                t.entry("deploy_lqr_angle_weight")
+                    .or_insert(toml::Value::Float(1.0));
                 // Written before `label_steps` existed: labelled on whole episodes, and a
                 // resumed run keeps doing so.
                 if let Some(toml::Value::Table(gate)) = t.get_mut("gate") {
@@ -389,6 +393,11 @@ mod tests {
         let run = drop_key("deploy_hysteresis");
         assert_eq!(run.ssac.deployed_hysteresis(), (0.9, 0.5));
         assert_eq!(run.ssac_chain.deployed_hysteresis(), (0.9, 0.5));
+        // Before `deploy_lqr_angle_weight`: training's LQR, not today's default of 2.
+        assert_eq!(Config::default().ssac.deploy_lqr_angle_weight, 2.0);
+        let run = drop_key("deploy_lqr_angle_weight");
+        assert_eq!(run.ssac.deploy_lqr_angle_weight, 1.0);
+        assert_eq!(run.ssac_chain.deploy_lqr_angle_weight, 1.0);
         // Before `label_steps`: whole-episode labels, not today's default of 30.
         assert_eq!(Config::default().ssac.gate.label_steps, 30);
         let run = drop_key("label_steps");
@@ -449,12 +458,19 @@ mod tests {
         let mut with_selection = paper.clone();
         with_selection.ssac.select.every = Config::default().ssac.select.every;
         with_selection.ssac.deploy_hysteresis = Config::default().ssac.deploy_hysteresis;
+        with_selection.ssac.deploy_lqr_angle_weight =
+            Config::default().ssac.deploy_lqr_angle_weight;
         with_selection.ssac.gate = Config::default().ssac.gate;
         with_selection.ssac.lr_anneal = Config::default().ssac.lr_anneal;
         assert_eq!(
             with_selection,
             Config::default(),
-            "paper = defaults - selection - deployed hysteresis - rollout-label gate - annealing"
+            "paper = defaults - selection - deployed hysteresis - deployed LQR - rollout-label \
+             gate - annealing"
+        );
+        assert_eq!(
+            paper.ssac.deploy_lqr_angle_weight, 1.0,
+            "the paper's LQR, deployed as trained"
         );
         assert_eq!(
             paper.ssac.gate,

@@ -377,7 +377,7 @@ fn the_chain_selection_can_start_from_its_own_reset() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 19] = [
+    let cases: [(Vec<&str>, &str); 21] = [
         (
             vec!["--set", "ssac.randomize_model.lc=0.1"],
             "ssac.randomize_model is for chain systems",
@@ -451,6 +451,19 @@ fn bad_chain_training_input_is_a_clear_error() {
                 "ssac_chain.gate.label_steps=30",
             ],
             "ssac_chain.gate.label_steps is the paper acrobot's",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.deploy_lqr_angle_weight=2",
+            ],
+            "ssac_chain.deploy_lqr_angle_weight is the paper acrobot's",
+        ),
+        (
+            vec!["--set", "ssac.deploy_lqr_angle_weight=0"],
+            "ssac.deploy_lqr_angle_weight = 0, expected a finite weight > 0",
         ),
         (
             vec!["--set", "ssac.gate.label_steps=5"],

@@ -17,7 +17,7 @@ use ssac::algo::task::EnvKind;
 use ssac::algo::{Actor, ssac as ssac_algo};
 use ssac::cli::registry::{self, Algo};
 use ssac::config::Config;
-use ssac::control::Policy;
+use ssac::control::{Lqr, Policy};
 use ssac::env::Command as Cmd;
 use ssac::env::acrobot::observe;
 use ssac::export::Model;
@@ -326,6 +326,15 @@ fn rust_side(dir: &Path, obs32: &[Vec<f64>]) -> RustSide {
     if algo == Algo::Ssac {
         let task = config.task(EnvKind::Acrobot);
         let mut p = ssac_algo::policy_from_store(&store, &task, &config.ssac).expect("ssac");
+        // The trained policy runs the deployed LQR (the default weights the angles twice),
+        // not training's; the C export is checked against it below.
+        let deployed =
+            Lqr::design(&config.env, &config.ssac.deployed_lqr(&config.lqr)).expect("deployed LQR");
+        assert_eq!(p.switch.balance.gain, deployed.k);
+        if config.ssac.deploy_lqr_angle_weight != 1.0 {
+            let training = Lqr::design(&config.env, &config.lqr).expect("LQR");
+            assert_ne!(p.switch.balance.gain, training.k);
+        }
         p.swingup.actions(&flat, &mut a);
         let limit = p.switch.limit;
         side.torque = a.iter().map(|&x| limit * x as f64).collect();

@@ -42,11 +42,17 @@ def test_ssac_policy_and_gate_are_the_networks_of_model_safetensors(ssac_run):
     assert c.gate(ssac.envs._ssac.acrobot_observation(DOWN)) < c.gate.off
 
 
-def test_ssac_lqr_is_the_cli_lqr(ssac_run, cli):
+def test_ssac_lqr_is_the_cli_lqr_deployed(ssac_run, cli):
+    # The trained policy runs the LQR of `[lqr]` with Q's angle block times the run's
+    # `ssac.deploy_lqr_angle_weight` (2 by default; the paper's Q is block diagonal).
     c = ssac.load(ssac_run)
-    lqr = cli("lqr", "--json")
-    assert np.allclose(c.K, lqr["K"], rtol=1e-12, atol=0)
+    q = [[2000.0, -1000.0, 0.0, 0.0], [-1000.0, 2000.0, 0.0, 0.0],
+         [0.0, 0.0, 1000.0, -500.0], [0.0, 0.0, -500.0, 1000.0]]
+    deployed = cli("--set", f"lqr.q={q}", "lqr", "--json")
+    assert np.allclose(c.K, deployed["K"], rtol=1e-12, atol=0)
     assert np.allclose(c.goal, [math.pi / 2, 0, 0, 0])
+    paper = cli("lqr", "--json")
+    assert not np.allclose(c.K, paper["K"], rtol=1e-3)
 
 
 def test_rollout_of_a_run_is_ssac_simulate_run_exactly(ssac_run, cli):

@@ -240,7 +240,7 @@ impl Model {
                         }
                     }
                     None => {
-                        let lqr = Lqr::design(&config.env, &config.lqr)?;
+                        let lqr = Lqr::design(&config.env, &config.ssac.deployed_lqr(&config.lqr))?;
                         let (on, off) = config.ssac.deployed_hysteresis();
                         Switch {
                             gate,

@@ -34,7 +34,7 @@ use crate::algo::run::{
 };
 use crate::algo::sac::{DeterministicPolicy, SacConfig, SacLearner};
 use crate::algo::task::Task;
-use crate::control::Lqr;
+use crate::control::{Lqr, LqrConfig};
 use crate::env::{System, write_obs};
 use crate::eval::Criterion;
 use crate::io::write_json;
@@ -69,6 +69,14 @@ pub struct SsacConfig {
     /// 0.04), and under a mass error the swing-up policy can circle near the top in states
     /// the LQR catches but where G stays below 0.9.
     pub deploy_hysteresis: Vec<f64>,
+    /// The weight of the angles in the LQR the trained policy runs with — evaluation, export,
+    /// every command that loads the run — relative to training's `[lqr] q`: the design uses
+    /// `S Q S` with `S = diag(√w, √w, 1, 1)` (the angle block times `w`, the angle–velocity
+    /// blocks times `√w`). 1 (`--preset paper`, chain systems): training's LQR. The default 2
+    /// (docs/algorithms.md#deployed-lqr) moves the paper LQR's slowest closed-loop pole from
+    /// −1.0 to −1.41 1/s, so a hand-over settles sooner, also under a ±10% mass error. Training,
+    /// the gate's labels and the policy selection use `[lqr]` as it is.
+    pub deploy_lqr_angle_weight: f64,
     /// Store the steps the LQR was in charge in the replay buffers (as the authors did),
     /// with the LQR's mean torque over the agent step as the action.
     pub store_balance_steps: bool,
@@ -254,10 +262,11 @@ impl RewardCost {
 
 impl Default for SsacConfig {
     /// SSAC's default on the paper's acrobot (`--preset select`): the paper's appendix plus the
-    /// five additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
+    /// six additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
     fn default() -> Self {
         Self {
             deploy_hysteresis: vec![0.8, 0.5],
+            deploy_lqr_angle_weight: 2.0,
             gate: GateConfig::recommended(),
             select: SelectConfig::recommended(),
             lr_anneal: vec![0.5, 0.1],
@@ -293,6 +302,7 @@ impl SsacConfig {
             hysteresis_on: 0.9,
             hysteresis_off: 0.5,
             deploy_hysteresis: Vec::new(),
+            deploy_lqr_angle_weight: 1.0,
             store_balance_steps: true,
             train_criterion: Criterion::default(),
             sac: SacConfig::paper(),
@@ -318,6 +328,28 @@ impl SsacConfig {
             [on, off] => (on, off),
             _ => (self.hysteresis_on, self.hysteresis_off),
         }
+    }
+
+    /// The LQR design the trained policy runs with: training's `lqr` with its angles weighted
+    /// by `deploy_lqr_angle_weight` (`lqr` itself at weight 1).
+    pub fn deployed_lqr(&self, lqr: &LqrConfig) -> LqrConfig {
+        let w = self.deploy_lqr_angle_weight;
+        if w == 1.0 {
+            return lqr.clone();
+        }
+        // `S Q S` entry by entry, with the angle block times `w` itself (not `√w · √w`, which
+        // is not exactly `w` in floating point).
+        let mut q = lqr.q;
+        for (i, row) in q.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x *= match (i < 2, j < 2) {
+                    (true, true) => w,
+                    (false, false) => 1.0,
+                    _ => w.sqrt(),
+                };
+            }
+        }
+        LqrConfig { q, ..lqr.clone() }
     }
 
     /// The swing-up's learning rate after `env_steps` of a run of `total_steps` whose first
@@ -373,6 +405,13 @@ impl SsacConfig {
                     self.deploy_hysteresis
                 ));
             }
+        }
+        let w = self.deploy_lqr_angle_weight;
+        if !(w.is_finite() && w > 0.0) {
+            return Err(format!(
+                "{section}.deploy_lqr_angle_weight = {w}, expected a finite weight > 0 (1: \
+                 training's LQR)"
+            ));
         }
         self.train_criterion
             .validate()
@@ -1190,7 +1229,7 @@ pub fn policy_from_store(
     cfg: &SsacConfig,
 ) -> Result<SwitchedPolicy> {
     let design = Lqr::design(&task.acrobot, &task.lqr)?;
-    let lqr = design.feedback();
+    let lqr = Lqr::design(&task.acrobot, &cfg.deployed_lqr(&task.lqr))?.feedback();
     let policy = Mlp::from_store_with_dims(store, "sac.policy", 4, 2)?;
     let mut gate = Gate::new(&cfg.gate, &mut rng::seeded(0));
     gate.net.mlp.load_from(store, "gate")?;
@@ -1232,6 +1271,60 @@ mod tests {
     use super::plant::randomized_plant;
     use super::*;
     use crate::env::AcrobotConfig;
+
+    /// `deploy_lqr_angle_weight`: weight 1 is training's LQR as it is; 2 doubles Q's angle
+    /// block exactly, scales the angle–velocity blocks by √2, keeps the velocity block, and
+    /// moves the paper LQR's slowest closed-loop pole from −1.0 to −√2 1/s (faster settling,
+    /// which is what the default is for); a weight that is not finite and > 0 is refused.
+    #[test]
+    fn the_deployed_lqr_weights_the_angles() {
+        let env = AcrobotConfig::default();
+        let lqr = LqrConfig {
+            q: [
+                [1000.0, -500.0, 3.0, 4.0],
+                [-500.0, 1000.0, 5.0, 6.0],
+                [3.0, 5.0, 1000.0, -500.0],
+                [4.0, 6.0, -500.0, 1000.0],
+            ],
+            ..LqrConfig::default()
+        };
+        let paper = SsacConfig::paper();
+        assert_eq!(paper.deploy_lqr_angle_weight, 1.0);
+        assert_eq!(paper.deployed_lqr(&lqr), lqr);
+        let cfg = SsacConfig::default();
+        assert_eq!(cfg.deploy_lqr_angle_weight, 2.0);
+        let q = cfg.deployed_lqr(&lqr).q;
+        let r2 = 2f64.sqrt();
+        assert_eq!(q[0][..2], [2000.0, -1000.0]);
+        assert_eq!(q[1][..2], [-1000.0, 2000.0]);
+        assert_eq!(q[0][2..], [3.0 * r2, 4.0 * r2]);
+        assert_eq!(q[3][..2], [4.0 * r2, 6.0 * r2]);
+        assert_eq!(q[2][2..], [1000.0, -500.0]);
+        assert_eq!(cfg.deployed_lqr(&lqr).r, lqr.r);
+        let slowest = |c: &LqrConfig| {
+            let d = Lqr::design(&env, c).expect("LQR");
+            d.closed_loop_eigenvalues
+                .iter()
+                .map(|&(re, _)| re)
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let paper_lqr = LqrConfig::default();
+        assert!(
+            (slowest(&paper_lqr) + 1.0).abs() < 0.01,
+            "{}",
+            slowest(&paper_lqr)
+        );
+        let deployed = slowest(&cfg.deployed_lqr(&paper_lqr));
+        assert!((deployed + r2).abs() < 0.01, "{deployed}");
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let c = SsacConfig {
+                deploy_lqr_angle_weight: bad,
+                ..SsacConfig::default()
+            };
+            let err = c.validate("ssac").expect_err("refused");
+            assert!(err.contains("ssac.deploy_lqr_angle_weight"), "{err}");
+        }
+    }
 
     /// `gate.pretrain_retries`: a gate that pre-training left dead (here: no passes, so G
     /// stays near 0.5 below the 0.9 threshold everywhere) is fitted again from fresh streams,

@@ -785,6 +785,10 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
         ("ssac_chain.gate.label_masses", cfg.gate.label_masses != 0.0),
         ("ssac_chain.gate.label_steps", cfg.gate.label_steps != 0),
         (
+            "ssac_chain.deploy_lqr_angle_weight",
+            cfg.deploy_lqr_angle_weight != 1.0,
+        ),
+        (
             "ssac_chain.select.randomize_velocity",
             cfg.select.randomize_velocity.iter().any(|&w| w != 0.0),
         ),
