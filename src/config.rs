@@ -31,7 +31,7 @@ use crate::eval::{Criterion, EvalConfig};
 pub const PRESETS: &[(&str, &str)] = &[
     (
         "paper",
-        "[ssac]\ndeploy_hysteresis = []\ndeploy_lqr_angle_weight = 1.0\nlr_anneal = []\n\n[ssac.gate]\nonline_labels = \"observed\"\n\
+        "[ssac]\ntotal_steps = 2000000\ndeploy_hysteresis = []\ndeploy_lqr_angle_weight = 1.0\nlr_anneal = []\n\n[ssac.gate]\nonline_labels = \"observed\"\n\
          rollout_labels = 0\nlabel_steps = 0\n\n[ssac.select]\nevery = 0\n",
     ),
     ("select", include_str!("../configs/ssac-select.toml")),
@@ -462,12 +462,15 @@ mod tests {
             Config::default().ssac.deploy_lqr_angle_weight;
         with_selection.ssac.gate = Config::default().ssac.gate;
         with_selection.ssac.lr_anneal = Config::default().ssac.lr_anneal;
+        with_selection.ssac.total_steps = Config::default().ssac.total_steps;
         assert_eq!(
             with_selection,
             Config::default(),
             "paper = defaults - selection - deployed hysteresis - deployed LQR - rollout-label \
-             gate - annealing"
+             gate - annealing - the longer run"
         );
+        assert_eq!(paper.ssac.total_steps, 2_000_000, "the paper's budget");
+        assert_eq!(Config::default().ssac.total_steps, 2_500_000);
         assert_eq!(
             paper.ssac.deploy_lqr_angle_weight, 1.0,
             "the paper's LQR, deployed as trained"

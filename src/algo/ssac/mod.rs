@@ -262,9 +262,10 @@ impl RewardCost {
 
 impl Default for SsacConfig {
     /// SSAC's default on the paper's acrobot (`--preset select`): the paper's appendix plus the
-    /// six additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
+    /// seven additions chosen on validation seeds (docs/algorithms.md#ssac-settings).
     fn default() -> Self {
         Self {
+            total_steps: 2_500_000,
             deploy_hysteresis: vec![0.8, 0.5],
             deploy_lqr_angle_weight: 2.0,
             gate: GateConfig::recommended(),
