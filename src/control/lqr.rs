@@ -57,6 +57,24 @@ impl Default for LqrConfig {
 }
 
 impl LqrConfig {
+    /// The same design with the angles weighted by `w`: `Q' = S Q S`, `S = diag(√w, √w, 1, 1)`
+    /// (the angle block times `w`, the angle–velocity blocks times `√w`; `w = 1` is `self`).
+    pub fn with_angle_weight(&self, w: f64) -> LqrConfig {
+        // Entry by entry, the angle block times `w` itself (`√w · √w` is not exactly `w` in
+        // floating point); times 1 and √1 are exact, so `w = 1` changes nothing.
+        let mut q = self.q;
+        for (i, row) in q.iter_mut().enumerate() {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x *= match (i < 2, j < 2) {
+                    (true, true) => w,
+                    (false, false) => 1.0,
+                    _ => w.sqrt(),
+                };
+            }
+        }
+        LqrConfig { q, ..self.clone() }
+    }
+
     /// Checks Q, R and the goal on their own (whether the goal is an equilibrium depends on the
     /// model and is checked by [`linearize`]).
     pub fn validate(&self) -> Result<(), LqrError> {

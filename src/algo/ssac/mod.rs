@@ -334,23 +334,7 @@ impl SsacConfig {
     /// The LQR design the trained policy runs with: training's `lqr` with its angles weighted
     /// by `deploy_lqr_angle_weight` (`lqr` itself at weight 1).
     pub fn deployed_lqr(&self, lqr: &LqrConfig) -> LqrConfig {
-        let w = self.deploy_lqr_angle_weight;
-        if w == 1.0 {
-            return lqr.clone();
-        }
-        // `S Q S` entry by entry, with the angle block times `w` itself (not `√w · √w`, which
-        // is not exactly `w` in floating point).
-        let mut q = lqr.q;
-        for (i, row) in q.iter_mut().enumerate() {
-            for (j, x) in row.iter_mut().enumerate() {
-                *x *= match (i < 2, j < 2) {
-                    (true, true) => w,
-                    (false, false) => 1.0,
-                    _ => w.sqrt(),
-                };
-            }
-        }
-        LqrConfig { q, ..lqr.clone() }
+        lqr.with_angle_weight(self.deploy_lqr_angle_weight)
     }
 
     /// The swing-up's learning rate after `env_steps` of a run of `total_steps` whose first
