@@ -16,6 +16,20 @@ fn train(dir: &Path, seed: &str, extra: &[&str]) -> String {
     ok(&args)
 }
 
+/// `ssac eval RUN --out again` gives the return and T(s) fractions training's own evaluation
+/// wrote.
+fn reevaluates_exactly(run: &Path, again: &Path) {
+    ok(&["eval", path(run), "--out", path(again)]);
+    let (trained, e2) = (eval_json(run), eval_json(again));
+    for key in [
+        "mean_return",
+        "eval_balanced_fraction",
+        "map_balanced_fraction",
+    ] {
+        assert_eq!(e2[key], trained[key], "{key}");
+    }
+}
+
 fn fraction(v: &Value, key: &str) -> f64 {
     let x = v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"));
     assert!((0.0..=1.0).contains(&x), "{key} = {x}");
@@ -80,15 +94,7 @@ fn ssac_trains_on_the_cartpole_with_its_own_lqr_and_gate() {
     assert_eq!(eval_json(&a), eval_json(&b));
     // `ssac eval RUN_DIR --out` re-evaluates it exactly (from system.toml and the checkpoint).
     let again = tmp.path().join("again");
-    ok(&["eval", path(&a), "--out", path(&again)]);
-    let e2 = eval_json(&again);
-    for key in [
-        "mean_return",
-        "eval_balanced_fraction",
-        "map_balanced_fraction",
-    ] {
-        assert_eq!(e2[key], eval[key], "{key}");
-    }
+    reevaluates_exactly(&a, &again);
     assert!(again.join("system.toml").exists());
     // One rollout of the trained switched policy (`simulate --run`), on its own system only.
     let sim: Value = serde_json::from_str(&ok(&[
@@ -377,7 +383,20 @@ fn the_chain_selection_can_start_from_its_own_reset() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 21] = [
+    let cases: [(Vec<&str>, &str); 23] = [
+        (
+            vec!["--set", "ssac.observe_input=true"],
+            "ssac.observe_input is for chain systems",
+        ),
+        (
+            vec![
+                "--env",
+                "cartpole",
+                "--set",
+                "ssac_chain.observe_input=true",
+            ],
+            "cartpole has no held-input low-pass: set env.hold_lowpass",
+        ),
         (
             vec!["--set", "ssac.randomize_model.lc=0.1"],
             "ssac.randomize_model is for chain systems",
@@ -735,4 +754,51 @@ fn the_hand_over_can_be_checked_at_every_substep() {
     // The trained run evaluates like any other.
     let v = eval_json(&b);
     fraction(&v, "eval_balanced_fraction");
+}
+
+/// `ssac_chain.observe_input` with the held input's low-pass: the swing-up's networks take the
+/// state and the applied input (one more input than the gate), training is reproducible and
+/// differs from the same low-pass unobserved, the key is recorded, and the run evaluates and
+/// scores on the leaderboard's loop like any other.
+#[test]
+fn the_swing_up_can_observe_the_input_its_low_pass_applies() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b, n) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("n"),
+    );
+    let mut filtered: Vec<&str> = SSAC_CHAIN_SMALL.to_vec();
+    filtered.extend_from_slice(&["--set", "env.hold_lowpass=0.05"]);
+    let mut observed = filtered.clone();
+    observed.extend_from_slice(&["--set", "ssac_chain.observe_input=true"]);
+    train(&a, "4", &observed);
+    train(&b, "4", &observed);
+    train(&n, "4", &filtered);
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    assert_ne!(metrics_without_wall_time(&a), metrics_without_wall_time(&n));
+    let inputs = |d: &Path, prefix: &str| -> usize {
+        let store = ssac::nn::TensorStore::load(d.join("model.safetensors")).expect("model");
+        let first = store
+            .names()
+            .filter(|k| k.starts_with(prefix) && k.ends_with("weight"))
+            .min()
+            .expect("a first layer")
+            .to_string();
+        let shape = store.shape(&first).expect("shape");
+        shape[shape.len() - 1]
+    };
+    // The cart-pole's state has 4 entries; the observed input is the fifth.
+    assert_eq!((inputs(&a, "policy."), inputs(&a, "gate.")), (5, 4));
+    assert_eq!((inputs(&n, "policy."), inputs(&n, "gate.")), (4, 4));
+    let config = std::fs::read_to_string(a.join("config.toml")).expect("config.toml");
+    let section = config
+        .split("[ssac_chain]")
+        .nth(1)
+        .expect("[ssac_chain] in config.toml");
+    assert!(section.contains("observe_input = true"), "{section}");
+    // `ssac eval RUN_DIR` rebuilds the policy with its input and evaluates it exactly as
+    // training's own evaluation did.
+    reevaluates_exactly(&a, &tmp.path().join("again"));
+    fraction(&eval_json(&a), "eval_balanced_fraction");
 }

@@ -314,6 +314,14 @@ fn load_run(dir: &Path) -> anyhow::Result<Controller> {
 /// RUN_DIR` builds its policy.
 fn load_chain_run(dir: &Path, env: &str) -> anyhow::Result<Controller> {
     let run = TrainedRun::open(dir, env)?;
+    if run.config.ssac_chain.observe_input {
+        anyhow::bail!(
+            "{}: this run's swing-up also observes the input its low-pass applies \
+             (ssac_chain.observe_input), which an observation passed from Python does not \
+             carry; evaluate it with `ssac eval` or `ssac realaigym`",
+            dir.display()
+        );
+    }
     let (sys, dim) = (run.system.clone(), run.system.state_dim());
     let source = match run.algo {
         Algo::Ssac => Source::ChainSwitched(Box::new(chain_policy_from_store(

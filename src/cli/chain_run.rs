@@ -278,6 +278,12 @@ pub struct GateEveryCall {
     active: bool,
     /// The system's low-pass on the held swing-up torque (`hold_lowpass`), as in training.
     filter: HoldFilter,
+    /// Bumpless hand-over (`--bumpless`): the per-call decay of `offset`, when on.
+    bumpless: Option<f64>,
+    /// The applied torque minus the LQR's, from the hand-over on, decaying to 0.
+    offset: f64,
+    /// The torque applied at the last call.
+    last: f64,
 }
 
 impl GateEveryCall {
@@ -290,7 +296,19 @@ impl GateEveryCall {
             held: 0.0,
             active: false,
             filter,
+            bumpless: None,
+            offset: 0.0,
+            last: 0.0,
         }
+    }
+
+    /// A bumpless hand-over (docs/realaigym.md#bumpless): at each hand-over to the LQR the
+    /// torque continues from the one applied last, and its difference to the LQR's decays with
+    /// time constant `tau` (s; per call `offset *= exp(−dt/τ)`); 0: off, the LQR's torque at
+    /// once.
+    pub fn with_bumpless(mut self, tau: f64, dt: f64) -> Self {
+        self.bumpless = crate::env::system::first_order_gain(tau, dt);
+        self
     }
 }
 
@@ -303,12 +321,19 @@ impl crate::realaigym::Controller for GateEveryCall {
         self.held = 0.0;
         self.active = false;
         self.filter.set(0.0);
+        self.offset = 0.0;
+        self.last = 0.0;
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
-        let obs = self.view.observe(x);
+        let mut obs = self.view.observe(x);
+        // The input the filter applies now, where the system's observation carries it.
+        self.view
+            .system
+            .observe_input(self.filter.value(), &mut obs);
         let dim = self.view.system.state_dim();
+        let sd = self.policy.swingup_dim();
         let mut o32 = [0.0f32; MAX_STATE];
-        crate::env::write_obs(&obs[..dim], &mut o32[..dim]);
+        crate::env::write_obs(&obs[..sd], &mut o32[..sd]);
         let mut g = [0.0f32];
         self.policy.gate.probabilities(&o32[..dim], &mut g);
         let p = &mut self.policy;
@@ -316,16 +341,27 @@ impl crate::realaigym::Controller for GateEveryCall {
         self.active = ssac::hysteresis(self.active, g[0] as f64, p.on, p.off);
         let limit = self.view.limit;
         let u = if self.active {
-            self.filter
-                .feedback(p.gain.input(&obs[..dim]).clamp(-limit, limit))
+            let lqr = p.gain.input(&obs[..dim]).clamp(-limit, limit);
+            if let Some(k) = self.bumpless {
+                if !was {
+                    self.offset = self.last - lqr;
+                }
+                let u = (lqr + self.offset).clamp(-limit, limit);
+                self.offset *= 1.0 - k;
+                self.filter.feedback(u)
+            } else {
+                self.filter.feedback(lqr)
+            }
         } else {
+            self.offset = 0.0;
             if self.step.is_multiple_of(self.view.hold()) || was {
                 let mut a = [0.0f32];
-                p.swingup.actions(&o32[..dim], &mut a);
+                p.swingup.actions(&o32[..sd], &mut a);
                 self.held = p.limit * a[0] as f64;
             }
             self.filter.hold(self.held.clamp(-limit, limit))
         };
+        self.last = u;
         self.step += 1;
         self.view.torque(u)
     }
@@ -369,7 +405,10 @@ impl crate::realaigym::Controller for ChainAdapter {
         self.filter.set(0.0);
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
-        let obs = self.view.observe(x);
+        let mut obs = self.view.observe(x);
+        self.view
+            .system
+            .observe_input(self.filter.value(), &mut obs);
         if self.step.is_multiple_of(self.view.hold()) {
             let mut input = [Input::Hold(0.0)];
             self.policy.act(&[obs], &mut input);
@@ -393,6 +432,21 @@ mod tests {
     use crate::eval::chain::ZeroInput;
     use crate::realaigym::Controller as _;
 
+    /// The DFKI acrobot with the held input's low-pass (0.05 s), and its leaderboard view.
+    fn filtered_acrobot() -> (Arc<System>, DfkiView) {
+        let sys = crate::env::system::builtin("acrobot-realaigym").expect("built-in");
+        let sys = Arc::new(
+            sys.with_overrides(&["env.hold_lowpass=0.05".into()])
+                .expect("override"),
+        );
+        let view = DfkiView {
+            system: sys.clone(),
+            dfki: crate::realaigym::System::Acrobot,
+            limit: 6.0,
+        };
+        (sys, view)
+    }
+
     /// With the system's `hold_lowpass` the leaderboard controller filters the held torque at
     /// every 2 ms call, as training's environment does per substep; from 0 at every reset.
     #[test]
@@ -407,16 +461,7 @@ mod tests {
                 inputs.fill(Input::Hold(3.0));
             }
         }
-        let sys = crate::env::system::builtin("acrobot-realaigym").expect("built-in");
-        let sys = Arc::new(
-            sys.with_overrides(&["env.hold_lowpass=0.05".into()])
-                .expect("override"),
-        );
-        let view = DfkiView {
-            system: sys.clone(),
-            dfki: crate::realaigym::System::Acrobot,
-            limit: 6.0,
-        };
+        let (sys, view) = filtered_acrobot();
         let mut env = crate::env::ChainEnv::new(sys.clone());
         env.reset_to(&sys.hanging());
         let mut trained = Vec::new();
@@ -430,6 +475,105 @@ mod tests {
             }
         }
         assert!(trained[0] < 0.2 && trained[24] > 1.0, "{trained:?}");
+    }
+
+    /// With `hold_lowpass` the adapter's policy sees, in the observation's input slot, the
+    /// input its filter applied at the last 2 ms call (as a fraction of u_max), as training's
+    /// environment shows it after a step.
+    #[test]
+    fn the_adapter_shows_the_policy_the_filtered_input() {
+        use std::sync::Mutex;
+        struct Recorder(Arc<Mutex<Vec<f64>>>);
+        impl ChainPolicy for Recorder {
+            fn name(&self) -> String {
+                "recorder".into()
+            }
+            fn reset(&mut self, _n: usize) {}
+            fn act(&mut self, obs: &[[f64; MAX_STATE]], inputs: &mut [Input]) {
+                if let Ok(mut seen) = self.0.lock() {
+                    seen.push(obs[0][4]);
+                }
+                inputs.fill(Input::Hold(3.0));
+            }
+        }
+        let (sys, view) = filtered_acrobot();
+        let seen = Arc::new(Mutex::new(Vec::new()));
+        let mut c = ChainAdapter::new(Box::new(Recorder(seen.clone())), view);
+        let mut env = crate::env::ChainEnv::new(sys.clone());
+        env.reset_to(&sys.hanging());
+        let mut want = vec![env.obs()[4]];
+        c.reset();
+        let hold = sys.substeps();
+        for n in 0..3 * hold {
+            c.control(&[0.0; 4], 0.002 * n as f64);
+            if n % hold == hold - 1 {
+                want.push(env.step(Input::Hold(3.0)).obs[4]);
+            }
+        }
+        want.pop();
+        let seen = seen.lock().expect("lock").clone();
+        assert_eq!(seen, want);
+        assert!(
+            seen[0] == 0.0 && seen[1] > 0.1 && seen[2] > seen[1],
+            "{seen:?}"
+        );
+    }
+
+    /// `--bumpless`: at the hand-over the torque continues from the one applied last (0 at
+    /// the first call), and its difference to the LQR's decays by exp(−dt/τ) per call;
+    /// without it the LQR's torque applies at once. A reset starts afresh.
+    #[test]
+    fn a_bumpless_hand_over_continues_from_the_last_torque() {
+        use crate::nn::{Activation, Mlp};
+        let sys = Arc::new(crate::env::system::builtin("acrobot-realaigym").expect("built-in"));
+        let view = DfkiView {
+            system: sys.clone(),
+            dfki: crate::realaigym::System::Acrobot,
+            limit: 6.0,
+        };
+        let gain = crate::control::SystemLqr::design(&sys).expect("LQR").gain();
+        let switched = || {
+            let cfg = ssac::SsacConfig::chain();
+            let mut rng = crate::rng::seeded(1);
+            let gate = ssac::gate::Gate::with_inputs(&cfg.gate, 4, &mut rng);
+            let actor = Mlp::new(&[4, 8, 2], Activation::Relu, &mut rng);
+            let mut p = ssac::ChainSwitchedPolicy::new(
+                gate,
+                crate::algo::sac::DeterministicPolicy::of_mean(actor, 1),
+                gain,
+                6.0,
+                &cfg,
+            );
+            // Any G hands over at the first call and never back.
+            (p.on, p.off) = (-1.0, -2.0);
+            p
+        };
+        let lqr = |x: &[f64; 4]| {
+            let mut o = [0.0; MAX_STATE];
+            sys.observe(&[x[0] - std::f64::consts::PI, x[1], x[2], x[3]], &mut o);
+            gain.input(&o[..4]).clamp(-6.0, 6.0)
+        };
+        let states = [
+            [std::f64::consts::PI + 0.05, -0.02, 0.1, 0.0],
+            [std::f64::consts::PI + 0.04, -0.02, 0.1, 0.05],
+            [std::f64::consts::PI + 0.03, -0.01, 0.0, 0.05],
+        ];
+        let tau = 0.05;
+        let decay = (-0.002f64 / tau).exp();
+        let mut plain = GateEveryCall::new(switched(), view.clone());
+        let mut smooth = GateEveryCall::new(switched(), view.clone()).with_bumpless(tau, 0.002);
+        for _ in 0..2 {
+            plain.reset();
+            smooth.reset();
+            let e0 = -lqr(&states[0]);
+            assert!(e0.abs() > 0.1, "{e0}");
+            for (n, x) in states.iter().enumerate() {
+                assert_eq!(plain.control(x, 0.0)[1], lqr(x), "call {n}");
+                let u = smooth.control(x, 0.0)[1];
+                let want = lqr(x) + e0 * decay.powi(n as i32);
+                assert!((u - want).abs() < 1e-12, "call {n}: {u} vs {want}");
+            }
+        }
     }
 
     /// `--switch roa`: the LQR takes over where x'Px < factor * rho and keeps the robot from

@@ -128,6 +128,12 @@ pub struct ProtocolArgs {
     /// (docs/realaigym.md#energy-cap); off by default.
     #[arg(long, value_name = "DELTA", allow_hyphen_values = true)]
     pub energy_cap: Option<f64>,
+    /// With --switch gate-2ms: a bumpless hand-over. At each hand-over to the LQR the torque
+    /// continues from the one applied last and its difference to the LQR's decays with this
+    /// time constant (s); 0 (the default): the LQR's torque at once
+    /// (docs/realaigym.md#bumpless).
+    #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+    pub bumpless: f64,
 }
 
 /// Who hands a trained run's swing-up over to the LQR in the leaderboard protocols.
@@ -233,6 +239,18 @@ fn build(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)> {
     if !(a.smooth.is_finite() && a.smooth >= 0.0) {
         bail!("--smooth {}: expected a time constant >= 0 (s)", a.smooth);
     }
+    if !(a.bumpless.is_finite() && a.bumpless >= 0.0) {
+        bail!(
+            "--bumpless {}: expected a time constant >= 0 (s)",
+            a.bumpless
+        );
+    }
+    if a.bumpless > 0.0 && a.switch != SwitchKind::Gate2ms {
+        bail!(
+            "--bumpless {}: the bumpless hand-over is --switch gate-2ms's (a trained SSAC run)",
+            a.bumpless
+        );
+    }
     let (mut name, mut f) = build_controller(a)?;
     if let Some(delta) = a.energy_cap {
         let (inner, system) = (f, a.system);
@@ -313,14 +331,18 @@ fn build_controller(a: &ProtocolArgs) -> Result<(String, Box<Factory<'static>>)>
             }
             if a.switch == SwitchKind::Gate2ms {
                 run.switched_policy()?; // not an SSAC run: refused here, once
-                let name = format!("trained ssac, gate every 2 ms ({leaf})");
+                let bumpless = a.bumpless;
+                let mut name = format!("trained ssac, gate every 2 ms ({leaf})");
+                if bumpless > 0.0 {
+                    name = format!("{name}, bumpless hand-over {bumpless} s");
+                }
                 return Ok((
                     name,
                     Box::new(move || {
-                        Ok(Box::new(chain_run::GateEveryCall::new(
-                            run.switched_policy()?,
-                            view.clone(),
-                        )) as Box<dyn Controller>)
+                        Ok(Box::new(
+                            chain_run::GateEveryCall::new(run.switched_policy()?, view.clone())
+                                .with_bumpless(bumpless, protocol::DT),
+                        ) as Box<dyn Controller>)
                     }),
                 ));
             }
@@ -383,6 +405,9 @@ struct ProtocolConfig<'a> {
     /// `--energy-cap`: the brake's energy margin above the upright's (J), when on.
     #[serde(skip_serializing_if = "Option::is_none")]
     energy_cap: Option<f64>,
+    /// `--bumpless`: the hand-over's time constant (s), when on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    bumpless: Option<f64>,
     dt: f64,
     plant: DfkiParams,
 }
@@ -405,6 +430,7 @@ fn prepare(a: &ProtocolArgs, protocol: &str, name: &str) -> Result<()> {
             smooth: (a.smooth > 0.0).then_some(a.smooth),
             velocity: (a.velocity != VelocitySource::Measured).then_some(a.velocity),
             energy_cap: a.energy_cap,
+            bumpless: (a.bumpless > 0.0).then_some(a.bumpless),
             dt: protocol::DT,
             plant: DfkiParams::leaderboard(a.system),
         },

@@ -52,7 +52,8 @@ pub enum Input {
 /// What one agent step produced.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ChainStep {
-    /// Observation after the step (first `state_dim` entries).
+    /// Observation after the step (first `state_dim` entries; then the applied input where
+    /// the system has an input slot, [`System::input_slot`]).
     pub obs: [f64; MAX_STATE],
     /// `(1 + h/L) / 2` on the state after the step.
     pub reward: f64,
@@ -125,9 +126,12 @@ impl ChainEnv {
         &self.state[..self.system.state_dim()]
     }
 
+    /// The observation, with the applied input in its slot where the system has one
+    /// ([`System::input_slot`]).
     pub fn obs(&self) -> [f64; MAX_STATE] {
         let mut o = [0.0; MAX_STATE];
         self.system.observe(&self.state, &mut o);
+        self.system.observe_input(self.filter.value(), &mut o);
         o
     }
 
@@ -202,6 +206,7 @@ impl ChainEnv {
         }
         self.steps += 1;
         sys.observe(&self.state, &mut obs);
+        sys.observe_input(self.filter.value(), &mut obs);
         let step = ChainStep {
             obs,
             reward: sys.reward(&self.state),
@@ -423,10 +428,12 @@ impl ChainBatch {
             }
             .to_array();
             let comps = s.map(|x| x.to_array());
+            let applied = y.to_array();
             for j in 0..lanes {
                 let st: [f64; MAX_STATE] = std::array::from_fn(|i| comps[i][j]);
                 let r = &mut out[LANES * k + j];
                 sys.observe(&st, &mut r.obs);
+                sys.observe_input(applied[j], &mut r.obs);
                 r.reward = sys.reward(&st);
                 r.input = mean[j];
                 r.terminated = sys.off_rail(&st);
@@ -492,5 +499,42 @@ mod tests {
         assert_eq!(c.state(), &s[..dim]);
         assert_eq!(r.input, sum / n as f64);
         assert_ne!(c.state(), b.state());
+    }
+
+    /// With `hold_lowpass` the observation's input slot (entry `state_dim`) is the input the
+    /// low-pass applied at the last substep, as a fraction of u_max, in the scalar and the
+    /// batched environment alike, after a held input and under feedback; 0 after a reset.
+    /// Without the low-pass there is no slot and the entry stays 0.
+    #[test]
+    fn the_input_slot_carries_the_low_passed_input() {
+        let plain = Arc::new(builtin("acrobot-realaigym").expect("built in"));
+        assert_eq!(plain.input_slot(), None);
+        let sys = Arc::new(
+            plain
+                .with_overrides(&["env.hold_lowpass=0.05".into()])
+                .expect("override"),
+        );
+        let dim = sys.state_dim();
+        assert_eq!(sys.input_slot(), Some(dim));
+        let x0 = [0.3, -0.2, 1.0, -2.0];
+        let gain = Gain::new(&[-20.0, -8.0, -3.0, -1.5]);
+        let mut env = ChainEnv::new(sys.clone());
+        env.reset_to(&x0);
+        assert_eq!(env.obs()[dim], 0.0);
+        let mut batch = ChainBatch::new(sys.clone());
+        batch.reset_to(&[x0]);
+        let mut out = [ChainStep::default()];
+        for input in [Input::Hold(3.0), Input::Hold(3.0), Input::Feedback(gain)] {
+            let mut last = 0.0;
+            let r = env.step_recorded(input, |_, u| last = u);
+            assert_eq!(r.obs[dim], last / sys.u_max(), "{input:?}");
+            assert_eq!(env.obs()[dim], r.obs[dim]);
+            batch.step(&[input], &mut out);
+            assert!((out[0].obs[dim] - r.obs[dim]).abs() < 1e-12, "{input:?}");
+        }
+        assert!(env.obs()[dim] != 0.0);
+        let mut unfiltered = ChainEnv::new(plain.clone());
+        unfiltered.reset_to(&x0);
+        assert_eq!(unfiltered.step(Input::Hold(3.0)).obs[dim], 0.0);
     }
 }

@@ -525,6 +525,24 @@ impl System {
         HoldFilter::new(self.spec.hold_lowpass.unwrap_or(0.0), self.spec.dt)
     }
 
+    /// Where an observation array carries the input applied last (docs/systems.md#observe-input):
+    /// entry `state_dim`, as a fraction of `u_max`, on a system whose held input passes a
+    /// low-pass (`hold_lowpass`), which makes that input part of the closed loop's state. `None`
+    /// without the low-pass, or when the state fills the array (the triple cart-pole).
+    pub fn input_slot(&self) -> Option<usize> {
+        let dim = self.state_dim();
+        let filtered = self.spec.hold_lowpass.is_some_and(|tau| tau > 0.0);
+        (filtered && dim < MAX_STATE).then_some(dim)
+    }
+
+    /// Writes the applied input `u` into an observation's input slot, where it has one.
+    #[inline]
+    pub fn observe_input(&self, u: f64, obs: &mut [f64; MAX_STATE]) {
+        if let Some(i) = self.input_slot() {
+            obs[i] = u / self.u_max();
+        }
+    }
+
     pub fn spec(&self) -> &SystemSpec {
         &self.spec
     }

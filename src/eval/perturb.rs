@@ -522,6 +522,8 @@ impl PerturbedChain {
         }
         let mut obs = [0.0; MAX_STATE];
         self.plant.observe(&m, &mut obs);
+        // The controller's own filter: known exactly, not measured.
+        self.plant.observe_input(self.filter.value(), &mut obs);
         obs
     }
 
@@ -578,6 +580,7 @@ impl PerturbedChain {
     pub fn obs(&self) -> [f64; MAX_STATE] {
         let mut o = [0.0; MAX_STATE];
         self.plant.observe(&self.state, &mut o);
+        self.plant.observe_input(self.filter.value(), &mut o);
         o
     }
 

@@ -120,6 +120,13 @@ pub struct SsacConfig {
     /// gate-2ms` deploys the gate (docs/algorithms.md#gate-every-substep). Off by default (the
     /// gate is asked once per agent step); refused on the paper acrobot and with `perturb`.
     pub gate_every_substep: bool,
+    /// Chain systems with a held-input low-pass (`env.hold_lowpass`): the swing-up's actor and
+    /// critics also see the input the low-pass applies (the observation's input slot,
+    /// [`System::input_slot`], a fraction of u_max), the one state of the closed loop they
+    /// could not see; the gate and the LQR see the system's state only
+    /// (docs/systems.md#observe-input). Off by default; refused on the paper acrobot and on a
+    /// system without an input slot.
+    pub observe_input: bool,
 }
 
 /// Per-episode model randomisation of a chain system's training plant, beside
@@ -320,6 +327,7 @@ impl SsacConfig {
             cost: RewardCost::default(),
             randomize_model: ModelRandomization::default(),
             gate_every_substep: false,
+            observe_input: false,
         }
     }
 
@@ -536,7 +544,11 @@ pub fn train(
         Some(sys) => {
             plant::check_chain_settings(cfg, sys).map_err(anyhow::Error::msg)?;
             let plant = |s: &Arc<System>, w| {
-                Ok::<_, anyhow::Error>(ChainPlant::new(s.clone())?.with_randomized_masses(w))
+                Ok::<_, anyhow::Error>(
+                    ChainPlant::new(s.clone())?
+                        .with_randomized_masses(w)
+                        .with_observed_input(cfg.observe_input),
+                )
             };
             // The policy selection's episodes stay unperturbed (nominal, or masses only), from
             // the training reset or `select.reset`.
@@ -579,6 +591,12 @@ pub fn train(
                 anyhow::bail!(
                     "ssac.gate_every_substep is for chain systems (--env NAME other than \
                      acrobot); the paper acrobot's gate is asked once per agent step"
+                );
+            }
+            if cfg.observe_input {
+                anyhow::bail!(
+                    "ssac.observe_input is for chain systems with env.hold_lowpass (--env NAME \
+                     other than acrobot); the paper acrobot applies its input as it is"
                 );
             }
             if cfg.perturb.is_active() {
@@ -624,13 +642,14 @@ fn train_on<P: Plant>(
     resume: bool,
 ) -> Result<SsacOutcome> {
     let dim = plant.obs_dim();
+    let gate_dim = plant.gate_dim();
     let test = plant.gate_data(
         cfg.gate.test_states,
         &mut rng::stream(opts.seed, "gate-test-states"),
     );
     let floor = plant.roa_floor();
     let mut st = if resume {
-        load_state(cfg, opts, dim)?
+        load_state(cfg, opts, dim, gate_dim)?
     } else {
         let st = pretrain(plant, cfg, opts, &test, floor)?;
         if stop_requested().is_some() {
@@ -692,7 +711,7 @@ fn train_on<P: Plant>(
         };
         loop {
             write_obs(obs.as_ref(), &mut o32);
-            st.gate.probabilities(&o32, &mut g);
+            st.gate.probabilities(&o32[..gate_dim], &mut g);
             active = hysteresis(active, g[0] as f64, cfg.hysteresis_on, cfg.hysteresis_off);
             if !active {
                 if exploring {
@@ -890,11 +909,12 @@ fn pretrain<P: Plant>(
     floor: Option<RoaFloor>,
 ) -> Result<State> {
     let dim = plant.obs_dim();
+    let gate_dim = plant.gate_dim();
     let episode_steps = plant.episode_steps();
     let mut rng = rng::seeded(opts.seed);
     let mut init = rng::stream(opts.seed, "network-initialisation");
     let learner = SacLearner::new(dim, 1, &cfg.sac, &mut init);
-    let mut gate = Gate::with_inputs(&cfg.gate, dim, &mut init);
+    let mut gate = Gate::with_inputs(&cfg.gate, gate_dim, &mut init);
     gate.floor = floor;
     let spinner = Progress::spinner(opts, &phase_label(1, 3, "gate data: LQR rollouts"));
     let t = Instant::now();
@@ -932,7 +952,7 @@ fn pretrain<P: Plant>(
     {
         retries += 1;
         let mut r = rng::stream(opts.seed, &format!("gate-retry-{retries}"));
-        let mut g = Gate::with_inputs(&cfg.gate, dim, &mut r);
+        let mut g = Gate::with_inputs(&cfg.gate, gate_dim, &mut r);
         g.floor = floor;
         let (f, q) = fit_and_test(&mut g, &mut r);
         if q.recall > before.recall {
@@ -1070,7 +1090,13 @@ fn add_rollout_labels<P: Plant>(st: &mut State, cfg: &SsacConfig, plant: &P) {
     let dim = plant.obs_dim();
     let mut batch = Batch::new(dim, 1, n);
     st.replay.d_all.sample_into(&mut st.rng, n, &mut batch);
-    plant.label_observations(&batch.obs[..dim * n], &mut st.gate_data);
+    // The gate's part of each observation (the state), without an observed input.
+    let gate_dim = plant.gate_dim();
+    let obs: Vec<f32> = batch.obs[..dim * n]
+        .chunks_exact(dim)
+        .flat_map(|o| o[..gate_dim].iter().copied())
+        .collect();
+    plant.label_observations(&obs, &mut st.gate_data);
 }
 
 fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
@@ -1095,13 +1121,14 @@ fn save_state(st: &State, opts: &RunOptions, wall: f64) -> Result<()> {
     st.metrics.write_outputs(opts)
 }
 
-fn load_state(cfg: &SsacConfig, opts: &RunOptions, dim: usize) -> Result<State> {
+/// `dim`: the swing-up's observation size, `gate_dim` the gate's (the state's).
+fn load_state(cfg: &SsacConfig, opts: &RunOptions, dim: usize, gate_dim: usize) -> Result<State> {
     let path = checkpoint_path(&opts.out);
     let store =
         TensorStore::load(&path).with_context(|| format!("resuming from {}", path.display()))?;
     let mut init = rng::stream(opts.seed, "network-initialisation");
     let mut learner = SacLearner::new(dim, 1, &cfg.sac, &mut init);
-    let mut gate = Gate::with_inputs(&cfg.gate, dim, &mut init);
+    let mut gate = Gate::with_inputs(&cfg.gate, gate_dim, &mut init);
     learner.load_from(&store, "sac")?;
     gate.load_from(&store, "gate")?;
     let mut replay = SplitReplay::new(dim, 1, cfg.sac.buffer_size, cfg.needle_lookup_prob);
@@ -1115,7 +1142,7 @@ fn load_state(cfg: &SsacConfig, opts: &RunOptions, dim: usize) -> Result<State> 
         selection,
         learner,
         gate,
-        gate_data: GateData::load_from(&store, "gate_data", dim)?,
+        gate_data: GateData::load_from(&store, "gate_data", gate_dim)?,
         replay,
         env_steps: c[0],
         ssac_steps: c[1],
@@ -1239,7 +1266,9 @@ pub fn chain_policy_from_store(
 ) -> Result<ChainSwitchedPolicy> {
     let dim = sys.state_dim();
     let gain = crate::control::SystemLqr::design(sys)?.gain();
-    let policy = Mlp::from_store_with_dims(store, "sac.policy", dim, 2)?;
+    // The swing-up sees the applied input too with `observe_input`.
+    let policy =
+        Mlp::from_store_with_dims(store, "sac.policy", dim + cfg.observe_input as usize, 2)?;
     let mut gate = Gate::with_inputs(&cfg.gate, dim, &mut rng::seeded(0));
     gate.net.mlp.load_from(store, "gate")?;
     Ok(ChainSwitchedPolicy::new(

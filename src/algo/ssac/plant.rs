@@ -47,7 +47,13 @@ pub struct PlantStep<O> {
 pub trait Plant {
     /// One observation (the acrobot's `[f64; 4]`, or [`ChainObs`]).
     type Obs: Copy + AsRef<[f64]>;
+    /// The swing-up's observation size (its actor's and critics' inputs).
     fn obs_dim(&self) -> usize;
+    /// The gate's: the first `gate_dim` entries of an observation (the state's; the same as
+    /// `obs_dim` unless the swing-up also observes the applied input).
+    fn gate_dim(&self) -> usize {
+        self.obs_dim()
+    }
     /// Input limit: the swing-up action `a` in [-1, 1] is the input `limit * a`, held.
     fn limit(&self) -> f64;
     fn episode_steps(&self) -> usize;
@@ -72,7 +78,7 @@ pub trait Plant {
     /// `n` initial states from the gate's pre-training distribution, each labelled by T of a
     /// whole LQR episode from it.
     fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData;
-    /// Labels observations (`n x obs_dim`) the same way and adds them to `data`.
+    /// Labels observations (`n x gate_dim`: states) the same way and adds them to `data`.
     fn label_observations(&self, obs: &[f32], data: &mut GateData);
     /// The LQR region-of-attraction floor under the gate, where configured.
     fn roa_floor(&self) -> Option<RoaFloor>;
@@ -393,6 +399,8 @@ pub struct ChainPlant {
     /// Perturbed training (`ssac_chain.perturb`), and the episode's loop when it is on.
     perturb: TrainPerturb,
     perturbed: Option<Perturbed>,
+    /// The swing-up's observations carry the applied input (`ssac_chain.observe_input`).
+    observe_input: bool,
 }
 
 impl ChainPlant {
@@ -408,7 +416,15 @@ impl ChainPlant {
             randomize_model: ModelRandomization::default(),
             perturb: TrainPerturb::default(),
             perturbed: None,
+            observe_input: false,
         })
+    }
+
+    /// With the applied input in the swing-up's observations (the system's input slot,
+    /// checked by [`check_chain_settings`]).
+    pub fn with_observed_input(mut self, on: bool) -> Self {
+        self.observe_input = on && self.sys.input_slot().is_some();
+        self
     }
 
     /// With perturbed training episodes (and gate labels, if `p.gate`).
@@ -584,6 +600,9 @@ impl Plant for ChainPlant {
     type Obs = ChainObs;
 
     fn obs_dim(&self) -> usize {
+        self.sys.state_dim() + self.observe_input as usize
+    }
+    fn gate_dim(&self) -> usize {
         self.sys.state_dim()
     }
     fn limit(&self) -> f64 {
@@ -601,7 +620,7 @@ impl Plant for ChainPlant {
         }
         if !self.perturb.is_active() {
             self.env.reset_random(rng);
-            return ChainObs::new(self.env.obs(), self.sys.state_dim());
+            return ChainObs::new(self.env.obs(), self.obs_dim());
         }
         let p = self.draw_perturbation(rng);
         let init = self.env.system().sample_reset(rng);
@@ -616,7 +635,7 @@ impl Plant for ChainPlant {
             rng: episode_rng,
             measured,
         });
-        ChainObs::new(measured, self.sys.state_dim())
+        ChainObs::new(measured, self.obs_dim())
     }
     fn step(&mut self, balancing: bool, swingup: f32) -> PlantStep<ChainObs> {
         let input = if balancing {
@@ -624,12 +643,13 @@ impl Plant for ChainPlant {
         } else {
             Input::Hold(self.sys.u_max() * swingup as f64)
         };
-        let dim = self.sys.state_dim();
+        // The truth T(s) judges is the state; the swing-up's observation may add the input.
+        let (dim, obs_dim) = (self.sys.state_dim(), self.obs_dim());
         if let Some(e) = self.perturbed.as_mut() {
             let mean = e.world.step(input, &e.measured, &mut e.rng);
             e.measured = e.world.measure(&mut e.rng);
             return PlantStep {
-                obs: ChainObs::new(e.measured, dim),
+                obs: ChainObs::new(e.measured, obs_dim),
                 truth: ChainObs::new(e.world.obs(), dim),
                 reward: e.world.plant().reward(e.world.state()),
                 input: mean,
@@ -638,10 +658,9 @@ impl Plant for ChainPlant {
             };
         }
         let r = self.env.step(input);
-        let obs = ChainObs::new(r.obs, dim);
         PlantStep {
-            obs,
-            truth: obs,
+            obs: ChainObs::new(r.obs, obs_dim),
+            truth: ChainObs::new(r.obs, dim),
             reward: r.reward,
             input: r.input,
             truncated: r.truncated,
@@ -658,10 +677,9 @@ impl Plant for ChainPlant {
         }
         let u = self.sys.u_max() * swingup as f64;
         let (r, handed) = self.env.step_handing_over(u, self.gain, hand_over);
-        let obs = ChainObs::new(r.obs, self.sys.state_dim());
         let step = PlantStep {
-            obs,
-            truth: obs,
+            obs: ChainObs::new(r.obs, self.obs_dim()),
+            truth: ChainObs::new(r.obs, self.sys.state_dim()),
             reward: r.reward,
             input: r.input,
             truncated: r.truncated,
@@ -675,7 +693,7 @@ impl Plant for ChainPlant {
     fn gate_data(&self, n: usize, rng: &mut Rng) -> GateData {
         let states = self.sample_states(n, rng);
         let labels = self.label_states(&states);
-        let mut data = GateData::new(self.obs_dim());
+        let mut data = GateData::new(self.gate_dim());
         let mut o = [0.0; MAX_STATE];
         for (s, &l) in states.iter().zip(&labels) {
             self.sys.observe(s, &mut o);
@@ -685,7 +703,7 @@ impl Plant for ChainPlant {
     }
     fn label_observations(&self, obs: &[f32], data: &mut GateData) {
         let states: Vec<Vec<f64>> = obs
-            .chunks_exact(self.obs_dim())
+            .chunks_exact(self.gate_dim())
             .map(|o| o.iter().map(|&x| x as f64).collect())
             .collect();
         let labels = self.label_states(&states);
@@ -699,7 +717,7 @@ impl Plant for ChainPlant {
     /// G over the system's balance-map slice (the rest at the goal): `gate_map_{tag}_slice`.
     fn write_gate_maps(&self, gate: &mut Gate, dir: &Path, tag: &str) -> Result<()> {
         let (x, y, starts) = map_starts(&self.sys, 101);
-        let dim = self.obs_dim();
+        let dim = self.gate_dim();
         let mut obs = Vec::with_capacity(dim * starts.len());
         let mut o = [0.0; MAX_STATE];
         for s in &starts {
@@ -800,6 +818,18 @@ pub fn check_chain_settings(cfg: &SsacConfig, sys: &System) -> Result<(), String
                 sys.name()
             ));
         }
+    }
+    if cfg.observe_input && sys.input_slot().is_none() {
+        return Err(format!(
+            "ssac_chain.observe_input shows the swing-up the input its low-pass applies; {} has \
+             {}: set env.hold_lowpass (s) or turn observe_input off",
+            sys.name(),
+            if sys.state_dim() < crate::env::chain::MAX_STATE {
+                "no held-input low-pass"
+            } else {
+                "no room for it (its state fills the observation)"
+            }
+        ));
     }
     if cfg.gate_every_substep && cfg.perturb.is_active() {
         return Err(

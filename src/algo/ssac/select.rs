@@ -329,7 +329,7 @@ fn evaluate<P: Plant>(
     episodes: usize,
     mut rng: rng::Rng,
 ) -> (usize, f64) {
-    let dim = plant.obs_dim();
+    let (dim, gate_dim) = (plant.obs_dim(), plant.gate_dim());
     let mut o32 = vec![0.0f32; dim];
     let (mut g, mut a) = ([0.0f32], [0.0f32]);
     // The true post-step observations, which T(s) judges.
@@ -347,7 +347,7 @@ fn evaluate<P: Plant>(
         truth.clear();
         loop {
             write_obs(obs.as_ref(), &mut o32);
-            gate.probabilities(&o32, &mut g);
+            gate.probabilities(&o32[..gate_dim], &mut g);
             active = hysteresis(active, g[0] as f64, on, off);
             if !active {
                 // Deterministic: the generator is not drawn from.

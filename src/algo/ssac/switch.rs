@@ -131,9 +131,13 @@ pub struct ChainSwitchedPolicy {
     /// The hysteresis: the LQR takes over when G > `on` and hands back when G < `off`.
     pub on: f64,
     pub off: f64,
+    /// The gate's inputs (the state), and the swing-up's (the state, and the applied input
+    /// where the run observes it: `ssac_chain.observe_input`).
     dim: usize,
+    swingup_dim: usize,
     active: Vec<bool>,
     obs: Vec<f32>,
+    swingup_obs: Vec<f32>,
     g: Vec<f32>,
     a: Vec<f32>,
 }
@@ -149,6 +153,7 @@ impl ChainSwitchedPolicy {
         let (on, off) = cfg.deployed_hysteresis();
         Self {
             dim: gate.dim(),
+            swingup_dim: gate.dim() + cfg.observe_input as usize,
             gate,
             swingup,
             gain,
@@ -157,9 +162,15 @@ impl ChainSwitchedPolicy {
             off,
             active: Vec::new(),
             obs: Vec::new(),
+            swingup_obs: Vec::new(),
             g: Vec::new(),
             a: Vec::new(),
         }
+    }
+
+    /// The swing-up's observation size (the gate's, plus the applied input if observed).
+    pub fn swingup_dim(&self) -> usize {
+        self.swingup_dim
     }
 }
 
@@ -171,16 +182,23 @@ impl ChainPolicy for ChainSwitchedPolicy {
         self.active = vec![false; n];
     }
     fn act(&mut self, obs: &[[f64; MAX_STATE]], inputs: &mut [Input]) {
-        let (n, d) = (obs.len(), self.dim);
+        let (n, d, sd) = (obs.len(), self.dim, self.swingup_dim);
         self.active.resize(n, false);
         self.obs.resize(d * n, 0.0);
+        if sd > d {
+            self.swingup_obs.resize(sd * n, 0.0);
+        }
         self.g.resize(n, 0.0);
         self.a.resize(n, 0.0);
         for (k, o) in obs.iter().enumerate() {
             write_obs(&o[..d], &mut self.obs[d * k..d * k + d]);
+            if sd > d {
+                write_obs(&o[..sd], &mut self.swingup_obs[sd * k..sd * k + sd]);
+            }
         }
         self.gate.probabilities(&self.obs, &mut self.g);
-        self.swingup.actions(&self.obs, &mut self.a);
+        let swingup_obs = if sd > d { &self.swingup_obs } else { &self.obs };
+        self.swingup.actions(swingup_obs, &mut self.a);
         for k in 0..n {
             self.active[k] = hysteresis(self.active[k], self.g[k] as f64, self.on, self.off);
             inputs[k] = if self.active[k] {
