@@ -13,8 +13,8 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?-seed(\d+)"
-                 r"(-roa|-g2ms)?(-vel)?-(performance|robustness|global)$")
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-obs)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?(-session\d+)?-seed(\d+)"
+                 r"(-roa|-g2ms)?(-vel)?(-bl\d+)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
 
@@ -33,8 +33,8 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        (robot, algo, rm, lqr_r, cost, hold, pert, wide, mrand, modelrand, selv, steps, gamma, ep, fast, gsub, hidden,
-         gsteps, seed, roa, vel, protocol) = m.groups()
+        (robot, algo, rm, lqr_r, cost, hold, obs, pert, wide, mrand, modelrand, selv, steps, gamma, ep, fast, gsub,
+         hidden, gsteps, session, seed, roa, vel, bumpless, protocol) = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
         v = json.loads((d / FILES[protocol]).read_text())
@@ -72,6 +72,9 @@ def main(root: Path) -> None:
         # -holdNN: env.hold_lowpass = 0.NN s.
         if hold:
             training += f", held torque low-pass 0.{hold[5:]} s"
+        # -obs: the swing-up observes the torque the low-pass applies (ssac_chain.observe_input).
+        if obs:
+            training += " seen by the swing-up"
         # -pert: ssac_chain.perturb with delay = 0.04, velocity_noise = 0.02, draw = "uniform",
         # gate = false (nominal gate labels); -pertg: the same with gate = true.
         # -pertv05: as -pert with velocity_noise = 0.05.
@@ -125,7 +128,14 @@ def main(root: Path) -> None:
             training += f", {int(gsteps[3:])} gradient steps per update"
         if pert == "-pertg":
             training += ", gate labels under it too"
+        # -sessionNN: the recipe trained again in session NN (another binary and machine than
+        # the rows without the tag; docs/reproducibility.md).
+        if session:
+            training += f" (session {session[8:]} runs)"
         switch = {"-roa": "roa", "-g2ms": "gate-2ms"}.get(roa or "", "gate")
+        # -blNN: scored with --bumpless 0.NN (the hand-over to the LQR blended over 0.NN s).
+        if bumpless:
+            switch += f", bumpless hand-over 0.{bumpless[3:]} s"
         # -vel: the protocols run with --velocity positions (velocities differentiated from the
         # measured positions inside the controller); checked against the scores' config.json.
         if vel and json.loads((d / "config.json").read_text()).get("velocity") != "positions":
@@ -144,9 +154,12 @@ def main(root: Path) -> None:
     for (robot, algo, training, switch, vel), r in sorted(rows.items()):
         cats = " / ".join(f"{100 * statistics.mean(r[c]):.0f}" for c in CATS if c in r)
         who = "SSAC" if algo == "ssac" else "SAC alone"
+        base, _, extra = switch.partition(", ")
         how = {"gate": "learned gate + hysteresis (every 50 ms)",
                "gate-2ms": "learned gate + hysteresis every 2 ms",
-               "roa": "x'Px < 1.5 rho, never back"}[switch]
+               "roa": "x'Px < 1.5 rho, never back"}[base]
+        if extra:
+            how += f", {extra}"
         if vel:
             how += ", velocities from positions"
         print(f"| {robot} | {who} | {training} | {how} | {','.join(map(str, sorted(r['seeds'])))} | "
