@@ -233,6 +233,14 @@ impl DfkiView {
         obs
     }
 
+    /// [`DfkiView::observe`] with the controller's applied input `u` in the observation's
+    /// input slot, where the system has one (as training's environment shows it).
+    pub fn observe_applied(&self, x: &[f64; 4], u: f64) -> [f64; MAX_STATE] {
+        let mut obs = self.observe(x);
+        self.system.observe_input(u, &mut obs);
+        obs
+    }
+
     pub fn torque(&self, u: f64) -> [f64; 2] {
         let mut tau = [0.0; 2];
         tau[self.dfki.actuated()] = u.clamp(-self.limit, self.limit);
@@ -282,8 +290,6 @@ pub struct GateEveryCall {
     bumpless: Option<f64>,
     /// The applied torque minus the LQR's, from the hand-over on, decaying to 0.
     offset: f64,
-    /// The torque applied at the last call.
-    last: f64,
 }
 
 impl GateEveryCall {
@@ -298,7 +304,6 @@ impl GateEveryCall {
             filter,
             bumpless: None,
             offset: 0.0,
-            last: 0.0,
         }
     }
 
@@ -321,15 +326,9 @@ impl crate::realaigym::Controller for GateEveryCall {
         self.held = 0.0;
         self.active = false;
         self.filter.set(0.0);
-        self.offset = 0.0;
-        self.last = 0.0;
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
-        let mut obs = self.view.observe(x);
-        // The input the filter applies now, where the system's observation carries it.
-        self.view
-            .system
-            .observe_input(self.filter.value(), &mut obs);
+        let obs = self.view.observe_applied(x, self.filter.value());
         let dim = self.view.system.state_dim();
         let sd = self.policy.swingup_dim();
         let mut o32 = [0.0f32; MAX_STATE];
@@ -342,18 +341,20 @@ impl crate::realaigym::Controller for GateEveryCall {
         let limit = self.view.limit;
         let u = if self.active {
             let lqr = p.gain.input(&obs[..dim]).clamp(-limit, limit);
-            if let Some(k) = self.bumpless {
-                if !was {
-                    self.offset = self.last - lqr;
+            let u = match self.bumpless {
+                Some(k) => {
+                    if !was {
+                        // The hand-over: continue from the input applied at the last call.
+                        self.offset = self.filter.value() - lqr;
+                    }
+                    let u = (lqr + self.offset).clamp(-limit, limit);
+                    self.offset *= 1.0 - k;
+                    u
                 }
-                let u = (lqr + self.offset).clamp(-limit, limit);
-                self.offset *= 1.0 - k;
-                self.filter.feedback(u)
-            } else {
-                self.filter.feedback(lqr)
-            }
+                None => lqr,
+            };
+            self.filter.feedback(u)
         } else {
-            self.offset = 0.0;
             if self.step.is_multiple_of(self.view.hold()) || was {
                 let mut a = [0.0f32];
                 p.swingup.actions(&o32[..sd], &mut a);
@@ -361,7 +362,6 @@ impl crate::realaigym::Controller for GateEveryCall {
             }
             self.filter.hold(self.held.clamp(-limit, limit))
         };
-        self.last = u;
         self.step += 1;
         self.view.torque(u)
     }
@@ -405,10 +405,7 @@ impl crate::realaigym::Controller for ChainAdapter {
         self.filter.set(0.0);
     }
     fn control(&mut self, x: &[f64; 4], _t: f64) -> [f64; 2] {
-        let mut obs = self.view.observe(x);
-        self.view
-            .system
-            .observe_input(self.filter.value(), &mut obs);
+        let obs = self.view.observe_applied(x, self.filter.value());
         if self.step.is_multiple_of(self.view.hold()) {
             let mut input = [Input::Hold(0.0)];
             self.policy.act(&[obs], &mut input);

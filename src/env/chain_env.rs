@@ -365,6 +365,8 @@ impl ChainBatch {
         let angle: [bool; MAX_STATE] = std::array::from_fn(|i| sys.is_angle(i));
         let record = std::mem::size_of_val(&on_substep) > 0;
         let lowpass = sys.hold_filter().gain().map(Simd::splat);
+        // Where the observations carry the applied input (with the low-pass), once per step.
+        let slot = sys.input_slot();
         for (k, (s, y)) in self.states.iter_mut().zip(&mut self.applied).enumerate() {
             let lanes = (self.n - LANES * k).min(LANES);
             let mut held = [0.0; LANES];
@@ -428,12 +430,14 @@ impl ChainBatch {
             }
             .to_array();
             let comps = s.map(|x| x.to_array());
-            let applied = y.to_array();
+            let applied = y.to_array().map(|u| u / limit);
             for j in 0..lanes {
                 let st: [f64; MAX_STATE] = std::array::from_fn(|i| comps[i][j]);
                 let r = &mut out[LANES * k + j];
                 sys.observe(&st, &mut r.obs);
-                sys.observe_input(applied[j], &mut r.obs);
+                if let Some(i) = slot {
+                    r.obs[i] = applied[j];
+                }
                 r.reward = sys.reward(&st);
                 r.input = mean[j];
                 r.terminated = sys.off_rail(&st);

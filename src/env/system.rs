@@ -170,7 +170,8 @@ pub struct SystemSpec {
 }
 
 /// The low-pass between a held agent input and the plant ([`SystemSpec::hold_lowpass`]), one
-/// per environment. Off (`k = None`), every input passes as it is, bit for bit.
+/// per environment. Off (`k = None`), every input passes as it is, bit for bit. On or off,
+/// [`HoldFilter::value`] is the input applied last.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HoldFilter {
     k: Option<f64>,
@@ -216,7 +217,10 @@ impl HoldFilter {
                 self.y += k * (u - self.y);
                 self.y
             }
-            None => u,
+            None => {
+                self.y = u;
+                u
+            }
         }
     }
 

@@ -505,8 +505,17 @@ impl PerturbedChain {
     }
 
     /// The measured observation: the delayed state plus noise (one draw per component whose
-    /// noise is on, positions first).
+    /// noise is on, positions first), and the controller's own filtered input in the input
+    /// slot where the system has one (known exactly, not measured).
     pub fn measure(&self, rng: &mut Rng) -> [f64; MAX_STATE] {
+        let mut obs = self.measure_state(rng);
+        self.plant.observe_input(self.filter.value(), &mut obs);
+        obs
+    }
+
+    /// [`PerturbedChain::measure`] without the input slot: what a feedback law reads at every
+    /// substep.
+    fn measure_state(&self, rng: &mut Rng) -> [f64; MAX_STATE] {
         let dim = self.plant.state_dim();
         let coords = dim / 2;
         let mut m = self.history[0];
@@ -522,8 +531,6 @@ impl PerturbedChain {
         }
         let mut obs = [0.0; MAX_STATE];
         self.plant.observe(&m, &mut obs);
-        // The controller's own filter: known exactly, not measured.
-        self.plant.observe_input(self.filter.value(), &mut obs);
         obs
     }
 
@@ -540,7 +547,11 @@ impl PerturbedChain {
                 Input::Hold(u) => self.filter.hold(u.clamp(-lim, lim)),
                 Input::Feedback(g) => {
                     // The first substep's measurement is the one the input was chosen on.
-                    let m = if k == 0 { *first } else { self.measure(rng) };
+                    let m = if k == 0 {
+                        *first
+                    } else {
+                        self.measure_state(rng)
+                    };
                     self.filter.feedback(g.input(&m[..dim]).clamp(-lim, lim))
                 }
             };
@@ -580,7 +591,6 @@ impl PerturbedChain {
     pub fn obs(&self) -> [f64; MAX_STATE] {
         let mut o = [0.0; MAX_STATE];
         self.plant.observe(&self.state, &mut o);
-        self.plant.observe_input(self.filter.value(), &mut o);
         o
     }
 

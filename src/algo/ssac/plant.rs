@@ -420,10 +420,10 @@ impl ChainPlant {
         })
     }
 
-    /// With the applied input in the swing-up's observations (the system's input slot,
-    /// checked by [`check_chain_settings`]).
+    /// With the applied input in the swing-up's observations (the system's input slot, whose
+    /// existence [`check_chain_settings`] checks).
     pub fn with_observed_input(mut self, on: bool) -> Self {
-        self.observe_input = on && self.sys.input_slot().is_some();
+        self.observe_input = on;
         self
     }
 

@@ -132,7 +132,7 @@ pub struct ChainSwitchedPolicy {
     pub on: f64,
     pub off: f64,
     /// The gate's inputs (the state), and the swing-up's (the state, and the applied input
-    /// where the run observes it: `ssac_chain.observe_input`).
+    /// where the run observes it: `ssac_chain.observe_input`), from their networks.
     dim: usize,
     swingup_dim: usize,
     active: Vec<bool>,
@@ -153,7 +153,7 @@ impl ChainSwitchedPolicy {
         let (on, off) = cfg.deployed_hysteresis();
         Self {
             dim: gate.dim(),
-            swingup_dim: gate.dim() + cfg.observe_input as usize,
+            swingup_dim: swingup.mlp().input_dim(),
             gate,
             swingup,
             gain,
