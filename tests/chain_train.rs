@@ -381,9 +381,80 @@ fn the_chain_selection_can_start_from_its_own_reset() {
 }
 
 #[test]
+fn the_selection_can_rank_its_candidates_net_of_the_reward_costs() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let mut plain: Vec<&str> = SSAC_CHAIN_SMALL.to_vec();
+    plain.extend_from_slice(&[
+        "--set",
+        "ssac_chain.select.every=5000",
+        "--set",
+        "ssac_chain.select.from=0.3",
+        "--set",
+        "ssac_chain.select.episodes=40",
+        "--set",
+        "ssac_chain.select.tolerance=0.9",
+        "--set",
+        "ssac_chain.cost.torque=0.5",
+        "--set",
+        "ssac_chain.cost.rate=1.0",
+    ]);
+    let mut net = plain.clone();
+    net.extend_from_slice(&["--set", "ssac_chain.select.cost=true"]);
+    train(&a, "3", &plain);
+    train(&b, "3", &net);
+    // Training and the candidates' tallies are the same; only the ranking differs.
+    assert_eq!(metrics_without_wall_time(&a), metrics_without_wall_time(&b));
+    // env_steps, balanced, mean_return, mean_cost.
+    type Tally = (f64, f64, f64, f64);
+    let selection = |d: &Path| -> (Vec<Tally>, f64) {
+        let sel: Value = common::read_json(&d.join("selection.json"));
+        let num = |c: &Value, k: &str| c[k].as_f64().unwrap_or_else(|| panic!("{k} in {c}"));
+        let candidates = sel["candidates"]
+            .as_array()
+            .expect("candidates")
+            .iter()
+            .map(|c| {
+                (
+                    num(c, "env_steps"),
+                    num(c, "balanced"),
+                    num(c, "mean_return"),
+                    num(c, "mean_cost"),
+                )
+            })
+            .collect();
+        (candidates, num(&sel["chosen"], "env_steps"))
+    };
+    let ((ca, chosen_a), (cb, chosen_b)) = (selection(&a), selection(&b));
+    assert_eq!(ca, cb);
+    assert!(ca.len() >= 3, "{ca:?}");
+    assert!(
+        ca.iter().all(|c| c.3 > 0.0),
+        "every candidate pays costs: {ca:?}"
+    );
+    // Within the slack (36 of 40 episodes) the best plain return, and the best net of costs.
+    let best = ca.iter().map(|c| c.1).fold(0.0, f64::max);
+    let argmax = |score: &dyn Fn(&Tally) -> f64| {
+        ca.iter()
+            .filter(|c| c.1 + 36.0 >= best)
+            .max_by(|x, y| score(x).total_cmp(&score(y)))
+            .map(|c| c.0)
+            .expect("a candidate")
+    };
+    assert_eq!(chosen_a, argmax(&|c| c.2));
+    assert_eq!(chosen_b, argmax(&|c| c.2 - c.3));
+    let config = std::fs::read_to_string(b.join("config.toml")).expect("config.toml");
+    assert!(config.contains("cost = true"), "{config}");
+}
+
+#[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 23] = [
+    let cases: [(Vec<&str>, &str); 24] = [
+        (
+            vec!["--env", "cartpole", "--set", "ssac_chain.select.cost=true"],
+            "ssac_chain.select.cost = true ranks candidates net of the reward costs",
+        ),
         (
             vec!["--set", "ssac.observe_input=true"],
             "ssac.observe_input is for chain systems",

@@ -441,6 +441,13 @@ impl SsacConfig {
         self.cost.validate(section)?;
         self.sac.validate(&format!("{section}.sac"))?;
         self.select.validate(&format!("{section}.select"))?;
+        if self.select.cost && !self.cost.is_active() {
+            return Err(format!(
+                "{section}.select.cost = true ranks candidates net of the reward costs, but \
+                 {section}.cost has no weight above 0 (set cost.torque, cost.rate or \
+                 cost.velocity)"
+            ));
+        }
         self.gate.validate(&format!("{section}.gate"))
     }
 }
@@ -1435,6 +1442,13 @@ mod tests {
         };
         let e = bad.validate("ssac_chain").unwrap_err();
         assert!(e.contains("ssac_chain.cost.rate = -1"), "{e}");
+        // Ranking the selection net of costs needs a cost.
+        let mut cfg = SsacConfig::chain();
+        cfg.select.cost = true;
+        let e = cfg.validate("ssac_chain").unwrap_err();
+        assert!(e.contains("ssac_chain.select.cost = true"), "{e}");
+        cfg.cost = c.clone();
+        assert!(cfg.validate("ssac_chain").is_ok());
     }
 
     #[test]

@@ -56,6 +56,11 @@ pub struct SelectConfig {
     /// default): the training reset. Refused on the paper acrobot.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reset: Option<Reset>,
+    /// The return that ranks tied candidates has the training reward's costs (`cost`, at full
+    /// weight, docs/systems.md#reward-cost) subtracted, so among candidates that balance
+    /// alike the cheaper, smoother swing-up wins; false (the default): the plain return.
+    /// Needs a cost weight above 0.
+    pub cost: bool,
 }
 
 impl Default for SelectConfig {
@@ -71,6 +76,7 @@ impl Default for SelectConfig {
             perturbed: 1.0,
             deployed_hysteresis: false,
             reset: None,
+            cost: false,
         }
     }
 }
@@ -92,6 +98,7 @@ impl SelectConfig {
             perturbed: 1.0,
             deployed_hysteresis: false,
             reset: None,
+            cost: false,
         }
     }
 
@@ -162,11 +169,31 @@ pub struct Candidate {
     pub balanced: usize,
     pub episodes: usize,
     pub mean_return: f64,
+    /// The mean over the episodes of the reward costs summed (at full weight; 0 without
+    /// costs; not written then, so a run without costs records what it always did).
+    #[serde(default, skip_serializing_if = "no_cost")]
+    pub mean_cost: f64,
+}
+
+fn no_cost(c: &f64) -> bool {
+    *c == 0.0
+}
+
+impl Candidate {
+    /// The return that ranks tied candidates: with `cost`, net of the reward costs.
+    fn ranked_return(&self, cost: bool) -> f64 {
+        if cost {
+            self.mean_return - self.mean_cost
+        } else {
+            self.mean_return
+        }
+    }
 }
 
 /// The choice among `candidates`: of those within `slack` balanced episodes of the most
-/// balanced, the highest mean return (then the most balanced, then the earliest).
-fn choose(candidates: &[Candidate], slack: usize) -> Option<usize> {
+/// balanced, the highest mean return (net of the costs with `cost`; then the most balanced,
+/// then the earliest).
+fn choose(candidates: &[Candidate], slack: usize, cost: bool) -> Option<usize> {
     let best = candidates.iter().map(|c| c.balanced).max()?;
     let mut chosen: Option<usize> = None;
     for (i, c) in candidates.iter().enumerate() {
@@ -175,7 +202,7 @@ fn choose(candidates: &[Candidate], slack: usize) -> Option<usize> {
         }
         let better = chosen.is_none_or(|j| {
             let b = &candidates[j];
-            (c.mean_return, c.balanced) > (b.mean_return, b.balanced)
+            (c.ranked_return(cost), c.balanced) > (b.ranked_return(cost), b.balanced)
         });
         if better {
             chosen = Some(i);
@@ -249,16 +276,18 @@ impl Selection {
                 "selection-episodes-nominal",
             ),
         ];
-        let (mut balanced, mut total) = (0, 0.0);
+        let mut sum = Tally::default();
         for (plant, n, stream) in runs {
-            let (b, t) = evaluate(cfg, plant, learner, gate, n, rng::stream(seed, stream));
-            (balanced, total) = (balanced + b, total + t);
+            let t = evaluate(cfg, plant, learner, gate, n, rng::stream(seed, stream));
+            sum = sum.plus(t);
         }
+        let episodes = cfg.select.episodes.max(1) as f64;
         let c = Candidate {
             env_steps,
-            balanced,
+            balanced: sum.balanced,
             episodes: cfg.select.episodes,
-            mean_return: total / cfg.select.episodes.max(1) as f64,
+            mean_return: sum.reward / episodes,
+            mean_cost: sum.cost / episodes,
         };
         self.report.wall_time_s += t.elapsed().as_secs_f64();
         self.report.candidates.push(c);
@@ -269,7 +298,7 @@ impl Selection {
         let best = self.kept.iter().map(|k| k.0.balanced).max().unwrap_or(0);
         self.kept.retain(|k| k.0.balanced + slack >= best);
         let kept: Vec<Candidate> = self.kept.iter().map(|k| k.0).collect();
-        self.report.chosen = choose(&kept, slack).map(|i| kept[i]);
+        self.report.chosen = choose(&kept, slack, cfg.select.cost).map(|i| kept[i]);
     }
 
     /// Ends the run with the chosen candidate: its policy and gate replace the last ones.
@@ -319,8 +348,29 @@ impl Selection {
     }
 }
 
+/// What a candidate's selection episodes add up to.
+#[derive(Clone, Copy, Debug, Default)]
+struct Tally {
+    balanced: usize,
+    /// The rewards summed.
+    reward: f64,
+    /// The reward costs summed, at full weight.
+    cost: f64,
+}
+
+impl Tally {
+    fn plus(self, o: Tally) -> Tally {
+        Tally {
+            balanced: self.balanced + o.balanced,
+            reward: self.reward + o.reward,
+            cost: self.cost + o.cost,
+        }
+    }
+}
+
 /// The switched policy as it acts at evaluation (deterministic swing-up) on `episodes`
-/// selection episodes of `plant`: the balanced ones and the sum of their returns.
+/// selection episodes of `plant`: the balanced ones, their rewards and their reward costs
+/// (charged as training charges them, the LQR's steps at its mean input).
 fn evaluate<P: Plant>(
     cfg: &super::SsacConfig,
     plant: &mut P,
@@ -328,13 +378,15 @@ fn evaluate<P: Plant>(
     gate: &mut Gate,
     episodes: usize,
     mut rng: rng::Rng,
-) -> (usize, f64) {
+) -> Tally {
     let (dim, gate_dim) = (plant.obs_dim(), plant.gate_dim());
     let mut o32 = vec![0.0f32; dim];
     let (mut g, mut a) = ([0.0f32], [0.0f32]);
     // The true post-step observations, which T(s) judges.
     let mut truth = Vec::with_capacity(plant.episode_steps());
-    let (mut balanced, mut total) = (0, 0.0);
+    let mut sum = Tally::default();
+    let limit = plant.limit();
+    let costs = cfg.cost.is_active();
     let (on, off) = if cfg.select.deployed_hysteresis {
         cfg.deployed_hysteresis()
     } else {
@@ -344,6 +396,7 @@ fn evaluate<P: Plant>(
         let mut obs = plant.reset(&mut rng);
         let mut active = false;
         let mut terminated = false;
+        let mut prev = 0.0;
         truth.clear();
         loop {
             write_obs(obs.as_ref(), &mut o32);
@@ -358,8 +411,17 @@ fn evaluate<P: Plant>(
             } else {
                 (plant.step(active, a[0]), false)
             };
+            if costs {
+                let action = if active {
+                    (r.input / limit).clamp(-1.0, 1.0)
+                } else {
+                    a[0] as f64
+                };
+                sum.cost += cfg.cost.of(action, prev, r.truth.as_ref());
+                prev = action;
+            }
             active |= handed;
-            total += r.reward;
+            sum.reward += r.reward;
             truth.push(r.truth);
             obs = r.obs;
             if r.terminated {
@@ -370,9 +432,9 @@ fn evaluate<P: Plant>(
                 break;
             }
         }
-        balanced += (!terminated && plant.is_balanced(&truth)) as usize;
+        sum.balanced += (!terminated && plant.is_balanced(&truth)) as usize;
     }
-    (balanced, total)
+    sum
 }
 
 #[cfg(test)]
@@ -385,6 +447,7 @@ mod tests {
             balanced,
             episodes: 1000,
             mean_return,
+            mean_cost: 0.0,
         }
     }
 
@@ -397,11 +460,26 @@ mod tests {
             c(4, 1000, 89.0),
         ];
         // Exact: the most balanced; equal returns keep the earlier.
-        assert_eq!(choose(&cs, 0), Some(1));
+        assert_eq!(choose(&cs, 0, false), Some(1));
         // Within 2 episodes of the best: the best return among 2, 3, 4.
-        assert_eq!(choose(&cs, 2), Some(2));
-        assert_eq!(choose(&cs, 10), Some(0));
-        assert_eq!(choose(&[], 3), None);
+        assert_eq!(choose(&cs, 2, false), Some(2));
+        assert_eq!(choose(&cs, 10, false), Some(0));
+        assert_eq!(choose(&[], 3, false), None);
+    }
+
+    #[test]
+    fn with_costs_the_tie_goes_to_the_best_return_net_of_them() {
+        let cost = |c: Candidate, mean_cost| Candidate { mean_cost, ..c };
+        let cs = [
+            cost(c(1, 1000, 91.0), 12.0),
+            cost(c(2, 998, 90.0), 3.0),
+            cost(c(3, 1000, 89.0), 6.0),
+        ];
+        // The plain return picks 1; net of the costs 2 (87), then 3 (83), then 1 (79).
+        assert_eq!(choose(&cs, 2, false), Some(0));
+        assert_eq!(choose(&cs, 2, true), Some(1));
+        // Outside the slack the count still decides.
+        assert_eq!(choose(&cs, 0, true), Some(2));
     }
 
     #[test]
