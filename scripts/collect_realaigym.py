@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-stepsNm][-gammaNN][-epNN][-fastPPvWW][-gsub][-hNN][-gsNN]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-selnom|-selcost|-selcostdense][-stepsNm][-gammaNN][-epNN][-fastPPvWW][-gsub][-hNN][-gsNN]-seedK
 [-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
@@ -13,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-obs)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?(-session\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-obs)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-selnom|-selcost|-selcostdense)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?(-session\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?(-vel)?(-bl\d+)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -33,7 +33,7 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        (robot, algo, rm, lqr_r, cost, hold, obs, pert, wide, mrand, modelrand, selv, steps, gamma, ep, fast, gsub,
+        (robot, algo, rm, lqr_r, cost, hold, obs, pert, wide, mrand, modelrand, selv, selrank, steps, gamma, ep, fast, gsub,
          hidden, gsteps, session, seed, roa, vel, bumpless, protocol) = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
@@ -103,6 +103,21 @@ def main(root: Path) -> None:
         # rad/s (ssac_chain.select.reset) instead of the training reset.
         if selv:
             training += f", the selection from rates U(±{int(selv[5:])} rad/s)"
+        # -selnom / -selcost / -selcostdense: the policy selection's episodes on the nominal plant
+        # (ssac_chain.select.perturbed = 0), ties within select.tolerance to the higher return,
+        # -selcost* net of the reward costs (select.cost), -selcostdense with more candidates;
+        # described from, and checked against, run_config.toml.
+        if selrank:
+            sel = tomllib.loads((d / "run_config.toml").read_text())["ssac_chain"]["select"]
+            if sel["perturbed"] != 0.0 or sel.get("cost", False) != selrank.startswith("-selcost"):
+                sys.exit(f"{d}: named {selrank}, but its run_config.toml has select = {sel}")
+            training += (f", instead every selection episode on the nominal plant, ties within "
+                         f"{100 * sel['tolerance']:g}% to the higher return")
+            if sel.get("cost", False):
+                training += " net of the reward costs"
+            if selrank == "-selcostdense":
+                training += (f", a candidate every {sel['every']:g} steps from "
+                             f"{100 * sel['from']:g}% of the run, {sel['episodes']} episodes")
         # -stepsNm: N million training steps instead of 3 million.
         if steps:
             training += f", {int(steps[6:-1])}e6 steps"
