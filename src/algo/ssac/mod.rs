@@ -191,6 +191,16 @@ pub struct RewardCost {
     pub success: Vec<f64>,
 }
 
+/// The action a step stores and is charged for (`cost`): the swing-up's `a`, or under the LQR
+/// its mean input over the step scaled to [-1, 1].
+pub(crate) fn step_action(lqr: bool, input: f64, limit: f64, a: f32) -> f32 {
+    if lqr {
+        (input / limit).clamp(-1.0, 1.0) as f32
+    } else {
+        a
+    }
+}
+
 /// Episodes behind `cost.success`'s balanced fraction.
 pub const COST_WINDOW: usize = 100;
 
@@ -734,12 +744,7 @@ fn train_on<P: Plant>(
             } else {
                 (plant.step(active, a[0]), false)
             };
-            // Under the LQR the stored action is its mean torque over the step, scaled.
-            let action = if active {
-                (r.input / limit).clamp(-1.0, 1.0) as f32
-            } else {
-                a[0]
-            };
+            let action = step_action(active, r.input, limit, a[0]);
             ep.obs.push(obs);
             ep.next_obs.push(r.obs);
             ep.truth.push(r.truth);

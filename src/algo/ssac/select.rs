@@ -278,8 +278,7 @@ impl Selection {
         ];
         let mut sum = Tally::default();
         for (plant, n, stream) in runs {
-            let t = evaluate(cfg, plant, learner, gate, n, rng::stream(seed, stream));
-            sum = sum.plus(t);
+            sum += evaluate(cfg, plant, learner, gate, n, rng::stream(seed, stream));
         }
         let episodes = cfg.select.episodes.max(1) as f64;
         let c = Candidate {
@@ -358,13 +357,11 @@ struct Tally {
     cost: f64,
 }
 
-impl Tally {
-    fn plus(self, o: Tally) -> Tally {
-        Tally {
-            balanced: self.balanced + o.balanced,
-            reward: self.reward + o.reward,
-            cost: self.cost + o.cost,
-        }
+impl std::ops::AddAssign for Tally {
+    fn add_assign(&mut self, o: Tally) {
+        self.balanced += o.balanced;
+        self.reward += o.reward;
+        self.cost += o.cost;
     }
 }
 
@@ -412,11 +409,7 @@ fn evaluate<P: Plant>(
                 (plant.step(active, a[0]), false)
             };
             if costs {
-                let action = if active {
-                    (r.input / limit).clamp(-1.0, 1.0)
-                } else {
-                    a[0] as f64
-                };
+                let action = super::step_action(active, r.input, limit, a[0]) as f64;
                 sum.cost += cfg.cost.of(action, prev, r.truth.as_ref());
                 prev = action;
             }
