@@ -450,7 +450,7 @@ fn the_selection_can_rank_its_candidates_net_of_the_reward_costs() {
 #[test]
 fn bad_chain_training_input_is_a_clear_error() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let cases: [(Vec<&str>, &str); 24] = [
+    let cases: [(Vec<&str>, &str); 25] = [
         (
             vec!["--env", "cartpole", "--set", "ssac_chain.select.cost=true"],
             "ssac_chain.select.cost = true ranks candidates net of the reward costs",
@@ -488,6 +488,10 @@ fn bad_chain_training_input_is_a_clear_error() {
         (
             vec!["--env", "cartpole", "--set", "env.hold_lowpass=-0.1"],
             "hold_lowpass = -0.1",
+        ),
+        (
+            vec!["--env", "cartpole", "--set", "env.hold_limit=0"],
+            "hold_limit = 0, expected an input range > 0 and at most u_max = 10",
         ),
         (vec!["--env", "nosuch"], "--env nosuch"),
         (

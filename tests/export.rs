@@ -711,23 +711,25 @@ fn export_refuses_what_it_cannot_do() {
 }
 
 /// A run whose system low-passes its held input cannot be exported: the exported controller
-/// holds its output and has no filter state, so it would not be the trained controller.
+/// holds its output and has no filter state, so it would not be the trained controller. Nor can
+/// a run whose swing-up holds its input within `hold_limit` below `u_max`: the exported
+/// controller has one `max_torque` for the policy's scale and the LQR's clip.
 #[test]
-fn export_refuses_a_run_with_a_held_input_filter() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let run = tmp.path().join("run");
-    let mut args = vec!["train", "--seed", "1", "--out", path(&run)];
-    args.extend_from_slice(common::SSAC_CHAIN_SMALL);
-    args.extend_from_slice(&["--set", "env.hold_lowpass=0.05"]);
-    ok(&args);
-    common::fails_with(
-        &[
-            "export",
-            "--run",
-            path(&run),
-            "--out",
-            path(&tmp.path().join("x")),
-        ],
-        "hold_lowpass = 0.05",
-    );
+fn export_refuses_a_run_with_a_held_input_filter_or_range() {
+    for (set, expected) in [
+        ("env.hold_lowpass=0.05", "hold_lowpass = 0.05"),
+        ("env.hold_limit=4", "hold_limit = 4 of u_max"),
+    ] {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let run = tmp.path().join("run");
+        let mut args = vec!["train", "--seed", "1", "--out", path(&run)];
+        args.extend_from_slice(common::SSAC_CHAIN_SMALL);
+        args.extend_from_slice(&["--set", set]);
+        ok(&args);
+        let out = tmp.path().join("x");
+        common::fails_with(
+            &["export", "--run", path(&run), "--out", path(&out)],
+            expected,
+        );
+    }
 }

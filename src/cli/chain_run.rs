@@ -76,7 +76,12 @@ pub fn trained_policy(
         )?),
         _ => {
             let actor = registry::actor_with_inputs(algo, EnvKind::Chain, dim, config, store)?;
-            Box::new(ChainActorPolicy::new(actor, sys.u_max(), dim, algo.name()))
+            Box::new(ChainActorPolicy::new(
+                actor,
+                sys.hold_limit(),
+                dim,
+                algo.name(),
+            ))
         }
     })
 }

@@ -229,7 +229,7 @@ impl Env for ChainEnv {
         1
     }
     fn action_limit(&self) -> f64 {
-        self.system.u_max()
+        self.system.hold_limit()
     }
     fn reset(&mut self, rng: &mut Rng, obs: &mut [f32]) {
         self.reset_random(rng);

@@ -161,6 +161,12 @@ pub struct SystemSpec {
     /// swing-up's torque stays smooth. Absent or 0: the input is held as it is.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_lowpass: Option<f64>,
+    /// The range of a held agent input (docs/systems.md#hold-limit): the swing-up's action `a`
+    /// in [−1, 1] is the input `hold_limit · a`, while a feedback law (the LQR) keeps `u_max`.
+    /// Part of the controller, not of the robot: a swing-up that may not use the whole motor.
+    /// Absent: `u_max`, bit for bit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_limit: Option<f64>,
     #[serde(default)]
     pub reset: Reset,
     #[serde(default)]
@@ -235,13 +241,14 @@ impl HoldFilter {
 impl SystemSpec {
     /// The fields that are left out of a description (and of its TOML) when unset; `--set
     /// env.FIELD` accepts them as well as the ones a system writes.
-    pub const OPTIONAL: [&'static str; 6] = [
+    pub const OPTIONAL: [&'static str; 7] = [
         "actuated_joint",
         "joint_damping",
         "m_cart",
         "cart_friction",
         "x_max",
         "hold_lowpass",
+        "hold_limit",
     ];
 }
 
@@ -352,6 +359,14 @@ impl System {
         {
             return Err(field(&format!(
                 "hold_lowpass = {tau}, expected a time constant >= 0 (s)"
+            )));
+        }
+        if let Some(limit) = spec.hold_limit
+            && !(limit > 0.0 && limit <= spec.u_max)
+        {
+            return Err(field(&format!(
+                "hold_limit = {limit}, expected an input range > 0 and at most u_max = {}",
+                spec.u_max
             )));
         }
         if let Reset::Narrow { spread } = spec.reset
@@ -575,6 +590,12 @@ impl System {
 
     pub fn u_max(&self) -> f64 {
         self.spec.u_max
+    }
+
+    /// The range of a held agent input: the swing-up's action `a` in [−1, 1] is the input
+    /// `hold_limit() · a` (`hold_limit`, else `u_max`).
+    pub fn hold_limit(&self) -> f64 {
+        self.spec.hold_limit.unwrap_or(self.spec.u_max)
     }
 
     pub fn integrator(&self) -> Integrator {
@@ -856,6 +877,7 @@ fn dfki(name: &str, actuated_joint: usize) -> SystemSpec {
         substeps: 25,
         episode_steps: 200,
         hold_lowpass: None,
+        hold_limit: None,
         reset: Reset::default(),
         criterion: Success::default(),
         lqr: LqrWeights::default(),
@@ -887,6 +909,7 @@ fn cartpole() -> SystemSpec {
         substeps: 5,
         episode_steps: 200,
         hold_lowpass: None,
+        hold_limit: None,
         reset: Reset::default(),
         criterion: Success::default(),
         lqr: LqrWeights::default(),
@@ -919,6 +942,7 @@ fn cart_chain(name: &str, links: usize) -> SystemSpec {
         substeps: 5,
         episode_steps: 200,
         hold_lowpass: None,
+        hold_limit: None,
         reset: Reset::default(),
         criterion: Success::default(),
         lqr: LqrWeights::default(),
@@ -949,6 +973,7 @@ fn paper_chain() -> SystemSpec {
         substeps: 20,
         episode_steps: 50,
         hold_lowpass: None,
+        hold_limit: None,
         reset: Reset::wide(0.0),
         criterion: Success {
             threshold: 0.1,
@@ -998,6 +1023,7 @@ mod tests {
         all.cart_friction = Some(0.0);
         all.x_max = Some(1.0);
         all.hold_lowpass = Some(0.05);
+        all.hold_limit = Some(3.0);
         let mut none = all.clone();
         none.actuated_joint = None;
         none.joint_damping = None;
@@ -1005,6 +1031,7 @@ mod tests {
         none.cart_friction = None;
         none.x_max = None;
         none.hold_lowpass = None;
+        none.hold_limit = None;
         let (all, none) = (keys(&all), keys(&none));
         let left_out: Vec<&String> = all.iter().filter(|k| !none.contains(k)).collect();
         let mut want: Vec<&str> = SystemSpec::OPTIONAL.to_vec();

@@ -172,6 +172,17 @@ impl Model {
                  exported controller does not: export a run without hold_lowpass"
             );
         }
+        if let Some(sys) = system
+            && sys.hold_limit() != sys.u_max()
+        {
+            // One `max_torque` scales the policy's action and clips the LQR's input.
+            bail!(
+                "the run's swing-up holds inputs within hold_limit = {} of u_max = {}, which the \
+                 exported controller does not separate: export a run without hold_limit",
+                sys.hold_limit(),
+                sys.u_max()
+            );
+        }
         if let Some(stored) = store.metadata("algo")
             && stored != algo.name()
         {

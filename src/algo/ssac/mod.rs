@@ -1287,7 +1287,7 @@ pub fn chain_policy_from_store(
         gate,
         DeterministicPolicy::of_mean(policy, 1),
         gain,
-        sys.u_max(),
+        sys.hold_limit(),
         cfg,
     ))
 }

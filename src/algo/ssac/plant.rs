@@ -606,7 +606,7 @@ impl Plant for ChainPlant {
         self.sys.state_dim()
     }
     fn limit(&self) -> f64 {
-        self.sys.u_max()
+        self.sys.hold_limit()
     }
     fn episode_steps(&self) -> usize {
         self.sys.episode_steps()
@@ -641,7 +641,7 @@ impl Plant for ChainPlant {
         let input = if balancing {
             Input::Feedback(self.gain)
         } else {
-            Input::Hold(self.sys.u_max() * swingup as f64)
+            Input::Hold(self.sys.hold_limit() * swingup as f64)
         };
         // The truth T(s) judges is the state; the swing-up's observation may add the input.
         let (dim, obs_dim) = (self.sys.state_dim(), self.obs_dim());
@@ -675,7 +675,7 @@ impl Plant for ChainPlant {
         if self.perturbed.is_some() {
             return (self.step(false, swingup), false);
         }
-        let u = self.sys.u_max() * swingup as f64;
+        let u = self.sys.hold_limit() * swingup as f64;
         let (r, handed) = self.env.step_handing_over(u, self.gain, hand_over);
         let step = PlantStep {
             obs: ChainObs::new(r.obs, self.obs_dim()),
@@ -876,6 +876,43 @@ mod tests {
         }
         assert_eq!(corner(0.95, 0.1), 0.9);
         assert_eq!(corner(1.0, 0.1), 1.1);
+    }
+
+    /// `env.hold_limit`: the swing-up's action `a` is the input `hold_limit · a`, also in a
+    /// step that may hand over; the LQR keeps the whole `u_max`, and an LQR step's stored
+    /// action is its input over the swing-up's range, clipped to [−1, 1]. Absent: `u_max`.
+    #[test]
+    fn hold_limit_scales_the_swingup_and_leaves_the_lqr_its_range() {
+        let base = crate::env::system::builtin("pendubot-realaigym").expect("built-in");
+        assert_eq!(
+            ChainPlant::new(Arc::new(base.clone()))
+                .expect("LQR")
+                .limit(),
+            6.0
+        );
+        let sys = base
+            .with_overrides(&["env.hold_limit=3".into()])
+            .expect("hold_limit is a field");
+        let mut plant = ChainPlant::new(Arc::new(sys)).expect("LQR");
+        assert_eq!(plant.limit(), 3.0);
+        plant.reset(&mut crate::rng::seeded(1));
+        let s = plant.step(false, 0.5);
+        assert!((s.input - 1.5).abs() < 1e-12, "{}", s.input);
+        let (s, handed) = plant.step_handing_over(-1.0, &mut |_| false);
+        assert!(!handed && (s.input + 3.0).abs() < 1e-12, "{}", s.input);
+        // Off the goal where the LQR asks for 30 N m, it gets u_max for most of the agent step:
+        // beyond the swing-up's range.
+        let mut x = plant.sys.goal();
+        let mut probe = [0.0; MAX_STATE];
+        probe[..x.len()].copy_from_slice(&x);
+        probe[0] += 1e-3;
+        let per_rad = (plant.gain.input(&probe[..x.len()]) - plant.gain.input(&x)) / 1e-3;
+        x[0] += 30.0 / per_rad;
+        plant.env.reset_to(&x);
+        let s = plant.step(true, 0.0);
+        assert!(s.input.abs() > 4.0 && s.input.abs() <= 6.0, "{}", s.input);
+        let stored = crate::algo::ssac::step_action(true, s.input, plant.limit(), 0.0);
+        assert_eq!(stored.abs(), 1.0);
     }
 
     /// `randomize_masses` on a chain system: each episode's masses within ±w of nominal, all
