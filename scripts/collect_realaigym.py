@@ -2,7 +2,7 @@
 """Summarises results/realaigym/: for every (robot, algorithm, switch) the mean ± std and the
 worst seed of the performance v2 (one run), robustness v2 and global-policy scores (each the
 mean over the protocol's own seeds, `--seeds 3`) over the training seeds found (directories
-SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-selnom|-selcost|-selcostdense][-stepsNm][-gammaNN][-epNN][-fastPPvWW][-gsub][-hNN][-gsNN]-seedK
+SYSTEM-ALGO[-rmNN|-sel][-lqrrN][-costTAG][-holdNN][-obs][-hlNN][-pert|-pertg|-pertv05][-wide|-widevNN][-mrandNN][-modelrandNN][-selvNN][-selnom|-selcost|-selcostdense][-stepsNm][-gammaNN][-epNN][-fastPPvWW][-gsub][-hNN][-gsNN]-seedK
 [-roa|-g2ms][-vel]-PROTOCOL; -vel: scored with --velocity positions). Prints a Markdown table.
 Usage: collect_realaigym.py RESULTS_DIR"""
 
@@ -13,7 +13,7 @@ import statistics
 import sys
 from pathlib import Path
 
-PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-obs)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-selnom|-selcost|-selcostdense)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?(-session\d+)?-seed(\d+)"
+PAT = re.compile(r"^(acrobot|pendubot)-(ssac|sac-paper)(-rm\d+|-sel)?(-lqrr\d+)?(-cost[a-z0-9]*)?(-hold\d+)?(-obs)?(-hl\d+)?(-pert|-pertg|-pertv05)?(-wide|-widev\d+)?(-mrand\d+)?(-modelrand\d+)?(-selv\d+)?(-selnom|-selcost|-selcostdense)?(-steps\d+m)?(-gamma\d+)?(-ep\d+)?(-fast\d+v\d+)?(-gsub)?(-h\d+)?(-gs\d+)?(-session\d+)?-seed(\d+)"
                  r"(-roa|-g2ms)?(-vel)?(-bl\d+)?-(performance|robustness|global)$")
 FILES = {"performance": "performance.json", "robustness": "robustness.json", "global": "global.json"}
 CATS = ["model", "velocity_noise", "torque_noise", "torque_step_response", "time_delay", "perturbation"]
@@ -33,7 +33,7 @@ def main(root: Path) -> None:
         m = PAT.match(d.name)
         if not m:
             continue
-        (robot, algo, rm, lqr_r, cost, hold, obs, pert, wide, mrand, modelrand, selv, selrank, steps, gamma, ep, fast, gsub,
+        (robot, algo, rm, lqr_r, cost, hold, obs, hl, pert, wide, mrand, modelrand, selv, selrank, steps, gamma, ep, fast, gsub,
          hidden, gsteps, session, seed, roa, vel, bumpless, protocol) = m.groups()
         if not (d / FILES[protocol]).exists():
             continue
@@ -75,6 +75,15 @@ def main(root: Path) -> None:
         # -obs: the swing-up observes the torque the low-pass applies (ssac_chain.observe_input).
         if obs:
             training += " seen by the swing-up"
+        # -hlNN: the swing-up's input range env.hold_limit = N.N N m (the LQR keeps 6 N m),
+        # checked against the run's run_system.toml.
+        if hl:
+            limit = int(hl[3:]) / 10
+            spec = tomllib.loads((d / "run_system.toml").read_text())
+            if spec.get("hold_limit") != limit:
+                sys.exit(f"{d}: named {hl}, but its run_system.toml has hold_limit = "
+                         f"{spec.get('hold_limit')}")
+            training += f", the swing-up's torque within ±{limit:g} N m"
         # -pert: ssac_chain.perturb with delay = 0.04, velocity_noise = 0.02, draw = "uniform",
         # gate = false (nominal gate labels); -pertg: the same with gate = true.
         # -pertv05: as -pert with velocity_noise = 0.05.
