@@ -163,25 +163,25 @@ impl Model {
         if (env == EnvKind::Chain) != system.is_some() {
             bail!("a chain-system run needs its system, and only it has one");
         }
-        if let Some(tau) = system.and_then(|s| s.spec().hold_lowpass)
-            && tau > 0.0
-        {
+        if let Some(sys) = system {
             // The exported step function holds its output; it has no filter state.
-            bail!(
-                "the run's system filters its held input (hold_lowpass = {tau} s), which the \
-                 exported controller does not: export a run without hold_lowpass"
-            );
-        }
-        if let Some(sys) = system
-            && sys.hold_limit() != sys.u_max()
-        {
+            if let Some(tau) = sys.spec().hold_lowpass
+                && tau > 0.0
+            {
+                bail!(
+                    "the run's system filters its held input (hold_lowpass = {tau} s), which the \
+                     exported controller does not: export a run without hold_lowpass"
+                );
+            }
             // One `max_torque` scales the policy's action and clips the LQR's input.
-            bail!(
-                "the run's swing-up holds inputs within hold_limit = {} of u_max = {}, which the \
-                 exported controller does not separate: export a run without hold_limit",
-                sys.hold_limit(),
-                sys.u_max()
-            );
+            if sys.hold_limit() != sys.u_max() {
+                bail!(
+                    "the run's swing-up holds inputs within hold_limit = {} of u_max = {}, which \
+                     the exported controller does not separate: export a run without hold_limit",
+                    sys.hold_limit(),
+                    sys.u_max()
+                );
+            }
         }
         if let Some(stored) = store.metadata("algo")
             && stored != algo.name()

@@ -902,12 +902,9 @@ mod tests {
         assert!(!handed && (s.input + 3.0).abs() < 1e-12, "{}", s.input);
         // Off the goal where the LQR asks for 30 N m, it gets u_max for most of the agent step:
         // beyond the swing-up's range.
+        // (The goal is the zero state and u = −K x.)
         let mut x = plant.sys.goal();
-        let mut probe = [0.0; MAX_STATE];
-        probe[..x.len()].copy_from_slice(&x);
-        probe[0] += 1e-3;
-        let per_rad = (plant.gain.input(&probe[..x.len()]) - plant.gain.input(&x)) / 1e-3;
-        x[0] += 30.0 / per_rad;
+        x[0] = -30.0 / plant.gain.k[0];
         plant.env.reset_to(&x);
         let s = plant.step(true, 0.0);
         assert!(s.input.abs() > 4.0 && s.input.abs() <= 6.0, "{}", s.input);
